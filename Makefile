@@ -1,0 +1,33 @@
+# rvm1: every target sets up what it needs. `make run` reproduces the paper comparison,
+# `make test` runs the test suite.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: venv test fmu run bench clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[test,sweep]"
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+fmu: $(STAMP)
+	$(PY) build/build_fmus.py
+
+run: fmu
+	$(VENV)/bin/rvm1 run scenarios/paper.toml --out results/paper
+
+bench: fmu
+	$(PY) benchmarks/bench_model.py
+	$(PY) benchmarks/bench_fmu.py
+	$(PY) benchmarks/bench_scenarios.py
+
+clean:
+	rm -rf build/*.fmu build/work results .pytest_cache

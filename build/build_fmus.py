@@ -1,0 +1,29 @@
+"""Build every plant FMU into build/: pythonfmu and native (FMI 2.0 and 3.0), per shipped set.
+
+Usage: python build/build_fmus.py [--out DIR]   (``make fmu`` runs this)
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from rvm1.parameters import SHIPPED_SETS
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(Path(__file__).resolve().parent),
+                        help="output folder (default: build/)")
+    args = parser.parse_args(argv)
+    from rvm1.fmu_build import build_python_fmu
+    from rvm1.native_build import build_native_fmu
+
+    for params in SHIPPED_SETS:
+        print(build_python_fmu(params=params, out_dir=args.out))
+        for version in (2, 3):
+            print(build_native_fmu(params=params, out_dir=args.out, fmi_version=version))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
