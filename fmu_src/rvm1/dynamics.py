@@ -101,45 +101,55 @@ def coriolis_matrix(robot: Robot, q, qd) -> np.ndarray:
                   - np.einsum("ijk,k->ij", D, qd))
 
 
-def _bias(robot, fr, Jv, Jw, IF, qd):
-    """C(q, qd) qd from the Jacobians' time derivatives (no dM/dq needed)."""
+def _rnea(robot, fr, IF, qd, qdd, base_acc):
+    """Recursive Newton-Euler in F, vectorised over the links: the joint torques that give
+    ``qdd`` at ``qd`` with the base accelerating by ``base_acc`` (``-g`` for gravity).
+
+    The forward recursions are prefix sums: omega_i = sum_{j<=i} z_j qd_j, the origin of
+    frame i is rigid in link i-1, and the joint torque is z_j . n_j with n_j the moment
+    about o_j of the suffix sums of link forces and moments.
+    """
     z, o, c = fr.z, fr.o, fr.com
-    w = z * qd[:, None]                                  # joint j's contribution to omega
-    omega = np.cumsum(w, axis=0)                         # omega of link i
-    omega_prev = np.vstack([np.zeros(3), omega[:-1]])
-    dw = _cross(omega_prev, w)                            # d(z_j qd_j)/dt
-    alpha = np.cumsum(dw, axis=0)                         # Jw_dot qd of link i
-    lever = c[:, None, :] - o[None, :, :]                 # c_i - o_j
-    wb = np.broadcast_to(w[None], lever.shape)
-    v_c = np.einsum("ij,ija->ia", LOWER, _cross(wb, lever))
-    v_o = np.einsum("jk,jka->ja", _STRICT_LOWER,
-                    _cross(np.broadcast_to(w[None], (5, 5, 3)), o[:, None, :] - o[None, :, :]))
-    rel = v_c[:, None, :] - v_o[None, :, :]
-    acc = np.einsum("ij,ija->ia", LOWER,
-                    _cross(np.broadcast_to(dw[None], lever.shape), lever) + _cross(wb, rel))
+    w = z * qd[:, None]
+    omega = np.cumsum(w, axis=0)
+    omega_prev = omega - w
+    dalpha = _cross(omega_prev, w) + z * qdd[:, None]
+    alpha = np.cumsum(dalpha, axis=0)
+    alpha_prev = alpha - dalpha
+    d = np.diff(o, axis=0, prepend=np.zeros((1, 3)))        # o_i - o_{i-1}, rigid in link i-1
+    pair = _cross(np.stack([alpha_prev, omega_prev]), d)
+    a_o = np.cumsum(pair[0] + _cross(omega_prev, pair[1]), axis=0) + base_acc
+    r = c - o
+    pair = _cross(np.stack([alpha, omega]), r)
+    a_c = a_o + pair[0] + _cross(omega, pair[1])
+    F = robot.mass_eff[:, None] * a_c
     Iw = np.einsum("iab,ib->ia", IF, omega)
-    moment = np.einsum("iab,ib->ia", IF, alpha) + _cross(omega, Iw)
-    return (np.einsum("i,iaj,ia->j", robot.mass_eff, Jv, acc)
-            + np.einsum("iaj,ia->j", Jw, moment))
+    N = np.einsum("iab,ib->ia", IF, alpha) + _cross(omega, Iw)
+    suffix = np.cumsum((N + _cross(c, F))[::-1], axis=0)[::-1]
+    suffix_F = np.cumsum(F[::-1], axis=0)[::-1]
+    n = suffix - _cross(o, suffix_F)
+    return np.einsum("ia,ia->i", z, n)
 
 
-def _gravity(robot, Jv):
-    return -np.einsum("i,iaj,a->j", robot.mass_eff, Jv, robot.gravity)
+def _gravity(robot, fr):
+    """G_j = -z_j . (sum_{i>=j} m_i (c_i - o_j)) x g, eq. 31 as a scalar triple product."""
+    m = robot.mass_eff
+    mass_suffix = np.cumsum(m[::-1])[::-1]
+    moment_suffix = np.cumsum((m[:, None] * fr.com)[::-1], axis=0)[::-1]
+    arm = moment_suffix - mass_suffix[:, None] * fr.o
+    return -np.einsum("ia,ia->i", fr.z, _cross(arm, robot.gravity))
 
 
 def coriolis_vector(robot: Robot, q, qd) -> np.ndarray:
     """C(q, qd) qd [N·m], shape (5,)."""
     qd = np.asarray(qd, dtype=float)
     fr = frames(robot, q)
-    Jv, Jw = com_jacobians(robot, q, fr)
-    return _bias(robot, fr, Jv, Jw, _world_inertias(robot, fr), qd)
+    return _rnea(robot, fr, _world_inertias(robot, fr), qd, np.zeros(5), np.zeros(3))
 
 
 def gravity(robot: Robot, q) -> np.ndarray:
     """Gravity torque G(q) [N·m], shape (5,) (eq. 31)."""
-    fr = frames(robot, q)
-    Jv, _ = com_jacobians(robot, q, fr)
-    return _gravity(robot, Jv)
+    return _gravity(robot, frames(robot, q))
 
 
 def friction(robot: Robot, qd) -> np.ndarray:
@@ -156,7 +166,7 @@ def _terms(robot, q, qd):
     Jv, Jw = com_jacobians(robot, q, fr)
     IF = _world_inertias(robot, fr)
     M = _mass_matrix(robot, Jv, Jw, IF)
-    h = _bias(robot, fr, Jv, Jw, IF, qd) + _gravity(robot, Jv)
+    h = _rnea(robot, fr, IF, qd, np.zeros(5), -robot.gravity)
     if robot.has_friction:
         h = h + friction(robot, qd)
     return M, h

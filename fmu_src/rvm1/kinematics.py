@@ -39,8 +39,6 @@ __all__ = [
 
 #: Link twist alpha_ij of joint j = 1..5 [rad] (Table I); fixed by the arm's design.
 ALPHA = (0.0, math.pi / 2, 0.0, 0.0, math.pi / 2)
-_CA = tuple(round(math.cos(a), 15) for a in ALPHA)
-_SA = tuple(math.sin(a) for a in ALPHA)
 
 
 class UnreachableError(ValueError):
@@ -58,28 +56,38 @@ class Frames(NamedTuple):
         Origin of link frame i in F [m].
     com : ndarray, shape (5, 3)
         Centre of mass of link i in F [m] (payload merged into link 5).
-    tool : ndarray, shape (4, 4)
-        Homogeneous tool pose ``{}^F_H T`` (eq. 3-4).
+    p_z : float
+        Tool point beyond frame 5 along z5 [m]; ``tool`` is the tool pose.
     """
 
     R: np.ndarray
     o: np.ndarray
     com: np.ndarray
-    tool: np.ndarray
+    p_z: float
 
     @property
     def z(self) -> np.ndarray:
         """Joint axes z_i in F, shape (5, 3)."""
         return self.R[:, :, 2]
 
+    @property
+    def tool(self) -> np.ndarray:
+        """Homogeneous tool pose, shape (4, 4): frame 5 moved by p_z along z5 (eq. 3-4).
 
-def _offsets(robot: Robot):
-    """(a_ij, S_j) for j = 1..5 [m] (Table I)."""
-    return (0.0, 0.0, robot.a23, robot.a34, 0.0), (0.0, 0.0, 0.0, 0.0, robot.S5)
+        A property because the dynamics, the hot path, never needs it.
+        """
+        T = np.eye(4)
+        T[:3, :3] = self.R[4]
+        T[:3, 3] = self.o[4] + self.R[4, :, 2] * self.p_z
+        return T
 
 
 def frames(robot: Robot, q) -> Frames:
     """All link frames, CoM positions and the tool pose at ``q`` (eq. 2-4, 22-26).
+
+    The chain of eq. 2 with Table I's twists (alpha_12 = alpha_45 = 90 deg, the others 0)
+    and a_12 = a_45 = 0 written out: frames 2..4 share the arm's vertical plane, frame 5
+    adds the wrist roll (erratum 5: z5 = (c_phi s234, s_phi s234, -c234)).
 
     Parameters
     ----------
@@ -87,26 +95,27 @@ def frames(robot: Robot, q) -> Frames:
     q : array_like, shape (5,)
         Joint angles [rad].
     """
-    q = np.asarray(q, dtype=float)
-    a, S = _offsets(robot)
-    R = np.empty((5, 3, 3))
-    o = np.empty((5, 3))
-    R_prev = np.eye(3)
-    o_prev = np.zeros(3)
-    for j in range(5):
-        c, s = math.cos(q[j]), math.sin(q[j])
-        ca, sa = _CA[j], _SA[j]
-        # R_x(alpha) R_z(theta), written out (eq. 2)
-        local = np.array([[c, -s, 0.0], [s * ca, c * ca, -sa], [s * sa, c * sa, ca]])
-        o_prev = o_prev + R_prev @ np.array([a[j], -sa * S[j], ca * S[j]])
-        R_prev = R_prev @ local
-        R[j] = R_prev
-        o[j] = o_prev
+    phi, t2, t3, t4, t5 = (float(x) for x in q)
+    c1, s1 = math.cos(phi), math.sin(phi)
+    t23 = t2 + t3
+    t234 = t23 + t4
+    planar = []
+    for t in (t2, t23, t234):
+        c, s = math.cos(t), math.sin(t)
+        planar.append(((c1 * c, -c1 * s, s1), (s1 * c, -s1 * s, -c1), (s, c, 0.0)))
+    c5, s5 = math.cos(t5), math.sin(t5)
+    (x4, y4, z4) = zip(*planar[2])                      # columns of R4
+    x5 = tuple(c5 * a + s5 * b for a, b in zip(x4, z4))
+    y5 = tuple(-s5 * a + c5 * b for a, b in zip(x4, z4))
+    z5 = tuple(-v for v in y4)
+    R = np.array([((c1, -s1, 0.0), (s1, c1, 0.0), (0.0, 0.0, 1.0)), *planar,
+                  tuple(zip(x5, y5, z5))])
+    o = np.zeros((5, 3))
+    o[2] = robot.a23 * R[1, :, 0]
+    o[3] = o[2] + robot.a34 * R[2, :, 0]
+    o[4] = o[3] + robot.S5 * R[4, :, 2]
     com = o + np.einsum("ijk,ik->ij", R, robot.com_eff)
-    tool = np.eye(4)
-    tool[:3, :3] = R[4]
-    tool[:3, 3] = o[4] + R[4][:, 2] * robot.p_z
-    return Frames(R, o, com, tool)
+    return Frames(R, o, com, robot.p_z)
 
 
 def tool_pose(robot: Robot, q) -> np.ndarray:
@@ -274,11 +283,18 @@ def inverse(robot: Robot, target, elbow: str = "up", **kwargs) -> np.ndarray:
     return inverse_all(robot, target, **kwargs)[elbow]
 
 
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+
+
 def _cross(a, b):
-    """Cross product over the last axis (np.cross is slow for many tiny vectors)."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+    """Cross product over the last axis of broadcastable arrays.
+
+    One einsum over the Levi-Civita symbol: np.cross costs several times more for the
+    handfuls of 3-vectors the dynamics works on.
+    """
+    return np.einsum("ijk,...j,...k->...i", _LEVI_CIVITA, a, b)
 
 
 #: LOWER[i, j] = 1 where joint j moves link i (j <= i).

@@ -136,8 +136,9 @@ class Robot:
         """Link masses [kg], shape (5,)."""
         return np.array([link.mass for link in self.links])
 
-    @property
+    @functools.cached_property
     def has_friction(self) -> bool:
+        """Whether any friction coefficient is non-zero."""
         return bool(np.any(self.viscous) or np.any(self.coulomb))
 
     @functools.cached_property
