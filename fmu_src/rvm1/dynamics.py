@@ -103,7 +103,8 @@ def coriolis_matrix(robot: Robot, q, qd) -> np.ndarray:
 
 def _rnea(robot, fr, IF, qd, qdd, base_acc):
     """Recursive Newton-Euler in F, vectorised over the links: the joint torques that give
-    ``qdd`` at ``qd`` with the base accelerating by ``base_acc`` (``-g`` for gravity).
+    ``qdd`` (None: zero) at ``qd`` with the base accelerating by ``base_acc`` (``-g`` for
+    gravity).
 
     The forward recursions are prefix sums: omega_i = sum_{j<=i} z_j qd_j, the origin of
     frame i is rigid in link i-1, and the joint torque is z_j . n_j with n_j the moment
@@ -113,22 +114,22 @@ def _rnea(robot, fr, IF, qd, qdd, base_acc):
     w = z * qd[:, None]
     omega = np.cumsum(w, axis=0)
     omega_prev = omega - w
-    dalpha = _cross(omega_prev, w) + z * qdd[:, None]
+    dalpha = _cross(omega_prev, w)
+    if qdd is not None:
+        dalpha += z * qdd[:, None]
     alpha = np.cumsum(dalpha, axis=0)
     alpha_prev = alpha - dalpha
-    d = np.diff(o, axis=0, prepend=np.zeros((1, 3)))        # o_i - o_{i-1}, rigid in link i-1
-    pair = _cross(np.stack([alpha_prev, omega_prev]), d)
-    a_o = np.cumsum(pair[0] + _cross(omega_prev, pair[1]), axis=0) + base_acc
+    d = o.copy()
+    d[1:] -= o[:-1]                                      # o_i - o_{i-1}, rigid in link i-1
+    a_o = np.cumsum(_cross(alpha_prev, d) + _cross(omega_prev, _cross(omega_prev, d)), axis=0)
+    a_o += base_acc
     r = c - o
-    pair = _cross(np.stack([alpha, omega]), r)
-    a_c = a_o + pair[0] + _cross(omega, pair[1])
+    a_c = a_o + _cross(alpha, r) + _cross(omega, _cross(omega, r))
     F = robot.mass_eff[:, None] * a_c
-    Iw = np.einsum("iab,ib->ia", IF, omega)
-    N = np.einsum("iab,ib->ia", IF, alpha) + _cross(omega, Iw)
+    N = np.einsum("iab,ib->ia", IF, alpha) + _cross(omega, np.einsum("iab,ib->ia", IF, omega))
     suffix = np.cumsum((N + _cross(c, F))[::-1], axis=0)[::-1]
     suffix_F = np.cumsum(F[::-1], axis=0)[::-1]
-    n = suffix - _cross(o, suffix_F)
-    return np.einsum("ia,ia->i", z, n)
+    return np.einsum("ia,ia->i", z, suffix - _cross(o, suffix_F))
 
 
 def _gravity(robot, fr):
@@ -144,7 +145,7 @@ def coriolis_vector(robot: Robot, q, qd) -> np.ndarray:
     """C(q, qd) qd [N·m], shape (5,)."""
     qd = np.asarray(qd, dtype=float)
     fr = frames(robot, q)
-    return _rnea(robot, fr, _world_inertias(robot, fr), qd, np.zeros(5), np.zeros(3))
+    return _rnea(robot, fr, _world_inertias(robot, fr), qd, None, np.zeros(3))
 
 
 def gravity(robot: Robot, q) -> np.ndarray:
@@ -166,7 +167,7 @@ def _terms(robot, q, qd):
     Jv, Jw = com_jacobians(robot, q, fr)
     IF = _world_inertias(robot, fr)
     M = _mass_matrix(robot, Jv, Jw, IF)
-    h = _rnea(robot, fr, IF, qd, np.zeros(5), -robot.gravity)
+    h = _rnea(robot, fr, IF, qd, None, -robot.gravity)
     if robot.has_friction:
         h = h + friction(robot, qd)
     return M, h

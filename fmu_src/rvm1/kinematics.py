@@ -97,23 +97,31 @@ def frames(robot: Robot, q) -> Frames:
     """
     phi, t2, t3, t4, t5 = (float(x) for x in q)
     c1, s1 = math.cos(phi), math.sin(phi)
-    t23 = t2 + t3
-    t234 = t23 + t4
-    planar = []
-    for t in (t2, t23, t234):
-        c, s = math.cos(t), math.sin(t)
-        planar.append(((c1 * c, -c1 * s, s1), (s1 * c, -s1 * s, -c1), (s, c, 0.0)))
+    c2, s2 = math.cos(t2), math.sin(t2)
+    c23, s23 = math.cos(t2 + t3), math.sin(t2 + t3)
+    c234, s234 = math.cos(t2 + t3 + t4), math.sin(t2 + t3 + t4)
     c5, s5 = math.cos(t5), math.sin(t5)
-    (x4, y4, z4) = zip(*planar[2])                      # columns of R4
-    x5 = tuple(c5 * a + s5 * b for a, b in zip(x4, z4))
-    y5 = tuple(-s5 * a + c5 * b for a, b in zip(x4, z4))
-    z5 = tuple(-v for v in y4)
-    R = np.array([((c1, -s1, 0.0), (s1, c1, 0.0), (0.0, 0.0, 1.0)), *planar,
-                  tuple(zip(x5, y5, z5))])
-    o = np.zeros((5, 3))
-    o[2] = robot.a23 * R[1, :, 0]
-    o[3] = o[2] + robot.a34 * R[2, :, 0]
-    o[4] = o[3] + robot.S5 * R[4, :, 2]
+    # columns of R4 (eq. 25); R5 = R4 R_x(90 deg) R_z(theta5)
+    x4 = (c1 * c234, s1 * c234, s234)
+    z4 = (s1, -c1, 0.0)
+    x5 = [c5 * a + s5 * b for a, b in zip(x4, z4)]
+    y5 = [c5 * b - s5 * a for a, b in zip(x4, z4)]
+    z5 = (c1 * s234, s1 * s234, -c234)
+    reach3 = robot.a23 * c2
+    reach4 = reach3 + robot.a34 * c23
+    o3 = (c1 * reach3, s1 * reach3, robot.a23 * s2)
+    o4 = (c1 * reach4, s1 * reach4, o3[2] + robot.a34 * s23)
+    flat = np.array([
+        c1, -s1, 0.0, s1, c1, 0.0, 0.0, 0.0, 1.0,
+        c1 * c2, -c1 * s2, s1, s1 * c2, -s1 * s2, -c1, s2, c2, 0.0,
+        c1 * c23, -c1 * s23, s1, s1 * c23, -s1 * s23, -c1, s23, c23, 0.0,
+        x4[0], -c1 * s234, s1, x4[1], -s1 * s234, -c1, s234, c234, 0.0,
+        x5[0], y5[0], z5[0], x5[1], y5[1], z5[1], x5[2], y5[2], z5[2],
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *o3, *o4,
+        o4[0] + robot.S5 * z5[0], o4[1] + robot.S5 * z5[1], o4[2] + robot.S5 * z5[2],
+    ])
+    R = flat[:45].reshape(5, 3, 3)
+    o = flat[45:].reshape(5, 3)
     com = o + np.einsum("ijk,ik->ij", R, robot.com_eff)
     return Frames(R, o, com, robot.p_z)
 
