@@ -174,9 +174,12 @@ def _terms(robot, q, qd):
 
 
 def inverse_dynamics(robot: Robot, q, qd, qdd) -> np.ndarray:
-    """Joint torque tau(q, qd, qdd) [N·m], shape (5,) (eq. 37)."""
-    M, h = _terms(robot, q, qd)
-    return M @ np.asarray(qdd, dtype=float) + h
+    """Joint torque tau(q, qd, qdd) [N·m], shape (5,) (eq. 37), by Newton-Euler (no M needed)."""
+    qd = np.asarray(qd, dtype=float)
+    fr = frames(robot, q)
+    tau = _rnea(robot, fr, _world_inertias(robot, fr), qd, np.asarray(qdd, dtype=float),
+                -robot.gravity)
+    return tau + friction(robot, qd) if robot.has_friction else tau
 
 
 def forward_dynamics(robot: Robot, q, qd, tau) -> np.ndarray:
