@@ -7,7 +7,7 @@ run (``controller_params``, ``initial`` and ``final`` are merged key by key). Wi
 =====================  ==========================================================
 ``title``              text for the summary (top level only)
 ``name``               run label (default ``run<k>``)
-``fmu``                ``"python"``, ``"native"`` or an FMU path
+``fmu``                ``"native"`` (default, C FMU), ``"python"`` (pythonfmu) or an FMU path
 ``plant_params``       plant parameter set (``cad``, ``solid`` or a TOML path)
 ``controller``         ``pd_gravity``, ``pid_gravity``, ``computed_torque``, ``lqr``
                        or ``package.module:factory``

@@ -159,7 +159,7 @@ class RunSpec:
     controller: str = "pd_gravity"
     controller_params: dict = field(default_factory=dict)
     controller_model: str | None = None
-    fmu: str = "python"
+    fmu: str = "native"
     initial: Pose = field(default_factory=lambda: Pose((0.250, 0.0, 0.050), (180.0, 0.0, 0.0)))
     final: Pose = field(default_factory=lambda: Pose((0.150, 0.250, -0.050), (180.0, 0.0, 45.0)))
     reference: str = "quintic"
