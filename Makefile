@@ -27,7 +27,9 @@ run: fmu
 bench: fmu
 	$(PY) benchmarks/bench_model.py
 	$(PY) benchmarks/bench_fmu.py
+	$(PY) benchmarks/bench_native.py
 	$(PY) benchmarks/bench_scenarios.py
+	$(PY) benchmarks/bench_sweep.py
 
 clean:
 	rm -rf build/*.fmu build/work results .pytest_cache
