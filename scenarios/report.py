@@ -56,15 +56,21 @@ def _json_value(v):
     return v
 
 
+def _set_name(params):
+    """A parameter set as the summary names it: its name or path (a Robot by its name)."""
+    return getattr(params, "name", params)
+
+
 def summary_rows(results) -> list[dict]:
     """One dict per run: name, status, message, plant/controller/model, every metric."""
     rows = []
     for r in results:
         spec = r.spec
+        plant = _set_name(spec.plant_params) if spec else None
         row = {"name": r.name, "status": r.status, "message": r.message,
-               "plant_params": spec.plant_params if spec else None,
+               "plant_params": plant,
                "controller": spec.controller if spec else None,
-               "controller_model": (spec.controller_model or spec.plant_params) if spec else None,
+               "controller_model": (_set_name(spec.controller_model) or plant) if spec else None,
                "csv": csv_name(r.name) if r.time.size else None,
                "wall_time_s": r.timing.get("total")}
         row.update({k: _json_value(r.metrics[k]) for k in METRIC_NAMES})

@@ -110,8 +110,9 @@ class RunSpec:
     ----------
     name : str
         Run label (figures, CSV file names, summary rows).
-    plant_params : str
-        Plant parameter set: shipped name (``cad``, ``solid``) or TOML path. Its values
+    plant_params : str or Robot
+        Plant parameter set: shipped name (``cad``, ``solid``), TOML path, or a
+        :class:`~rvm1.parameters.Robot` (e.g. a perturbed one in a sweep). Its values
         are set as the FMU's parameter start values, so one FMU serves every set.
     controller : str
         Shipped factory (``pd_gravity``, ``pid_gravity``, ``computed_torque``, ``lqr``)
@@ -552,6 +553,8 @@ class _Progress:
 
 
 def _load(name, what):
+    if isinstance(name, Robot):
+        return name
     try:
         return load(name)
     except ParameterError as exc:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rvm1.fmu_interface import robot_from_values, start_values
-from rvm1.parameters import ParameterError, load, to_toml
+from rvm1.parameters import ParameterError, load
 
 from .sweep_design import Point, Sweep, SweepError, apply_sample, expand, load_sweep
 from .sweep_exec import LOST, execute
@@ -95,31 +95,6 @@ def plant_values(base_values: dict, draws: dict) -> tuple:
 #: FMU start values that are not plant parameters (the scenario's initial state and
 #: the integrator's substep are the runner's business).
 _NOT_PLANT = ("tau[", "q0[", "qd0[", "h_max")
-_PLANT_FILES: dict[str, str] = {}
-
-
-def _plant_file(values: dict) -> str:
-    """A parameter-set file of this machine holding the plant ``values`` (cached by content).
-
-    The runner takes a plant as a set name or file (``RunSpec.plant_params``); a
-    perturbed plant is written here, on the machine that runs it, from the values that
-    travelled inside the task.
-    """
-    import hashlib
-    import tempfile
-
-    key = hashlib.sha256(repr(sorted(values.items())).encode()).hexdigest()[:20]
-    path = _PLANT_FILES.get(key)
-    if path is None or not os.path.isfile(path):
-        folder = Path(tempfile.gettempdir()) / f"rvm1-sweep-{os.getpid()}"
-        folder.mkdir(exist_ok=True)
-        path = str(folder / f"plant-{key}.toml")
-        robot = robot_from_values(values, name="perturbed")
-        Path(path).write_text(to_toml(robot), encoding="utf-8")
-        _PLANT_FILES[key] = path
-    return path
-
-
 def _gains(spec, key: str, axis: str, sweep: Sweep) -> list:
     """The controller's gain vector ``key`` (``Kp``/``Kd``): the run's, or the factory's default."""
     import inspect
@@ -257,7 +232,7 @@ class RunnerBackend:
         spec, values = job
         spec = spec.replace(fmu=fmu_path)
         if values is not None:
-            spec = spec.replace(plant_params=_plant_file(values))
+            spec = spec.replace(plant_params=robot_from_values(values, name="perturbed"))
         result = runner.run(spec, plant=plant)
         return result.status, result.message or "", result.metrics
 

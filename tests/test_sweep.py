@@ -544,16 +544,6 @@ def test_a_sweep_row_is_the_runner_run_of_its_perturbed_plant_and_gains(tmp_path
     assert nominal.metrics["rms_joint_error"] != direct.metrics["rms_joint_error"]
 
 
-def test_perturbed_plant_file_holds_exactly_the_travelling_values(rng):
-    base = {k: v for k, v in start_values(load("solid")).items() if not k.startswith(sw._NOT_PLANT)}
-    values = {k: v * (1 + 0.05 * rng.uniform(-1, 1)) if k.startswith(("m[", "Iyy")) else v
-              for k, v in base.items()}
-    path = sw._plant_file(values)
-    back = start_values(load(path))
-    assert all(back[k] == values[k] for k in values)
-    assert sw._plant_file(values) == path        # same values: the same file, written once
-
-
 def test_rvm1_sweep_command_runs_serially_and_rejects_a_bad_file(tmp_path, plant_fmu, capsys):
     from rvm1.cli import main
     path = fmu_sweep(tmp_path, plant_fmu)
