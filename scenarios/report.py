@@ -122,54 +122,38 @@ def _figures(results, out: Path) -> list[Path]:
         return paths
     deg, mm = 180 / math.pi, 1e3
 
-    def save(fig, name):
+    def stacked(name, title, key, indices, scale, ylabel, reference=None):
+        """One axis per signal index, every run overlaid (the paper's figure layout)."""
+        fig, axes = plt.subplots(len(indices), 1, figsize=(8, 2.2 * len(indices) + 1),
+                                 sharex=True)
+        for ax, i in zip(axes, indices):
+            if reference:
+                ax.plot(done[0].time, done[0].signals[f"{reference}[{i + 1}]"] * scale, "k--",
+                        lw=1, label="reference")
+            for r in done:
+                ax.plot(r.time, r.signals[f"{key}[{i + 1}]"] * scale, lw=1.2, label=r.name)
+            ax.set_ylabel(ylabel(i))
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8)
+        axes[0].set_title(title)
+        axes[-1].set_xlabel("time [s]")
         fig.tight_layout()
         path = out / name
         fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(path)
 
-    # Fig. 10: joint angles, reference dashed
-    fig, axes = plt.subplots(5, 1, figsize=(8, 11), sharex=True)
-    for i, ax in enumerate(axes):
-        ax.plot(done[0].time, done[0].signals[f"q_ref[{i + 1}]"] * deg, "k--", lw=1,
-                label="reference")
-        for r in done:
-            ax.plot(r.time, r.signals[f"q[{i + 1}]"] * deg, lw=1.2, label=r.name)
-        ax.set_ylabel(f"{_JOINT_LABEL[i]} [deg]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[0].set_title("Joint angles (cf. paper Fig. 10)")
-    axes[-1].set_xlabel("time [s]")
-    save(fig, "fig10_joint_angles.png")
+    def joint_error_label(i):
+        return f"e {_JOINT_LABEL[i].split()[0]} [deg]"
 
-    # Fig. 12: joint errors, theta2..theta4 and all five
-    for joints, name, title in (((1, 2, 3), "fig12_joint_errors_234.png",
-                                 "Joint errors θ2, θ3, θ4 (cf. paper Fig. 12)"),
-                                (tuple(range(5)), "fig12_joint_errors_all.png",
-                                 "Joint errors, all joints")):
-        fig, axes = plt.subplots(len(joints), 1, figsize=(8, 2.2 * len(joints) + 1), sharex=True)
-        for ax, i in zip(axes, joints):
-            for r in done:
-                ax.plot(r.time, r.signals[f"e[{i + 1}]"] * deg, lw=1.2, label=r.name)
-            ax.set_ylabel(f"e {_JOINT_LABEL[i].split()[0]} [deg]")
-            ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=8)
-        axes[0].set_title(title)
-        axes[-1].set_xlabel("time [s]")
-        save(fig, name)
-
-    # Fig. 13: tool position error x, y, z
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
-    for k, ax in enumerate(axes):
-        for r in done:
-            ax.plot(r.time, r.signals[f"e_p[{k + 1}]"] * mm, lw=1.2, label=r.name)
-        ax.set_ylabel(f"e_{'xyz'[k]} [mm]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[0].set_title("Tool position error (cf. paper Fig. 13)")
-    axes[-1].set_xlabel("time [s]")
-    save(fig, "fig13_tool_error.png")
+    stacked("fig10_joint_angles.png", "Joint angles (cf. paper Fig. 10)", "q", range(5), deg,
+            lambda i: f"{_JOINT_LABEL[i]} [deg]", reference="q_ref")
+    stacked("fig12_joint_errors_234.png", "Joint errors θ2, θ3, θ4 (cf. paper Fig. 12)", "e",
+            (1, 2, 3), deg, joint_error_label)
+    stacked("fig12_joint_errors_all.png", "Joint errors, all joints", "e", range(5), deg,
+            joint_error_label)
+    stacked("fig13_tool_error.png", "Tool position error (cf. paper Fig. 13)", "e_p", range(3),
+            mm, lambda k: f"e_{'xyz'[k]} [mm]")
     return paths
 
 
