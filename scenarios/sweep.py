@@ -15,7 +15,6 @@ recorded failure, and the sweep goes on.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import sys

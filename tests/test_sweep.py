@@ -22,8 +22,7 @@ import pytest
 from rvm1.fmu_interface import start_values
 from rvm1.parameters import load
 from rvm1.scenarios import sweep as sw
-from rvm1.scenarios.sweep_design import (GROUPS, SweepError, draw_sample, expand, load_sweep,
-                                         loads_sweep)
+from rvm1.scenarios.sweep_design import GROUPS, SweepError, draw_sample, expand, load_sweep
 from rvm1.scenarios.sweep_report import ranks, sensitivity, spearman, standardized_regression
 from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows, write_table
 
