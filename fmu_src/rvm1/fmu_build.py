@@ -27,7 +27,12 @@ __all__ = ["build_python_fmu", "default_fmu_name", "finish_model_description",
            "unit_definitions", "model_structure", "register", "SLAVE_SCRIPT", "MODEL_IDENTIFIER"]
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-SLAVE_SCRIPT = PACKAGE_DIR.parent / "rvm1_slave" / "RVM1Plant.py"
+#: The slave script: beside the package in the source tree, inside it (rvm1/slave) in a wheel.
+SLAVE_SCRIPT = next((p for p in (PACKAGE_DIR.parent / "rvm1_slave" / "RVM1Plant.py",
+                                 PACKAGE_DIR / "slave" / "RVM1Plant.py") if p.is_file()),
+                    PACKAGE_DIR.parent / "rvm1_slave" / "RVM1Plant.py")
+#: Subpackages an installed rvm1 holds that the plant does not need inside the FMU.
+_NOT_IN_FMU = ("controllers", "scenarios", "native_c", "slave")
 MODEL_IDENTIFIER = "RVM1Plant"
 START_FILE = "rvm1_start.json"
 #: CoSimulation capabilities of the pythonfmu FMU (written by pythonfmu's builder).
@@ -196,7 +201,8 @@ def build_python_fmu(params: str | Path = "cad", out_dir: str | Path = "build",
         start_file = tmp / START_FILE
         start_file.write_text(json.dumps(start, indent=1))
         package = tmp / "rvm1"
-        shutil.copytree(PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        shutil.copytree(PACKAGE_DIR, package,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", *_NOT_IN_FMU))
         try:
             FmuBuilder.build_FMU(SLAVE_SCRIPT, dest=dest, project_files=[package, start_file],
                                  **CAPABILITIES)

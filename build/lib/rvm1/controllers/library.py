@@ -1,0 +1,354 @@
+"""The shipped joint controllers, the plant as a python-control system, and factory lookup.
+
+Every controller is a python-control I/O system (``ct.nlsys`` or ``ct.ss``) whose inputs
+are named from :data:`SIGNALS` and whose outputs are ``tau[1]`` .. ``tau[5]`` [N·m]:
+
+* ``q_ref[i]``, ``qd_ref[i]`` - reference angle [rad] and velocity [rad/s],
+* ``q[i]``, ``qd[i]``          - measured angle [rad] and velocity [rad/s],
+* ``qdd_ref[i]`` (optional)    - reference acceleration [rad/s²] (feed-forward),
+* ``G[i]`` (optional)          - the plant FMU's gravity torque output [N·m]; the scenario
+  runner connects it only when the controller's parameter set equals the plant's.
+
+A factory is called as ``factory(model=robot, **params)`` with gains as lists of 5
+numbers and returns such a system; a scenario names a shipped factory (:data:`FACTORIES`)
+or any ``package.module:function``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+
+import control as ct
+import numpy as np
+
+from rvm1 import dynamics
+from rvm1.parameters import Robot
+
+__all__ = [
+    "ControllerError",
+    "N",
+    "SIGNALS",
+    "REQUIRED_INPUTS",
+    "TAU",
+    "PAPER_KP",
+    "PAPER_KD",
+    "FACTORIES",
+    "plant_system",
+    "pd_gravity",
+    "pid_gravity",
+    "computed_torque",
+    "lqr",
+    "resolve_factory",
+    "accepts",
+    "make_controller",
+    "check_system",
+]
+
+N = 5
+
+
+def _names(prefix):
+    return [f"{prefix}[{i + 1}]" for i in range(N)]
+
+
+#: Signal groups a controller may read, in the runner's input-vector order.
+SIGNALS = {key: _names(key) for key in ("q_ref", "qd_ref", "q", "qd", "qdd_ref", "G")}
+#: Input groups of the common interface; ``qdd_ref`` and ``G`` are optional extras.
+REQUIRED_INPUTS = ("q_ref", "qd_ref", "q", "qd")
+TAU = _names("tau")
+
+#: Paper gains (eq. 44-46, MODEL_CARD erratum 7).
+PAPER_KP = (18.0, 56.0, 20.0, 40.0, 6.0)    # N·m/rad
+PAPER_KD = (2.0, 8.0, 5.0, 2.0, 1.0)        # N·m·s/rad
+
+_GRAVITY_MODES = ("model", "input", "none")
+
+
+class ControllerError(ValueError):
+    """A controller cannot be built or does not fit the interface; the message says why."""
+
+
+def _vector(value, name, unit, n=N, positive=False):
+    """``value`` as a float array of ``n`` finite numbers (a scalar is repeated)."""
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ControllerError(f"parameter {name}: expected {n} numbers [{unit}], "
+                              f"got {value!r}") from None
+    if arr.size == 1:
+        arr = np.full(n, arr[0])
+    if arr.size != n or not np.all(np.isfinite(arr)):
+        raise ControllerError(f"parameter {name}: expected {n} finite numbers [{unit}], "
+                              f"got {value!r}")
+    if positive and np.any(arr < 0):
+        raise ControllerError(f"parameter {name}: expected numbers >= 0 [{unit}], got {value!r}")
+    return arr
+
+
+def _model(model):
+    if not isinstance(model, Robot):
+        raise ControllerError(f"model: expected an rvm1 Robot (parameter set), got "
+                              f"{type(model).__name__}")
+    return model
+
+
+def _inputs(gravity, extra=()):
+    if gravity not in _GRAVITY_MODES:
+        raise ControllerError(f"parameter gravity: expected one of {_GRAVITY_MODES}, "
+                              f"got {gravity!r}")
+    groups = list(REQUIRED_INPUTS) + list(extra) + (["G"] if gravity == "input" else [])
+    names = [name for key in groups for name in SIGNALS[key]]
+    return names, 5 * groups.index("G") if gravity == "input" else None
+
+
+def _gravity_term(model, gravity, g_index):
+    """A function ``u -> G`` for the chosen gravity source."""
+    if gravity == "model":
+        return lambda u: dynamics.gravity(model, u[10:15])
+    if gravity == "input":
+        return lambda u: u[g_index:g_index + N]
+    zero = np.zeros(N)
+    return lambda u: zero
+
+
+# --------------------------------------------------------------------------- plant
+
+def plant_system(robot: Robot, name: str = "rvm1_plant") -> ct.NonlinearIOSystem:
+    """The arm's rigid-body model as a continuous python-control system.
+
+    States ``q[i]``, ``qd[i]`` (x = (q, qd), shape (10,)), inputs ``tau[i]`` [N·m],
+    outputs ``q[i]``, ``qd[i]``; ``dx/dt = rvm1.dynamics.state_derivative(robot, x, tau)``.
+    Use it for design and analysis (``ct.linearize``, ``ct.input_output_response``).
+    """
+    robot = _model(robot)
+    states = SIGNALS["q"] + SIGNALS["qd"]
+    return ct.nlsys(lambda t, x, u, params: dynamics.state_derivative(robot, x, u),
+                    lambda t, x, u, params: x,
+                    inputs=TAU, outputs=states, states=states, name=name)
+
+
+# --------------------------------------------------------------------------- controllers
+
+def pd_gravity(model: Robot, Kp=PAPER_KP, Kd=PAPER_KD, gravity: str = "model",
+               name: str = "pd_gravity") -> ct.NonlinearIOSystem:
+    """PD control with gravity compensation (paper eq. 44-46).
+
+    ``tau = Kp e + Kd edot + G(q)`` with ``e = q_ref - q``, ``edot = qd_ref - qd``.
+
+    Parameters
+    ----------
+    model : Robot
+        Parameter set whose G(q) is compensated.
+    Kp : 5 numbers [N·m/rad]; Kd : 5 numbers [N·m·s/rad]
+        Diagonal gains; the paper's by default (MODEL_CARD §5).
+    gravity : {"model", "input", "none"}
+        ``G`` from ``rvm1.dynamics.gravity(model, q)``, from inputs ``G[i]`` (the plant
+        FMU's output, valid when the plant's set is ``model``) or not compensated.
+    """
+    model = _model(model)
+    params = {"Kp": _vector(Kp, "Kp", "N·m/rad"), "Kd": _vector(Kd, "Kd", "N·m·s/rad")}
+    inputs, g_index = _inputs(gravity)
+    g = _gravity_term(model, gravity, g_index)
+
+    def out(t, x, u, p):
+        return p["Kp"] * (u[0:5] - u[10:15]) + p["Kd"] * (u[5:10] - u[15:20]) + g(u)
+
+    return ct.nlsys(None, out, inputs=inputs, outputs=TAU, params=params, name=name)
+
+
+def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
+                integral_limit=2.0, gravity: str = "model",
+                name: str = "pid_gravity") -> ct.NonlinearIOSystem:
+    """PID control with gravity compensation and anti-windup.
+
+    ``tau = Kp e + sat(Ki z) + Kd edot + G(q)``, ``dz/dt = e`` (states ``z[i]`` [rad·s]).
+    Anti-windup: the integral torque ``Ki z`` is clamped to ``±integral_limit`` and ``z``
+    stops integrating while clamped and the error would push it further out.
+
+    Parameters
+    ----------
+    Kp, Kd : as :func:`pd_gravity`
+    Ki : 5 numbers [N·m/(rad·s)]
+        Integral gains (default ``Kp`` numerically: integral time 1 s; joint j needs
+        ``Kd_j Kp_j > M_jj Ki_j``).
+    integral_limit : number or 5 numbers [N·m]
+        Largest torque the integral term may contribute.
+    gravity : see :func:`pd_gravity`
+    """
+    model = _model(model)
+    params = {"Kp": _vector(Kp, "Kp", "N·m/rad"), "Ki": _vector(Ki, "Ki", "N·m/(rad·s)"),
+              "Kd": _vector(Kd, "Kd", "N·m·s/rad"),
+              "limit": _vector(integral_limit, "integral_limit", "N·m", positive=True)}
+    inputs, g_index = _inputs(gravity)
+    g = _gravity_term(model, gravity, g_index)
+
+    def upd(t, x, u, p):
+        e = u[0:5] - u[10:15]
+        held = (np.abs(p["Ki"] * x) >= p["limit"]) & (e * x * p["Ki"] > 0)
+        return np.where(held, 0.0, e)
+
+    def out(t, x, u, p):
+        integral = np.clip(p["Ki"] * x, -p["limit"], p["limit"])
+        return (p["Kp"] * (u[0:5] - u[10:15]) + integral + p["Kd"] * (u[5:10] - u[15:20])
+                + g(u))
+
+    return ct.nlsys(upd, out, inputs=inputs, outputs=TAU, states=_names("z"), params=params,
+                    name=name)
+
+
+def computed_torque(model: Robot, Kp=(400.0,) * N, Kd=(40.0,) * N,
+                    name: str = "computed_torque") -> ct.NonlinearIOSystem:
+    """Computed-torque (inverse-dynamics) control with a PD outer loop.
+
+    ``tau = M(q) v + C(q, qd) qd + G(q) + friction(qd)``, ``v = qdd_ref + Kp e + Kd edot``
+    (``rvm1.dynamics.inverse_dynamics(model, q, qd, v)``). With the exact model the error
+    obeys ``e'' + Kd e' + Kp e = 0`` per joint.
+
+    Parameters
+    ----------
+    model : Robot
+        The controller's model of the arm.
+    Kp : 5 numbers [1/s²]; Kd : 5 numbers [1/s]
+        Outer-loop gains (default: natural frequency 20 rad/s, critically damped).
+    """
+    model = _model(model)
+    params = {"Kp": _vector(Kp, "Kp", "1/s²"), "Kd": _vector(Kd, "Kd", "1/s")}
+    inputs, _ = _inputs("none", extra=("qdd_ref",))
+
+    def out(t, x, u, p):
+        v = u[20:25] + p["Kp"] * (u[0:5] - u[10:15]) + p["Kd"] * (u[5:10] - u[15:20])
+        return dynamics.inverse_dynamics(model, u[10:15], u[15:20], v)
+
+    return ct.nlsys(None, out, inputs=inputs, outputs=TAU, params=params, name=name)
+
+
+def lqr(model: Robot, q_op=(0.0,) * N, q_weight=(1e3,) * N, qd_weight=(1e-3,) * N,
+        r_weight=(1e-2,) * N, gravity: str = "model", name: str = "lqr") -> ct.NonlinearIOSystem:
+    """State-feedback LQR about an operating point, with gravity compensation.
+
+    Design: the plant (:func:`plant_system` of ``model``) is linearised with
+    ``ct.linearize`` at ``x = (q_op, 0)``, ``tau = G(q_op)``, and ``ct.lqr`` gives ``K``
+    (5 x 10) for ``Q = diag(q_weight, qd_weight)``, ``R = diag(r_weight)``. Law:
+    ``tau = G(q) + K (x_ref - x)``; ``G(q)`` replaces the constant operating-point torque
+    ``G(q_op)`` so that the arm holds any reference, not only ``q_op``.
+
+    Parameters
+    ----------
+    q_op : 5 numbers [rad]
+        Operating point of the linearisation.
+    q_weight : 5 numbers [1/rad²]; qd_weight : 5 numbers [s²/rad²]; r_weight : 5 numbers [1/(N·m)²]
+        Diagonals of Q and R.
+    gravity : see :func:`pd_gravity`
+    """
+    model = _model(model)
+    q_op = _vector(q_op, "q_op", "rad")
+    Q = np.diag(np.concatenate([_vector(q_weight, "q_weight", "1/rad²", positive=True),
+                                _vector(qd_weight, "qd_weight", "s²/rad²", positive=True)]))
+    R = np.diag(_vector(r_weight, "r_weight", "1/(N·m)²", positive=True))
+    if np.any(np.diag(R) <= 0):
+        raise ControllerError("parameter r_weight: expected numbers > 0 [1/(N·m)²]")
+    linear = ct.linearize(plant_system(model), np.concatenate([q_op, np.zeros(N)]),
+                          dynamics.gravity(model, q_op))
+    try:
+        K, _, _ = ct.lqr(linear.A, linear.B, Q, R)
+    except Exception as exc:  # noqa: BLE001 - slycot/scipy raise assorted types
+        raise ControllerError(f"lqr design failed for Q={np.diag(Q)}, R={np.diag(R)}: {exc}") from None
+    params = {"K": np.asarray(K)}
+    inputs, g_index = _inputs(gravity)
+    g = _gravity_term(model, gravity, g_index)
+
+    def out(t, x, u, p):
+        K_ = p["K"]
+        return K_[:, :5] @ (u[0:5] - u[10:15]) + K_[:, 5:] @ (u[5:10] - u[15:20]) + g(u)
+
+    return ct.nlsys(None, out, inputs=inputs, outputs=TAU, params=params, name=name)
+
+
+#: Shipped factories by scenario name.
+FACTORIES = {"pd_gravity": pd_gravity, "pid_gravity": pid_gravity,
+             "computed_torque": computed_torque, "lqr": lqr}
+
+
+# --------------------------------------------------------------------------- lookup
+
+def resolve_factory(name: str):
+    """A shipped factory by name, or ``package.module:function``."""
+    if name in FACTORIES:
+        return FACTORIES[name]
+    if not isinstance(name, str) or ":" not in name:
+        raise ControllerError(f"unknown controller {name!r}: expected one of "
+                              f"{', '.join(FACTORIES)} or 'package.module:factory'")
+    module_name, _, attr = name.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ControllerError(f"controller {name!r}: cannot import {module_name!r}: {exc}") from None
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ControllerError(f"controller {name!r}: {module_name} has no callable {attr!r}")
+    return factory
+
+
+def accepts(factory, keyword: str) -> bool:
+    """Whether ``factory`` takes the keyword argument ``keyword``."""
+    try:
+        sig = inspect.signature(factory)
+    except (TypeError, ValueError):
+        return False
+    return keyword in sig.parameters or any(
+        p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
+
+
+def make_controller(name: str, model: Robot, params: dict | None = None,
+                    gravity_input: bool = False):
+    """Build and check the controller ``name`` for ``model`` with keyword ``params``.
+
+    ``gravity_input=True`` asks a factory that has a ``gravity`` keyword (and was not
+    given one in ``params``) for ``gravity="input"``, i.e. to read the plant's ``G[i]``.
+
+    Raises
+    ------
+    ControllerError
+        Unknown factory or parameter, or a system that does not fit the interface.
+    """
+    factory = resolve_factory(name)
+    kwargs = dict(params or {})
+    if gravity_input and "gravity" not in kwargs and accepts(factory, "gravity"):
+        kwargs["gravity"] = "input"
+    try:
+        sig = inspect.signature(factory)
+        sig.bind(model=model, **kwargs)
+    except TypeError as exc:
+        allowed = [p for p in inspect.signature(factory).parameters if p not in ("model", "name")]
+        raise ControllerError(f"controller {name!r}: {exc} (parameters: {', '.join(allowed)})") from None
+    except ValueError:
+        pass
+    try:
+        system = factory(model=model, **kwargs)
+    except ControllerError as exc:
+        raise ControllerError(f"controller {name!r}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - a user's factory may raise anything
+        raise ControllerError(f"controller {name!r}: the factory failed: "
+                              f"{type(exc).__name__}: {exc}") from None
+    check_system(system, name)
+    return system
+
+
+def check_system(system, name: str = "controller") -> None:
+    """Raise :class:`ControllerError` unless ``system`` fits the controller interface."""
+    if not isinstance(system, (ct.NonlinearIOSystem, ct.StateSpace)):
+        raise ControllerError(f"controller {name!r}: factory returned {type(system).__name__}, "
+                              "expected a python-control nlsys or ss")
+    allowed = {s for names in SIGNALS.values() for s in names}
+    inputs = list(system.input_labels)
+    unknown = [s for s in inputs if s not in allowed]
+    if unknown:
+        raise ControllerError(
+            f"controller {name!r}: unknown input signal(s) {unknown}; inputs must be named "
+            "q_ref[i], qd_ref[i], q[i], qd[i] (optionally qdd_ref[i], G[i]), i = 1..5")
+    if len(set(inputs)) != len(inputs):
+        raise ControllerError(f"controller {name!r}: duplicate input names {inputs}")
+    outputs = list(system.output_labels)
+    if sorted(outputs) != sorted(TAU):
+        raise ControllerError(f"controller {name!r}: outputs must be exactly {TAU}, got {outputs}")

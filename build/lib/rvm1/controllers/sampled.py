@@ -1,0 +1,142 @@
+"""A controller system run at a fixed communication step, with low per-step overhead.
+
+The runner's input vector has a fixed layout (:data:`LAYOUT`): the groups of
+:data:`rvm1.controllers.library.SIGNALS` in order, 5 entries each. :class:`Sampled`
+maps that vector to the controller's own input order once, and then calls
+
+* for ``ct.ss``: precomputed matrices (continuous systems discretised with a zero-order
+  hold over the step, ``ct.c2d(..., "zoh")``),
+* for ``ct.nlsys``: the raw ``updfcn``/``outfcn`` (continuous states are integrated
+  over the step by one classical RK4 step with the inputs held, as the plant holds the
+  torque).
+
+A discrete-time controller must have the communication step as its sampling time.
+"""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+
+from .library import SIGNALS, TAU, ControllerError
+
+__all__ = ["LAYOUT", "Sampled", "velocity_gain"]
+
+#: Signal names of the runner's input vector, in order (30 entries).
+LAYOUT = tuple(name for names in SIGNALS.values() for name in names)
+_INDEX = {name: i for i, name in enumerate(LAYOUT)}
+
+
+def _order(system):
+    """Index of each controller input in :data:`LAYOUT` and of each tau in the outputs."""
+    perm = np.array([_INDEX[s] for s in system.input_labels], dtype=np.intp)
+    out = np.array([list(system.output_labels).index(t) for t in TAU], dtype=np.intp)
+    return perm, out
+
+
+def _is_discrete(system):
+    return system.dt is True or (system.dt is not None and system.dt > 0)
+
+
+class Sampled:
+    """``system`` driven at step ``h`` [s]: ``output(t, u)`` then ``update(t, u)``.
+
+    ``u`` is the runner's input vector (:data:`LAYOUT`, shape (30,)). ``output`` returns
+    the torque ``tau[1..5]`` (shape (5,)) at ``t``; ``update`` advances the controller
+    state from ``t`` to ``t + h`` with ``u`` held.
+
+    Raises
+    ------
+    ControllerError
+        A discrete-time system whose sampling time is not ``h``.
+    """
+
+    def __init__(self, system, h: float, name: str = "controller"):
+        self.system = system
+        self.h = float(h)
+        perm, out = _order(system)
+        n_in = len(perm)
+        # A prefix of the layout is a view; anything else needs a gather per step.
+        self._take = (slice(0, n_in) if np.array_equal(perm, np.arange(n_in)) else perm)
+        self._reorder = None if np.array_equal(out, np.arange(len(TAU))) else out
+        discrete = _is_discrete(system)
+        if discrete and system.dt is not True and abs(system.dt - h) > 1e-9 * h:
+            raise ControllerError(
+                f"controller {name!r} is discrete-time with sampling time {system.dt} s, but "
+                f"the communication step is {h} s; they must match")
+        self.discrete = discrete
+        self.nstates = system.nstates
+        if isinstance(system, ct.StateSpace):
+            lin = system if (discrete or system.nstates == 0) else ct.c2d(system, h, "zoh")
+            self._A, self._B, self._C, self._D = (np.asarray(m, dtype=float)
+                                                  for m in (lin.A, lin.B, lin.C, lin.D))
+            self._x0 = np.zeros(system.nstates)
+            self.output, self.update = self._ss_output, self._ss_update
+        else:
+            self._f, self._g = system.updfcn, system.outfcn
+            self._params = system.params
+            self._x0 = np.zeros(system.nstates)
+            self.output = self._nl_output
+            if system.nstates == 0:
+                self.update = self._no_update
+            elif discrete:
+                self.update = self._nl_discrete_update
+            else:
+                self.update = self._nl_rk4_update
+        self.reset()
+
+    def reset(self, x0=None):
+        """Set the controller state (default zeros, shape (nstates,))."""
+        self.x = self._x0.copy() if x0 is None else np.array(x0, dtype=float).reshape(self.nstates)
+
+    def _tau(self, y):
+        return y if self._reorder is None else y[self._reorder]
+
+    def _ss_output(self, t, u):
+        uc = u[self._take]
+        if self.nstates:
+            return self._tau(self._C @ self.x + self._D @ uc)
+        return self._tau(self._D @ uc)
+
+    def _ss_update(self, t, u):
+        if self.nstates:
+            self.x = self._A @ self.x + self._B @ u[self._take]
+
+    def _nl_output(self, t, u):
+        return self._tau(np.asarray(self._g(t, self.x, u[self._take], self._params), dtype=float))
+
+    def _no_update(self, t, u):
+        pass
+
+    def _nl_discrete_update(self, t, u):
+        self.x = np.asarray(self._f(t, self.x, u[self._take], self._params), dtype=float)
+
+    def _nl_rk4_update(self, t, u):
+        f, p, h, uc, x = self._f, self._params, self.h, u[self._take], self.x
+        k1 = np.asarray(f(t, x, uc, p), dtype=float)
+        k2 = np.asarray(f(t + h / 2, x + h / 2 * k1, uc, p), dtype=float)
+        k3 = np.asarray(f(t + h / 2, x + h / 2 * k2, uc, p), dtype=float)
+        k4 = np.asarray(f(t + h, x + h * k3, uc, p), dtype=float)
+        self.x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def velocity_gain(system, u, x=None) -> np.ndarray:
+    """Equivalent velocity gain ``-d tau / d qd`` of a controller at an operating point.
+
+    From the controller's linearisation at state ``x`` (default zeros) and input ``u``
+    (the runner's :data:`LAYOUT` vector): the direct feed-through from ``qd[i]`` to
+    ``tau[i]``. For the PD family this is ``Kd``. Returns the (5, 5) matrix
+    ``-d tau[i] / d qd[j]`` [N·m·s/rad]; the sampled-loop check uses its diagonal.
+    """
+    perm, out = _order(system)
+    x = np.zeros(system.nstates) if x is None else np.asarray(x, dtype=float)
+    if isinstance(system, ct.StateSpace):
+        D = np.asarray(system.D, dtype=float)
+    else:
+        D = np.asarray(ct.linearize(system, x, np.asarray(u, dtype=float)[perm]).D, dtype=float)
+    gain = np.zeros((len(TAU), len(TAU)))
+    for col, layout_index in enumerate(perm):
+        name = LAYOUT[layout_index]
+        if name in SIGNALS["qd"]:
+            gain[:, SIGNALS["qd"].index(name)] = -D[out, col]
+    return gain

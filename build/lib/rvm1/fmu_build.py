@@ -1,0 +1,246 @@
+"""Build the pythonfmu plant FMU (FMI 2.0 co-simulation) and the ``rvm1 build`` command.
+
+The slave is ``fmu_src/rvm1_slave/RVM1Plant.py``; the FMU's resources hold it, a copy of
+this ``rvm1`` package and ``rvm1_start.json`` (the parameter set's start values), so the
+FMU runs from any folder of a host whose Python has numpy. pythonfmu writes neither
+units nor dependencies; :func:`finish_model_description` adds them from
+:mod:`rvm1.fmu_interface` after the build.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import sys
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+from . import __version__
+from .fmu_interface import DEFAULT_EXPERIMENT, UNITS, VARIABLES, start_values
+from .parameters import SHIPPED_SETS, ParameterError, load
+
+__all__ = ["build_python_fmu", "default_fmu_name", "finish_model_description",
+           "unit_definitions", "model_structure", "register", "SLAVE_SCRIPT", "MODEL_IDENTIFIER"]
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+#: The slave script: beside the package in the source tree, inside it (rvm1/slave) in a wheel.
+SLAVE_SCRIPT = next((p for p in (PACKAGE_DIR.parent / "rvm1_slave" / "RVM1Plant.py",
+                                 PACKAGE_DIR / "slave" / "RVM1Plant.py") if p.is_file()),
+                    PACKAGE_DIR.parent / "rvm1_slave" / "RVM1Plant.py")
+#: Subpackages an installed rvm1 holds that the plant does not need inside the FMU.
+_NOT_IN_FMU = ("controllers", "scenarios", "native_c", "slave")
+MODEL_IDENTIFIER = "RVM1Plant"
+START_FILE = "rvm1_start.json"
+#: CoSimulation capabilities of the pythonfmu FMU (written by pythonfmu's builder).
+CAPABILITIES = {
+    "needsExecutionTool": "true",      # it runs in the host's Python interpreter
+    "canHandleVariableCommunicationStepSize": "true",
+    "canBeInstantiatedOnlyOncePerProcess": "false",
+    "canGetAndSetFMUstate": "true",
+    "canSerializeFMUstate": "true",
+}
+# SI base units in the order of the FMI 2.0 BaseUnit attributes.
+_BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+def default_fmu_name(params: str | Path = "cad", suffix: str = "") -> str:
+    """File stem of a plant FMU: ``RVM1Plant`` for ``cad``, ``RVM1Plant_solid``, ...
+
+    ``suffix`` (e.g. ``"_native_fmi2"``) goes before the set name, as in
+    ``RVM1Plant_native_fmi2_solid``.
+    """
+    text = str(params)
+    set_name = text if text in SHIPPED_SETS else Path(text).stem
+    return MODEL_IDENTIFIER + suffix + ("" if set_name == "cad" else f"_{set_name}")
+
+
+def _format(x: float) -> str:
+    """Shortest text that reads back as the same double."""
+    return repr(float(x))
+
+
+def unit_definitions() -> ET.Element:
+    """FMI 2.0 ``UnitDefinitions`` for every unit of the variable table (with DisplayUnits)."""
+    root = ET.Element("UnitDefinitions")
+    used = {v.unit for v in VARIABLES}
+    for name, (exponents, displays) in UNITS.items():
+        if name not in used:
+            continue
+        unit = ET.SubElement(root, "Unit", name=name)
+        ET.SubElement(unit, "BaseUnit", {k: str(exponents[k]) for k in _BASE_UNITS if k in exponents})
+        for display, (factor, offset) in displays.items():
+            ET.SubElement(unit, "DisplayUnit", name=display, factor=_format(factor),
+                          offset=_format(offset))
+    return root
+
+
+def model_structure() -> ET.Element:
+    """FMI 2.0 ``ModelStructure``: every output; only qdd depends on the inputs directly.
+
+    ``InitialUnknowns`` lists the outputs (initial="calculated") without a dependency
+    list, i.e. each may depend on every input and exact parameter.
+    """
+    index = {v.name: k + 1 for k, v in enumerate(VARIABLES)}   # 1-based ScalarVariable index
+    inputs = " ".join(str(index[v.name]) for v in VARIABLES if v.causality == "input")
+    n_inputs = sum(v.causality == "input" for v in VARIABLES)
+    root = ET.Element("ModelStructure")
+    outputs = ET.SubElement(root, "Outputs")
+    initial = ET.SubElement(root, "InitialUnknowns")
+    for v in VARIABLES:
+        if v.causality != "output":
+            continue
+        if v.name.startswith("qdd["):
+            ET.SubElement(outputs, "Unknown", index=str(index[v.name]), dependencies=inputs,
+                          dependenciesKind=" ".join(["dependent"] * n_inputs))
+        else:
+            ET.SubElement(outputs, "Unknown", index=str(index[v.name]), dependencies="")
+        ET.SubElement(initial, "Unknown", index=str(index[v.name]))
+    return root
+
+
+def finish_model_description(xml: bytes, values: dict) -> bytes:
+    """Add units, descriptions, exact start values and the model structure to pythonfmu's XML.
+
+    Parameters
+    ----------
+    xml : bytes
+        modelDescription.xml as written by pythonfmu.
+    values : dict
+        ``{name: float}`` start values of the inputs and parameters.
+
+    Raises
+    ------
+    ValueError
+        If the variables pythonfmu wrote are not the table (names, order, causality).
+    """
+    root = ET.fromstring(xml)
+    variables = root.find("ModelVariables").findall("ScalarVariable")
+    got = [(sv.get("name"), int(sv.get("valueReference")), sv.get("causality")) for sv in variables]
+    want = [(v.name, v.vr, v.causality) for v in VARIABLES]
+    if got != want:
+        raise ValueError("pythonfmu's ModelVariables differ from rvm1.fmu_interface.VARIABLES")
+    for sv, var in zip(variables, VARIABLES):
+        sv.set("description", var.description)
+        sv.set("variability", var.variability)
+        real = sv.find("Real")
+        real.set("unit", var.unit)
+        if var.display_unit:
+            real.set("displayUnit", var.display_unit)
+        if var.causality in ("input", "parameter"):
+            real.set("start", _format(values[var.name]))
+    children = list(root)
+    position = next(k for k, child in enumerate(children) if child.tag == "CoSimulation") + 1
+    for tag in ("UnitDefinitions", "ModelStructure", "DefaultExperiment"):
+        old = root.find(tag)
+        if old is not None:
+            root.remove(old)
+    root.insert(position, unit_definitions())
+    experiment = ET.Element("DefaultExperiment", {k: _format(v) for k, v in DEFAULT_EXPERIMENT.items()})
+    after = root.find("LogCategories")
+    root.insert(list(root).index(after) + 1 if after is not None else position + 1, experiment)
+    root.append(model_structure())
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _rewrite_model_description(fmu: Path, values: dict) -> None:
+    with zipfile.ZipFile(fmu) as zin:
+        entries = [(info, zin.read(info)) for info in zin.infolist()]
+    tmp = fmu.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info, data in entries:
+            if info.filename == "modelDescription.xml":
+                data = finish_model_description(data, values)
+            zout.writestr(info.filename, data)
+    tmp.replace(fmu)
+
+
+def build_python_fmu(params: str | Path = "cad", out_dir: str | Path = "build",
+                     name: str | None = None) -> Path:
+    """Build the pythonfmu plant FMU whose start values are a parameter set.
+
+    Parameters
+    ----------
+    params : str or Path
+        Shipped set name (``cad``, ``solid``) or a parameter TOML file.
+    out_dir : str or Path
+        Output folder (created if missing).
+    name : str, optional
+        FMU file stem; default :func:`default_fmu_name` (``RVM1Plant``, ``RVM1Plant_solid``).
+
+    Returns
+    -------
+    Path
+        The written ``.fmu`` file.
+
+    Raises
+    ------
+    ParameterError
+        If the parameter set is missing or invalid.
+    """
+    from pythonfmu import FmuBuilder
+
+    robot = load(params)
+    values = start_values(robot)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dest = out_dir / f"{name or default_fmu_name(params)}.fmu"
+    digest = hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
+    start = {"parameter_set": robot.name, "source": str(robot.source),
+             "rvm1_version": __version__,
+             # same set => same GUID; another set => another GUID (the start values differ)
+             "guid": str(uuid.uuid5(uuid.NAMESPACE_URL, f"rvm1:{MODEL_IDENTIFIER}:{digest}")),
+             "values": values}
+    saved_path, saved_module = list(sys.path), sys.modules.get(SLAVE_SCRIPT.stem)
+    with tempfile.TemporaryDirectory(prefix="rvm1_fmu_") as tmp:
+        tmp = Path(tmp)
+        start_file = tmp / START_FILE
+        start_file.write_text(json.dumps(start, indent=1))
+        package = tmp / "rvm1"
+        shutil.copytree(PACKAGE_DIR, package,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", *_NOT_IN_FMU))
+        try:
+            FmuBuilder.build_FMU(SLAVE_SCRIPT, dest=dest, project_files=[package, start_file],
+                                 **CAPABILITIES)
+        finally:
+            # pythonfmu leaves the slave's folder on sys.path and its module imported; an
+            # FMU instantiated later in this process must import the copy in its resources.
+            sys.path[:] = saved_path
+            if saved_module is None:
+                sys.modules.pop(SLAVE_SCRIPT.stem, None)
+    _rewrite_model_description(dest, values)
+    return dest
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def _cmd_build(args) -> int:
+    kinds = {"python": ["python"], "native": ["native"], "all": ["python", "native"]}[args.kind]
+    try:
+        for kind in kinds:
+            if kind == "python":
+                print(build_python_fmu(params=args.params, out_dir=args.out))
+            else:
+                from .native_build import build_native_fmu
+                for version in (2, 3):
+                    print(build_native_fmu(params=args.params, out_dir=args.out,
+                                           fmi_version=version))
+    except ParameterError as exc:
+        raise SystemExit(f"rvm1 build: {exc}") from None
+    return 0
+
+
+def register(sub) -> None:
+    """The ``rvm1 build`` command."""
+    p = sub.add_parser("build", help="build the plant FMU(s) for a parameter set")
+    p.add_argument("--params", default="cad",
+                   help="parameter set: a shipped name (cad, solid) or a TOML file (default cad)")
+    p.add_argument("--out", default="build", help="output folder (default build/)")
+    p.add_argument("--kind", choices=["python", "native", "all"], default="python",
+                   help="pythonfmu FMU, native C FMUs (FMI 2.0 and 3.0), or all (default python)")
+    p.set_defaults(func=_cmd_build)

@@ -1,0 +1,406 @@
+/* FMI-version-independent core of the native FMU (see fmu_core.h). */
+#include "fmu_core.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define STATE_MAGIC 0x524d3153u /* "RM1S" */
+#define MESSAGE_SIZE 1024
+
+static const char *const CATEGORY_NAMES[] = {"logStatusError", "logStatusWarning", "logCalls"};
+#define N_CATEGORIES ((int)(sizeof CATEGORY_NAMES / sizeof CATEGORY_NAMES[0]))
+
+static const char *mode_name(int mode)
+{
+    switch (mode) {
+    case ST_INSTANTIATED: return "Instantiated";
+    case ST_INIT: return "Initialization Mode";
+    case ST_STEP: return "Step Mode";
+    case ST_TERMINATED: return "Terminated";
+    case ST_ERROR: return "Error";
+    default: return "unknown";
+    }
+}
+
+void fmu_log(const FmuInstance *inst, FmuStatus status, int category, const char *fmt, ...)
+{
+    char message[MESSAGE_SIZE];
+    const char *name = "logCalls";
+    va_list args;
+    int k;
+    if (inst == NULL || inst->emit == NULL) return;
+    /* errors and warnings are always reported; other categories only when switched on */
+    if (status < FMU_WARNING && !(inst->log_mask & category)) return;
+    for (k = 0; k < N_CATEGORIES; k++)
+        if (category == (1 << k)) name = CATEGORY_NAMES[k];
+    va_start(args, fmt);
+    vsnprintf(message, sizeof message, fmt, args);
+    va_end(args);
+    inst->emit(inst, status, name, message);
+}
+
+static FmuStatus fail(const FmuInstance *inst, const char *fn, const char *message)
+{
+    fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: %s", fn, message);
+    return FMU_ERROR;
+}
+
+static void reset_data(FmuData *d)
+{
+    memset(d, 0, sizeof *d);
+    d->magic = STATE_MAGIC;
+    d->n_variables = RVM1_N_VARIABLES;
+    strncpy(d->token, RVM1_TOKEN, sizeof d->token - 1);
+    d->mode = ST_INSTANTIATED;
+    memcpy(d->values, RVM1_START, sizeof d->values);
+}
+
+FmuInstance *fmu_instantiate(const char *name, const char *token, FmuEmit *emit, void *host_env,
+                             void (*host_fn)(void), int logging_on, const char *fn)
+{
+    FmuInstance probe, *inst;
+    size_t n;
+    /* a stack instance lets the refusals below reach the importer's logger */
+    memset(&probe, 0, sizeof probe);
+    probe.name = (char *)(name ? name : "?");
+    probe.emit = emit;
+    probe.host_env = host_env;
+    probe.host_fn = host_fn;
+    if (name == NULL || name[0] == '\0') {
+        fail(&probe, fn, "instanceName must be a non-empty string");
+        return NULL;
+    }
+    if (token == NULL || strcmp(token, RVM1_TOKEN) != 0) {
+        fmu_log(&probe, FMU_ERROR, LOG_ERROR,
+                "%s: instantiation token/GUID '%s' does not match this FMU's '%s' "
+                "(modelDescription.xml and binary are from different builds)",
+                fn, token ? token : "(null)", RVM1_TOKEN);
+        return NULL;
+    }
+    inst = (FmuInstance *)calloc(1, sizeof *inst);
+    n = strlen(name) + 1;
+    if (inst == NULL || (inst->name = (char *)malloc(n)) == NULL) {
+        free(inst);
+        fail(&probe, fn, "out of memory");
+        return NULL;
+    }
+    memcpy(inst->name, name, n);
+    inst->emit = emit;
+    inst->host_env = host_env;
+    inst->host_fn = host_fn;
+    inst->log_mask = logging_on ? LOG_ALL : (LOG_ERROR | LOG_WARNING);
+    reset_data(&inst->d);
+    fmu_log(inst, FMU_OK, LOG_CALLS, "%s: instance '%s' created", fn, name);
+    return inst;
+}
+
+void fmu_free(FmuInstance *inst)
+{
+    if (inst == NULL) return;
+    free(inst->name);
+    free(inst);
+}
+
+FmuStatus fmu_check(FmuInstance *inst, const char *fn, int allowed)
+{
+    if (inst == NULL) return FMU_ERROR; /* nothing to log to */
+    if (!(inst->d.mode & allowed)) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: illegal call sequence: not allowed in state %s",
+                fn, mode_name(inst->d.mode));
+        return FMU_ERROR;
+    }
+    fmu_log(inst, FMU_OK, LOG_CALLS, "%s", fn);
+    return FMU_OK;
+}
+
+FmuStatus fmu_unsupported(FmuInstance *inst, const char *fn)
+{
+    if (inst == NULL) return FMU_ERROR;
+    return fail(inst, fn, "not supported by this co-simulation FMU");
+}
+
+FmuStatus fmu_set_debug_logging(FmuInstance *inst, const char *fn, int on, size_t n,
+                                const char *const categories[])
+{
+    int mask = 0, k;
+    size_t i;
+    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (n > 0 && categories == NULL) return fail(inst, fn, "categories is NULL");
+    for (i = 0; i < n; i++) {
+        int found = 0;
+        for (k = 0; k < N_CATEGORIES; k++)
+            if (categories[i] && strcmp(categories[i], CATEGORY_NAMES[k]) == 0) {
+                mask |= 1 << k;
+                found = 1;
+            }
+        if (!found) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR,
+                    "%s: unknown log category '%s' (known: logStatusError, logStatusWarning, logCalls)",
+                    fn, categories[i] ? categories[i] : "(null)");
+            return FMU_ERROR;
+        }
+    }
+    if (n == 0) mask = LOG_ALL;
+    inst->log_mask = on ? (LOG_ERROR | LOG_WARNING | mask) : (LOG_ERROR | LOG_WARNING);
+    return FMU_OK;
+}
+
+FmuStatus fmu_setup_experiment(FmuInstance *inst, const char *fn, double start_time)
+{
+    if (fmu_check(inst, fn, ST_INSTANTIATED)) return FMU_ERROR;
+    if (!isfinite(start_time)) return fail(inst, fn, "startTime must be finite");
+    inst->d.time = start_time;
+    return FMU_OK;
+}
+
+FmuStatus fmu_enter_init(FmuInstance *inst, const char *fn)
+{
+    if (fmu_check(inst, fn, ST_INSTANTIATED)) return FMU_ERROR;
+    inst->d.mode = ST_INIT;
+    inst->d.outputs_valid = 0;
+    return FMU_OK;
+}
+
+FmuStatus fmu_exit_init(FmuInstance *inst, const char *fn)
+{
+    char msg[MESSAGE_SIZE];
+    if (fmu_check(inst, fn, ST_INIT)) return FMU_ERROR;
+    if (model_setup(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: invalid parameter: %s", fn, msg);
+        return FMU_ERROR;
+    }
+    inst->d.mode = ST_STEP;
+    inst->d.outputs_valid = 0;
+    return FMU_OK;
+}
+
+FmuStatus fmu_terminate(FmuInstance *inst, const char *fn)
+{
+    if (fmu_check(inst, fn, ST_STEP | ST_ERROR)) return FMU_ERROR;
+    inst->d.mode = ST_TERMINATED;
+    return FMU_OK;
+}
+
+FmuStatus fmu_reset(FmuInstance *inst, const char *fn)
+{
+    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    reset_data(&inst->d);
+    return FMU_OK;
+}
+
+/* Bring the outputs up to date with the state and inputs (lazily: only when read). */
+static FmuStatus update_outputs(FmuInstance *inst, const char *fn)
+{
+    char msg[MESSAGE_SIZE];
+    if (inst->d.outputs_valid) return FMU_OK;
+    if (inst->d.mode == ST_INIT) {
+        /* parameters may still change: outputs follow the current q0, qd0, ... */
+        if (model_setup(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: cannot compute outputs: invalid parameter: %s",
+                    fn, msg);
+            return FMU_ERROR;
+        }
+    }
+    if (model_outputs(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: cannot compute outputs: %s", fn, msg);
+        return FMU_ERROR;
+    }
+    inst->d.outputs_valid = 1;
+    return FMU_OK;
+}
+
+static FmuStatus check_refs(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr,
+                            const void *value)
+{
+    size_t i;
+    if (nvr > 0 && (vr == NULL || value == NULL))
+        return fail(inst, fn, "valueReferences or values is NULL");
+    for (i = 0; i < nvr; i++)
+        if (vr[i] >= RVM1_N_VARIABLES && vr[i] != RVM1_VR_TIME) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: unknown value reference %u (valid: 0..%d, the last being time)", fn,
+                    vr[i], RVM1_N_VARIABLES);
+            return FMU_ERROR;
+        }
+    return FMU_OK;
+}
+
+FmuStatus fmu_get_real(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr,
+                       double value[])
+{
+    size_t i;
+    if (fmu_check(inst, fn, ST_INIT | ST_STEP | ST_TERMINATED | ST_ERROR)) return FMU_ERROR;
+    if (check_refs(inst, fn, vr, nvr, value)) return FMU_ERROR;
+    for (i = 0; i < nvr; i++)
+        if (vr[i] != RVM1_VR_TIME && RVM1_CAUSALITY[vr[i]] == RVM1_OUTPUT) {
+            if (update_outputs(inst, fn)) return FMU_ERROR;
+            break;
+        }
+    for (i = 0; i < nvr; i++) value[i] = vr[i] == RVM1_VR_TIME ? inst->d.time : inst->d.values[vr[i]];
+    return FMU_OK;
+}
+
+FmuStatus fmu_set_real(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr,
+                       const double value[])
+{
+    size_t i;
+    if (fmu_check(inst, fn, ST_INSTANTIATED | ST_INIT | ST_STEP)) return FMU_ERROR;
+    if (check_refs(inst, fn, vr, nvr, value)) return FMU_ERROR;
+    /* all or nothing: check every reference before changing any value */
+    for (i = 0; i < nvr; i++) {
+        int causality;
+        if (vr[i] == RVM1_VR_TIME) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: the independent variable time (value reference %u) "
+                    "cannot be set", fn, vr[i]);
+            return FMU_ERROR;
+        }
+        causality = RVM1_CAUSALITY[vr[i]];
+        if (causality == RVM1_OUTPUT) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: %s (value reference %u) is an output and cannot be set",
+                    fn, RVM1_NAMES[vr[i]], vr[i]);
+            return FMU_ERROR;
+        }
+        if (causality == RVM1_PARAMETER && inst->d.mode == ST_STEP) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR,
+                    "%s: %s (value reference %u) is a fixed parameter and cannot be set after "
+                    "initialization", fn, RVM1_NAMES[vr[i]], vr[i]);
+            return FMU_ERROR;
+        }
+    }
+    for (i = 0; i < nvr; i++) inst->d.values[vr[i]] = value[i];
+    if (nvr > 0) inst->d.outputs_valid = 0;
+    return FMU_OK;
+}
+
+FmuStatus fmu_no_such_type(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr)
+{
+    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (nvr == 0) return FMU_OK;
+    if (vr == NULL) return fail(inst, fn, "valueReferences is NULL");
+    fmu_log(inst, FMU_ERROR, LOG_ERROR,
+            "%s: unknown value reference %u: this FMU has Float64 (Real) variables only", fn, vr[0]);
+    return FMU_ERROR;
+}
+
+FmuStatus fmu_do_step(FmuInstance *inst, const char *fn, double t, double h)
+{
+    char msg[MESSAGE_SIZE];
+    double tol;
+    int rc;
+    if (fmu_check(inst, fn, ST_STEP)) return FMU_ERROR;
+    if (!isfinite(h) || !(h > 0.0)) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR,
+                "%s: communicationStepSize must be a finite number > 0 s, got %.17g", fn, h);
+        return FMU_ERROR;
+    }
+    tol = 1e-9 * (fabs(inst->d.time) > 1.0 ? fabs(inst->d.time) : 1.0);
+    if (!isfinite(t) || fabs(t - inst->d.time) > tol) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR,
+                "%s: currentCommunicationPoint %.17g s does not match the FMU's time %.17g s", fn, t,
+                inst->d.time);
+        return FMU_ERROR;
+    }
+    rc = model_step(&inst->d.model, inst->d.values, h, msg, sizeof msg);
+    if (rc == MODEL_DIVERGED) {
+        /* FMI semantics of Error: only get, reset, set FMU state, terminate or free now */
+        inst->d.mode = ST_ERROR;
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: at t = %.17g s: %s", fn, t, msg);
+        return FMU_ERROR;
+    }
+    if (rc != MODEL_OK) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: at t = %.17g s: %s", fn, t, msg);
+        return FMU_ERROR;
+    }
+    inst->d.time = t + h;
+    inst->d.outputs_valid = 0;
+    return FMU_OK;
+}
+
+/* ---------------------------------------------------------------------- FMU states */
+
+static int valid_data(const FmuData *d)
+{
+    return d->magic == STATE_MAGIC && d->n_variables == RVM1_N_VARIABLES
+           && memchr(d->token, '\0', sizeof d->token) != NULL && strcmp(d->token, RVM1_TOKEN) == 0
+           && (d->mode == ST_INSTANTIATED || d->mode == ST_INIT || d->mode == ST_STEP
+               || d->mode == ST_TERMINATED || d->mode == ST_ERROR);
+}
+
+FmuStatus fmu_get_state(FmuInstance *inst, const char *fn, void **state)
+{
+    FmuData *copy;
+    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (state == NULL) return fail(inst, fn, "FMUState pointer is NULL");
+    copy = (FmuData *)*state;
+    if (copy != NULL && !valid_data(copy))
+        return fail(inst, fn, "*FMUState is not NULL and not an FMU state of this FMU");
+    if (copy == NULL && (copy = (FmuData *)malloc(sizeof *copy)) == NULL)
+        return fail(inst, fn, "out of memory");
+    *copy = inst->d;
+    *state = copy;
+    return FMU_OK;
+}
+
+FmuStatus fmu_set_state(FmuInstance *inst, const char *fn, const void *state)
+{
+    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (state == NULL || !valid_data((const FmuData *)state))
+        return fail(inst, fn, "not an FMU state of this FMU");
+    inst->d = *(const FmuData *)state;
+    return FMU_OK;
+}
+
+FmuStatus fmu_free_state(FmuInstance *inst, const char *fn, void **state)
+{
+    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (state == NULL) return fail(inst, fn, "FMUState pointer is NULL");
+    free(*state);
+    *state = NULL;
+    return FMU_OK;
+}
+
+FmuStatus fmu_serialized_size(FmuInstance *inst, const char *fn, const void *state, size_t *size)
+{
+    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (state == NULL || size == NULL) return fail(inst, fn, "FMUState or size is NULL");
+    *size = sizeof(FmuData);
+    return FMU_OK;
+}
+
+FmuStatus fmu_serialize(FmuInstance *inst, const char *fn, const void *state, unsigned char *bytes,
+                        size_t size)
+{
+    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (state == NULL || bytes == NULL || !valid_data((const FmuData *)state))
+        return fail(inst, fn, "not an FMU state of this FMU, or no buffer");
+    if (size < sizeof(FmuData)) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: buffer of %lu bytes is too small (need %lu)", fn,
+                (unsigned long)size, (unsigned long)sizeof(FmuData));
+        return FMU_ERROR;
+    }
+    memcpy(bytes, state, sizeof(FmuData));
+    return FMU_OK;
+}
+
+FmuStatus fmu_deserialize(FmuInstance *inst, const char *fn, const unsigned char *bytes, size_t size,
+                          void **state)
+{
+    FmuData data;
+    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (bytes == NULL || state == NULL) return fail(inst, fn, "serializedState or FMUState is NULL");
+    if (size != sizeof(FmuData)) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR,
+                "%s: serialized state has %lu bytes, expected %lu (not a state of this FMU build)", fn,
+                (unsigned long)size, (unsigned long)sizeof(FmuData));
+        return FMU_ERROR;
+    }
+    memcpy(&data, bytes, sizeof data);
+    if (!valid_data(&data))
+        return fail(inst, fn, "serialized state is corrupt or from another FMU (magic, size or token differ)");
+    /* always a new state (FMI 2.0 and 3.0): *state is an output here */
+    if ((*state = malloc(sizeof data)) == NULL) return fail(inst, fn, "out of memory");
+    memcpy(*state, &data, sizeof data);
+    return FMU_OK;
+}

@@ -1,0 +1,418 @@
+"""Sweep files: parsing, perturbation sampling and design-of-experiments expansion.
+
+A sweep file (TOML) names a base run of a scenario file and says what varies:
+
+.. code-block:: toml
+
+    [sweep]
+    scenario = "paper.toml"      # relative to the sweep file
+    run = "cad"                  # which run of it (optional if it has one)
+    seed = 20161216              # required when [[perturb]] is present
+    samples = 200                # random draws (default 1)
+    design = "product"           # grid axes: "product" (full factorial) or "zip"
+    metrics = ["rms_joint_error"]  # optional subset of the runner's metrics
+    duration = 0.2               # optional overrides of the base run [s]
+    step = 1e-4
+    fmu = "native"               # optional: "python", "native" or an FMU path
+
+    [grid]                       # optional; every value is a list
+    kp_scale = [0.5, 1.0, 2.0]   # factor on the controller's K_P
+    kd_scale = [0.5, 1.0, 2.0]   # factor on the controller's K_D
+    step = [1e-4, 2e-4]          # communication step [s]
+    duration = [0.5, 1.5]        # simulated time [s]
+    run = ["cad", "solid"]       # base run of the scenario file (replaces sweep.run)
+    params = ["cad", "solid"]    # plant parameter set only (shipped name or file)
+    final_z = [-0.05, 0.0]       # a coordinate of the final (or initial_*) tool position [m]
+
+    [[perturb]]
+    target = "mass"              # "mass" | "com" | "inertia" | FMU parameter name(s)
+    links = "all"                # or a list of link indices 1..5 (groups only)
+    relative = 0.10              # or: absolute = 0.01 (SI unit of the variable)
+    distribution = "uniform"     # "uniform": +-value; "normal": standard deviation = value
+    share = "none"               # "link": one draw per link for all its selected entries
+
+Perturbations apply to the plant parameter values of each run's base (its set, or the
+``params`` axis). Runs are the grid points (outer) times the samples (inner). Sample ``s`` draws from
+``numpy.random.default_rng([seed, s])``, so a sample does not depend on how many samples
+or grid points there are, and every grid point sees the same draws (common random
+numbers: differences between grid points are not sampling noise).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rvm1.fmu_interface import BY_NAME, VARIABLES
+from rvm1.parameters import LINK_NAMES
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+__all__ = [
+    "SweepError",
+    "Perturbation",
+    "Sweep",
+    "Point",
+    "GRID_AXES",
+    "SIGNED_AXES",
+    "GROUPS",
+    "load_sweep",
+    "loads_sweep",
+    "draw_sample",
+    "apply_sample",
+    "expand",
+]
+
+#: Grid axes and the type of their values.
+GRID_AXES = {"run": str, "params": str, "kp_scale": float, "kd_scale": float, "step": float,
+             "duration": float,
+             **{f"{pose}_{k}": float for pose in ("initial", "final") for k in "xyz"}}
+#: Axes that may take zero or negative values (tool coordinates [m]); the others are > 0.
+SIGNED_AXES = tuple(a for a in GRID_AXES if a.startswith(("initial_", "final_")))
+#: Parameter groups a perturbation can target, as FMU variable names per link (1..5).
+GROUPS = {
+    "mass": lambda i: [f"m[{i}]"],
+    "com": lambda i: [f"com[{i},{k}]" for k in (1, 2, 3)],
+    "inertia": lambda i: [f"I{e}[{i}]" for e in ("xx", "yy", "zz", "xy", "xz", "yz")],
+}
+#: FMU parameters a sweep may not perturb: the scenario sets the initial state.
+_NOT_PERTURBABLE = ("q0[", "qd0[")
+#: FMU kinds the runner builds and finds itself (``rvm1.scenarios.runner.FMU_KINDS``).
+_FMU_KINDS = ("python", "native")
+_SWEEP_KEYS = ("scenario", "run", "name", "seed", "samples", "design", "metrics",
+               "duration", "step", "fmu")
+_PERTURB_KEYS = ("target", "links", "relative", "absolute", "distribution", "share")
+
+
+class SweepError(ValueError):
+    """An invalid sweep file or output folder; the message names file, key and expectation."""
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """One ``[[perturb]]`` entry, resolved to FMU variable names.
+
+    Attributes
+    ----------
+    variables : tuple of tuple of str
+        Groups of FMU parameter names; each group takes one draw (one variable per group
+        unless ``share = "link"``).
+    kind : {"relative", "absolute"}
+        ``value * (1 + d)`` or ``value + d``.
+    scale : float
+        Half-width (uniform) or standard deviation (normal) of ``d``; relative: a
+        fraction, absolute: the variable's SI unit.
+    distribution : {"uniform", "normal"}
+    """
+
+    variables: tuple
+    kind: str
+    scale: float
+    distribution: str
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A parsed sweep file.
+
+    Attributes
+    ----------
+    path : Path
+        The sweep file.
+    name : str
+    scenario : Path
+        Scenario file of the base run (resolved against the sweep file's folder).
+    run : str or None
+        Name of the base run in the scenario file.
+    seed : int or None
+    samples : int
+    design : {"product", "zip"}
+    grid : dict
+        Axis name -> tuple of values, in file order.
+    perturbations : tuple of Perturbation
+    metrics : tuple of str or None
+        Metrics to keep (None: all of the runner's).
+    overrides : dict
+        ``duration``, ``step`` [s] and ``fmu`` (path) replacing the base run's.
+    """
+
+    path: Path
+    name: str
+    scenario: Path
+    run: str | None
+    seed: int | None
+    samples: int
+    design: str
+    grid: dict
+    perturbations: tuple
+    metrics: tuple | None
+    overrides: dict = field(default_factory=dict)
+
+    @property
+    def perturbed_variables(self) -> tuple:
+        """Every perturbed FMU variable, in draw order."""
+        return tuple(v for p in self.perturbations for group in p.variables for v in group)
+
+    @property
+    def input_columns(self) -> tuple:
+        """Names of the varied inputs, as columns of the result table."""
+        cols = list(self.grid)
+        if self.perturbations:
+            cols.append("sample")
+        return tuple(cols) + self.perturbed_variables
+
+    @property
+    def factor_columns(self) -> tuple:
+        """The varied inputs that can move a metric (the sample number is only a label)."""
+        return tuple(self.grid) + self.perturbed_variables
+
+    @property
+    def n_runs(self) -> int:
+        sizes = [len(v) for v in self.grid.values()]
+        points = (math.prod(sizes) if self.design == "product" else (sizes[0] if sizes else 1))
+        return points * self.samples
+
+
+@dataclass(frozen=True)
+class Point:
+    """One run of a sweep: its index, grid settings and random draw.
+
+    Attributes
+    ----------
+    index : int
+        Run number, 0-based, stable for a given sweep file.
+    settings : dict
+        Grid axis -> value for this run.
+    sample : int or None
+        Sample number (None without perturbations).
+    draws : dict
+        FMU variable -> (kind, d) of this run's perturbation.
+    """
+
+    index: int
+    settings: dict
+    sample: int | None
+    draws: dict
+
+
+class _Reader:
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, key: str, expected: str):
+        raise SweepError(f"{self.source}: [{key}]: {expected}")
+
+    def table(self, value, key, allowed, required=()):
+        if not isinstance(value, dict):
+            self.fail(key, f"expected a table, got {type(value).__name__}")
+        unknown = [k for k in value if k not in allowed]
+        if unknown:
+            self.fail(key, f"unknown key(s) {', '.join(unknown)}; expected one of {', '.join(allowed)}")
+        missing = [k for k in required if k not in value]
+        if missing:
+            self.fail(key, f"missing key(s) {', '.join(missing)}")
+        return value
+
+    def number(self, value, key, positive=False):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            self.fail(key, f"expected a finite number, got {value!r}")
+        if positive and value <= 0:
+            self.fail(key, f"expected a number > 0, got {value!r}")
+        return float(value)
+
+    def integer(self, value, key, minimum):
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            self.fail(key, f"expected an integer >= {minimum}, got {value!r}")
+        return value
+
+    def string(self, value, key, choices=None):
+        if not isinstance(value, str) or not value:
+            self.fail(key, f"expected a non-empty string, got {value!r}")
+        if choices and value not in choices:
+            self.fail(key, f"expected one of {', '.join(map(repr, choices))}, got {value!r}")
+        return value
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file.
+
+    Raises
+    ------
+    SweepError
+        Naming the file, the key and what was expected.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SweepError(f"{path}: no such sweep file")
+    return loads_sweep(path.read_text(encoding="utf-8"), path)
+
+
+def loads_sweep(text: str, path: str | Path) -> Sweep:
+    """Parse sweep TOML ``text``; ``path`` names it and anchors relative paths."""
+    path = Path(path)
+    r = _Reader(str(path))
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{path}: not valid TOML: {exc}") from None
+    r.table(doc, "top level", ("sweep", "grid", "perturb"), required=("sweep",))
+    top = r.table(doc["sweep"], "sweep", _SWEEP_KEYS, required=("scenario",))
+
+    scenario = path.parent / r.string(top["scenario"], "sweep.scenario")
+    if not scenario.is_file():
+        r.fail("sweep.scenario", f"expected an existing scenario file, {scenario} does not exist")
+    run = r.string(top["run"], "sweep.run") if "run" in top else None
+    name = r.string(top.get("name", path.stem), "sweep.name")
+    samples = r.integer(top.get("samples", 1), "sweep.samples", 1)
+    design = r.string(top.get("design", "product"), "sweep.design", ("product", "zip"))
+    overrides = {}
+    for key in ("duration", "step"):
+        if key in top:
+            overrides[key] = r.number(top[key], f"sweep.{key}", positive=True)
+    if "fmu" in top:
+        fmu = r.string(top["fmu"], "sweep.fmu")
+        if fmu not in _FMU_KINDS:
+            fmu = path.parent / fmu
+            if not fmu.is_file():
+                r.fail("sweep.fmu", f"expected {' or '.join(map(repr, _FMU_KINDS))} or an existing "
+                       f"FMU file, {fmu} does not exist")
+        overrides["fmu"] = str(fmu)
+    metrics = None
+    if "metrics" in top:
+        value = top["metrics"]
+        if not isinstance(value, list) or not value:
+            r.fail("sweep.metrics", f"expected a non-empty list of metric names, got {value!r}")
+        metrics = tuple(r.string(m, "sweep.metrics") for m in value)
+
+    grid = {}
+    for axis, values in r.table(doc.get("grid", {}), "grid", tuple(GRID_AXES)).items():
+        key = f"grid.{axis}"
+        if not isinstance(values, list) or not values:
+            r.fail(key, f"expected a non-empty list of values, got {values!r}")
+        kind = GRID_AXES[axis]
+        if kind is float:
+            grid[axis] = tuple(r.number(v, key, positive=axis not in SIGNED_AXES) for v in values)
+        else:
+            grid[axis] = tuple(r.string(v, key) for v in values)
+        if len(set(grid[axis])) != len(grid[axis]):
+            r.fail(key, f"expected distinct values, got {values!r}")
+    if "run" in grid and run is not None:
+        r.fail("grid.run", "the run axis replaces sweep.run: give one of them, not both")
+    if design == "zip" and len({len(v) for v in grid.values()}) > 1:
+        r.fail("grid", "design = \"zip\" expects every axis to have the same length, got "
+               + ", ".join(f"{k}: {len(v)}" for k, v in grid.items()))
+
+    entries = doc.get("perturb", [])
+    if not isinstance(entries, list):
+        r.fail("perturb", "expected an array of tables ([[perturb]])")
+    perturbations = tuple(_perturbation(r, e, i) for i, e in enumerate(entries))
+    seen = {}
+    for i, p in enumerate(perturbations):
+        for group in p.variables:
+            for var in group:
+                if var in seen:
+                    r.fail(f"perturb[{i}].target",
+                           f"variable {var} is already perturbed by perturb[{seen[var]}]")
+                seen[var] = i
+    seed = None
+    if "seed" in top:
+        seed = r.integer(top["seed"], "sweep.seed", 0)
+    elif perturbations:
+        r.fail("sweep.seed", "expected an integer seed >= 0 (required with [[perturb]])")
+    if samples > 1 and not perturbations:
+        r.fail("sweep.samples", f"samples = {samples} needs at least one [[perturb]] entry "
+               "(without perturbations every sample would be the same run)")
+    return Sweep(path=path, name=name, scenario=scenario, run=run, seed=seed, samples=samples,
+                 design=design, grid=grid, perturbations=perturbations, metrics=metrics,
+                 overrides=overrides)
+
+
+def _perturbation(r: _Reader, entry, index: int) -> Perturbation:
+    where = f"perturb[{index}]"
+    r.table(entry, where, _PERTURB_KEYS, required=("target",))
+    targets = entry["target"]
+    targets = [targets] if isinstance(targets, str) else targets
+    if not isinstance(targets, list) or not targets:
+        r.fail(f"{where}.target", f"expected a name or a list of names, got {targets!r}")
+    links = entry.get("links", "all")
+    if links == "all":
+        links = list(range(1, len(LINK_NAMES) + 1))
+    elif (not isinstance(links, list) or not links
+          or any(isinstance(i, bool) or not isinstance(i, int) or not 1 <= i <= 5 for i in links)):
+        r.fail(f"{where}.links", f"expected \"all\" or a list of link indices 1..5, got {links!r}")
+    share = r.string(entry.get("share", "none"), f"{where}.share", ("none", "link"))
+
+    groups = []
+    for target in targets:
+        r.string(target, f"{where}.target")
+        if target in GROUPS:
+            per_link = [GROUPS[target](i) for i in links]
+        elif target in BY_NAME and BY_NAME[target].causality == "parameter" \
+                and not target.startswith(_NOT_PERTURBABLE):
+            if "links" in entry:
+                r.fail(f"{where}.links", f"links applies to the groups {', '.join(GROUPS)}, "
+                       f"not to the single variable {target!r}")
+            per_link = [[target]]
+        else:
+            names = [v.name for v in VARIABLES if v.causality == "parameter"
+                     and not v.name.startswith(_NOT_PERTURBABLE)]
+            r.fail(f"{where}.target", f"expected one of the groups {', '.join(GROUPS)} or an FMU "
+                   f"parameter ({', '.join(names[:8])}, ...), got {target!r}")
+        if share == "link":
+            groups.extend(tuple(vars_) for vars_ in per_link)
+        else:
+            groups.extend((v,) for vars_ in per_link for v in vars_)
+    kinds = [k for k in ("relative", "absolute") if k in entry]
+    if len(kinds) != 1:
+        r.fail(where, "expected exactly one of relative = FRACTION or absolute = VALUE")
+    kind = kinds[0]
+    scale = r.number(entry[kind], f"{where}.{kind}", positive=True)
+    distribution = r.string(entry.get("distribution", "uniform"), f"{where}.distribution",
+                            ("uniform", "normal"))
+    return Perturbation(tuple(groups), kind, scale, distribution)
+
+
+def draw_sample(sweep: Sweep, sample: int) -> dict:
+    """The perturbation draws of sample ``sample``: ``{FMU variable: (kind, d)}``."""
+    rng = np.random.default_rng([sweep.seed, sample])
+    draws = {}
+    for p in sweep.perturbations:
+        for group in p.variables:
+            d = (rng.uniform(-p.scale, p.scale) if p.distribution == "uniform"
+                 else rng.normal(0.0, p.scale))
+            for var in group:
+                draws[var] = (p.kind, float(d))
+    return draws
+
+
+def apply_sample(values: dict, draws: dict) -> dict:
+    """Perturbed copy of the FMU parameter ``values`` (``{name: float}``)."""
+    out = dict(values)
+    for var, (kind, d) in draws.items():
+        out[var] = values[var] * (1.0 + d) if kind == "relative" else values[var] + d
+    return out
+
+
+def expand(sweep: Sweep) -> list:
+    """Every run of the sweep as a :class:`Point`, in run-index order."""
+    axes = list(sweep.grid)
+    if not axes:
+        combos = [()]
+    elif sweep.design == "product":
+        combos = list(itertools.product(*sweep.grid.values()))
+    else:
+        combos = list(zip(*sweep.grid.values()))
+    samples = [(s, draw_sample(sweep, s)) for s in range(sweep.samples)] if sweep.perturbations \
+        else [(None, {})]
+    points = []
+    for combo in combos:
+        for sample, draws in samples:
+            points.append(Point(len(points), dict(zip(axes, combo)), sample, draws))
+    return points

@@ -1,0 +1,224 @@
+"""Execution of sweep runs: serially in-process, or in batches on a Dask cluster.
+
+A *batch* is a list of ``(run index, job)`` pairs that share one FMU. Each batch task
+instantiates the FMU once and reuses it for all its runs (reset between runs), as an FMI
+master does. The FMU travels to the workers as bytes (scattered once to every worker);
+each worker process writes it to a private temporary file keyed by its SHA-256, so no
+run needs a file that exists only on the submitting machine. Everything else a run
+needs travels inside the task.
+
+A run that diverges or raises is returned as a row with its status and message; only a
+dead worker fails a task, and Dask reschedules the task elsewhere.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import os
+import socket
+import tempfile
+import time
+import traceback
+import warnings
+from pathlib import Path
+from typing import Callable, Iterable, Protocol
+
+__all__ = ["Backend", "LOST", "run_batch", "make_batches", "execute", "default_batch_size"]
+
+#: Message prefix of runs whose task was lost with its workers (``--resume`` re-runs them).
+LOST = "task lost"
+
+
+class Backend(Protocol):
+    """What the sweep needs from a simulator (the scenario runner, or a test stand-in).
+
+    Backends must be picklable (they travel to Dask workers) and importable there: a
+    worker of an external cluster needs rvm1 installed (``pip install rvm1[sweep]``).
+    """
+
+    metric_names: tuple
+
+    def prepare(self, sweep, points: list) -> list:
+        """Turn sweep points into ``Prepared`` runs (inputs, FMU path, job, or an error);
+        raise ``SweepError`` for anything wrong with the sweep as a whole."""
+
+    def open_plant(self, fmu_path: str):
+        """Instantiate the FMU at ``fmu_path`` once, for many runs."""
+
+    def close_plant(self, plant) -> None:
+        """Free an instance made by :meth:`open_plant`."""
+
+    def run(self, job, fmu_path: str, plant) -> tuple:
+        """Run ``job`` on ``plant``; return ``(status, message, metrics dict)``."""
+
+
+_FMU_CACHE: dict[str, str] = {}
+
+
+def _local_fmu(fmu) -> str:
+    """Path of the FMU on this machine: ``fmu`` is a path (serial) or the FMU's bytes."""
+    if isinstance(fmu, (str, os.PathLike)):
+        return str(fmu)
+    digest = hashlib.sha256(fmu).hexdigest()
+    path = _FMU_CACHE.get(digest)
+    if path is None or not os.path.isfile(path):
+        folder = Path(tempfile.gettempdir()) / f"rvm1-sweep-{os.getpid()}"
+        folder.mkdir(exist_ok=True)
+        path = str(folder / f"{digest[:16]}.fmu")
+        # Written under a temporary name first so that a worker killed mid-write
+        # never leaves a truncated FMU behind for its successor to load.
+        partial = f"{path}.{os.getpid()}.part"
+        with open(partial, "wb") as fh:
+            fh.write(fmu)
+        os.replace(partial, path)
+        _FMU_CACHE[digest] = path
+    return path
+
+
+def _error(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}".strip()
+
+
+def run_batch(backend: Backend, fmu, batch: list) -> list:
+    """Run one batch on one FMU instance; never raises for a run's own failure.
+
+    Parameters
+    ----------
+    backend : Backend
+    fmu : str or bytes
+        FMU path (in-process) or its bytes (on a worker).
+    batch : list of (int, job)
+        Run indices and the backend's job descriptions.
+
+    Returns
+    -------
+    list of dict
+        Per run: ``run``, ``status``, ``message``, ``metrics``, ``wall_time_s``, ``worker``.
+    """
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    rows = []
+    plant = None
+    path = None
+    try:
+        path = _local_fmu(fmu)
+    except OSError as exc:
+        return [dict(run=i, status="error", message=f"cannot store the FMU here: {_error(exc)}",
+                     metrics={}, wall_time_s=0.0, worker=worker) for i, _ in batch]
+    for index, job in batch:
+        start = time.perf_counter()
+        try:
+            if plant is None:
+                plant = backend.open_plant(path)
+            status, message, metrics = backend.run(job, path, plant)
+        except Exception as exc:  # a run's failure is data, the sweep goes on
+            status, message, metrics = "error", _error(exc), {}
+            logging.getLogger(__name__).debug("run %s failed:\n%s", index, traceback.format_exc())
+            # The instance may be left in any state: start the next run on a fresh one.
+            if plant is not None:
+                try:
+                    backend.close_plant(plant)
+                except Exception:
+                    pass
+                plant = None
+        rows.append(dict(run=index, status=status, message=message, metrics=dict(metrics),
+                         wall_time_s=time.perf_counter() - start, worker=worker))
+    if plant is not None:
+        try:
+            backend.close_plant(plant)
+        except Exception:
+            pass
+    return rows
+
+
+def default_batch_size(n_runs: int, workers: int) -> int:
+    """About eight batches per worker (progress and load balance), at most 25 runs each."""
+    return max(1, min(25, math.ceil(n_runs / (8 * max(1, workers)))))
+
+
+def make_batches(jobs: Iterable, batch_size: int) -> list:
+    """Group ``(index, fmu_path, job)`` into ``(fmu_path, [(index, job), ...])`` batches."""
+    by_fmu: dict[str, list] = {}
+    for index, fmu, job in jobs:
+        by_fmu.setdefault(fmu, []).append((index, job))
+    batches = []
+    for fmu, items in by_fmu.items():
+        for k in range(0, len(items), batch_size):
+            batches.append((fmu, items[k:k + batch_size]))
+    return batches
+
+
+def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
+            workers: int = 2, scheduler: str | None = None, batch_size: int | None = None,
+            timeout: float = 60.0, client_hook: Callable | None = None) -> None:
+    """Run every job and hand each finished batch's rows to ``on_rows``.
+
+    Parameters
+    ----------
+    backend : Backend
+    jobs : list of (int, str, job)
+        Run index, FMU path on this machine, and the backend's job.
+    on_rows : callable
+        Called in this thread with each finished batch's rows (see :func:`run_batch`).
+    workers : int
+        Size of the local cluster; 0 runs serially in this process without Dask.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://HOST:PORT``); overrides ``workers``.
+    batch_size : int, optional
+        Runs per task (default :func:`default_batch_size`).
+    timeout : float
+        Seconds to wait for the cluster to start or the scheduler to answer.
+    client_hook : callable, optional
+        Called with the Dask client once it is connected (tests use it to find workers).
+    """
+    if workers < 0:
+        raise ValueError(f"workers must be >= 0, got {workers}")
+    if scheduler is None and workers == 0:
+        for fmu, batch in make_batches(jobs, batch_size or len(jobs) or 1):
+            on_rows(run_batch(backend, fmu, batch))
+        return
+
+    from distributed import Client, LocalCluster, as_completed
+    from distributed.client import FutureCancelledError
+    from distributed.scheduler import KilledWorker
+
+    cluster = None
+    if scheduler is None:
+        with warnings.catch_warnings():
+            # The scheduler's HTTP endpoint moves to a free port if 8787 is taken (another
+            # cluster on this machine): harmless, as the sweep does not use it.
+            warnings.filterwarnings("ignore", message="Port .* is already in use")
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR,
+                                   timeout=timeout)
+        client = Client(cluster, timeout=timeout)
+    else:
+        client = Client(scheduler, timeout=timeout)
+    try:
+        if client_hook is not None:
+            client_hook(client)
+        n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"])
+                        if scheduler else workers)
+        size = batch_size or default_batch_size(len(jobs), n_workers)
+        batches = make_batches(jobs, size)
+        blobs = {}
+        for fmu in {fmu for fmu, _ in batches}:
+            data = Path(fmu).read_bytes()
+            blobs[fmu] = client.scatter(data, broadcast=True, hash=True)
+        futures = {client.submit(run_batch, backend, blobs[fmu], batch, pure=False): batch
+                   for fmu, batch in batches}
+        for future in as_completed(futures):
+            batch = futures.pop(future)
+            try:
+                rows = future.result()
+            except (KilledWorker, FutureCancelledError, OSError) as exc:
+                # Dask has already retried the task on other workers; give up on it
+                # but keep the sweep going: its runs are recorded as errors.
+                rows = [dict(run=i, status="error", message=f"{LOST}: {_error(exc)}",
+                             metrics={}, wall_time_s=0.0, worker="") for i, _ in batch]
+            on_rows(rows)
+    finally:
+        client.close(timeout=timeout)
+        if cluster is not None:
+            cluster.close(timeout=timeout)

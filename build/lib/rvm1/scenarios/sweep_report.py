@@ -1,0 +1,265 @@
+"""Sweep summary: metric distributions, sensitivity ranking and figures (``summary.md``).
+
+Sensitivity is computed over the runs with status ``ok`` and the numeric inputs that
+vary among them: Spearman's rank correlation of each input with each metric, and
+standardized regression coefficients (SRC: the least-squares coefficients of the
+standardized metric on the standardized inputs, with the fit's R²). Inputs that move
+together exactly (one shared draw, e.g. a whole inertia tensor scaled by one factor) are
+one regressor, named after its first column (signs refer to that column).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .sweep_table import INDEX, numeric_column
+
+#: Metrics (the first kept ones) drawn in the gain heat map.
+HEATMAP_METRICS = 4
+
+__all__ = ["ranks", "spearman", "standardized_regression", "sensitivity", "write_summary"]
+
+
+def ranks(x) -> np.ndarray:
+    """Ranks 1..n of ``x`` (shape (n,)), ties sharing their average rank."""
+    x = np.asarray(x, dtype=float)
+    order = np.argsort(x, kind="mergesort")
+    r = np.empty(len(x))
+    r[order] = np.arange(1, len(x) + 1)
+    values, inverse, counts = np.unique(x, return_inverse=True, return_counts=True)
+    sums = np.bincount(inverse, weights=r)
+    return (sums / counts)[inverse]
+
+
+def spearman(x, y) -> float:
+    """Spearman's rank correlation of two samples (NaN if either is constant)."""
+    rx, ry = ranks(x), ranks(y)
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    den = math.sqrt(float(rx @ rx) * float(ry @ ry))
+    return float(rx @ ry / den) if den > 0 else math.nan
+
+
+def standardized_regression(X, y):
+    """SRC of ``y`` (n,) on the columns of ``X`` (n, p) and the fit's R².
+
+    Returns ``(coefficients (p,), r2)``; NaNs if ``y`` is constant or n <= p + 1.
+    """
+    X = np.asarray(X, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n, p = X.shape
+    sy = y.std()
+    if n <= p + 1 or sy == 0:
+        return np.full(p, math.nan), math.nan
+    Z = (X - X.mean(axis=0)) / X.std(axis=0)
+    zy = (y - y.mean()) / sy
+    coef, *_ = np.linalg.lstsq(Z, zy, rcond=None)
+    resid = zy - Z @ coef
+    return coef, float(1.0 - resid @ resid / (zy @ zy))
+
+
+def _regressors(rows, inputs):
+    """Varying numeric inputs, exactly collinear ones merged: ``[(label, column)]``."""
+    kept = []
+    for name in inputs:
+        col = numeric_column(rows, name)
+        if col is None or not np.all(np.isfinite(col)) or np.ptp(col) == 0:
+            continue
+        z = (col - col.mean()) / col.std()
+        for i, (label, zk, members) in enumerate(kept):
+            if np.allclose(z, zk, rtol=0, atol=1e-9) or np.allclose(z, -zk, rtol=0, atol=1e-9):
+                members.append(name)
+                break
+        else:
+            kept.append((name, z, [name]))
+    return [(label if len(m) == 1 else f"{label} (+{len(m) - 1} collinear)", z)
+            for label, z, m in kept]
+
+
+def sensitivity(rows, inputs, metrics) -> dict:
+    """Per metric, the inputs ranked by |Spearman rho|.
+
+    Returns
+    -------
+    dict
+        ``{metric: {"r2": float, "ranking": [(input, rho, src), ...]}}`` over ok runs.
+    """
+    ok = [r for r in rows if r.get("status") == "ok"]
+    out = {}
+    regressors = _regressors(ok, inputs) if len(ok) > 2 else []
+    if not regressors:
+        return out
+    X = np.column_stack([z for _, z in regressors])
+    for metric in metrics:
+        y = numeric_column(ok, metric)
+        if y is None or not np.all(np.isfinite(y)) or np.ptp(y) == 0:
+            continue
+        coef, r2 = standardized_regression(X, y)
+        ranking = [(label, spearman(X[:, k], y), float(coef[k]))
+                   for k, (label, _) in enumerate(regressors)]
+        ranking.sort(key=lambda t: -abs(t[1]) if math.isfinite(t[1]) else 0.0)
+        out[metric] = {"r2": r2, "ranking": ranking}
+    return out
+
+
+def _fmt(x) -> str:
+    return "—" if x is None or not math.isfinite(x) else f"{x:.4g}"
+
+
+def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    ok = [r for r in rows if r.get("status") == "ok"]
+    cols = [m for m in metrics if (c := numeric_column(ok, m)) is not None and np.isfinite(c).any()]
+    made = []
+    if not cols:
+        return made
+    ncol = min(3, len(cols))
+    nrow = math.ceil(len(cols) / ncol)
+
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4 * ncol, 3 * nrow), squeeze=False)
+    for ax, m in zip(axes.flat, cols):
+        values = numeric_column(ok, m)
+        ax.hist(values[np.isfinite(values)], bins=max(5, min(40, int(math.sqrt(len(values))) * 2)))
+        ax.set_title(m, fontsize=9)
+        ax.set_ylabel("runs")
+    for ax in list(axes.flat)[len(cols):]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(folder / "histograms.png", dpi=90)
+    plt.close(fig)
+    made.append(("Metric distributions (ok runs)", "figures/histograms.png"))
+
+    pairs = [(m, sens[m]["ranking"][0][0]) for m in cols if m in sens and sens[m]["ranking"]]
+    if pairs:
+        fig, axes = plt.subplots(math.ceil(len(pairs) / ncol), ncol,
+                                 figsize=(4 * ncol, 3 * math.ceil(len(pairs) / ncol)), squeeze=False)
+        for ax, (m, label) in zip(axes.flat, pairs):
+            name = label.split(" (+")[0]
+            ax.plot(numeric_column(ok, name), numeric_column(ok, m), ".", ms=4)
+            ax.set_xlabel(label, fontsize=8)
+            ax.set_ylabel(m, fontsize=8)
+        for ax in list(axes.flat)[len(pairs):]:
+            ax.axis("off")
+        fig.tight_layout()
+        fig.savefig(folder / "scatter.png", dpi=90)
+        plt.close(fig)
+        made.append(("Each metric against its most influential input", "figures/scatter.png"))
+
+    numeric = [a for a, v in sweep.grid.items() if isinstance(v[0], float) and len(v) > 1]
+    if len(numeric) >= 2 and sweep.design == "product":
+        made.append(_heatmap(plt, ok, sweep, numeric[:2], cols[:HEATMAP_METRICS], folder))
+    return made
+
+
+def _heatmap(plt, ok, sweep, axes_xy, cols, folder):
+    """Mean of each metric over the first two numeric grid axes; one row per value of the
+    first text axis (e.g. each base run), other axes and samples averaged."""
+    ax_x, ax_y = axes_xy
+    xs, ys = list(sweep.grid[ax_x]), list(sweep.grid[ax_y])
+    text_axes = [a for a, v in sweep.grid.items() if isinstance(v[0], str) and len(v) > 1]
+    groups = [(None, None)] if not text_axes else [(text_axes[0], v)
+                                                     for v in sweep.grid[text_axes[0]]]
+    fig, axes = plt.subplots(len(groups), len(cols), figsize=(4.2 * len(cols), 3.4 * len(groups)),
+                             squeeze=False)
+    for g, (axis, value) in enumerate(groups):
+        rows = ok if axis is None else [r for r in ok if r[axis] == value]
+        for c, m in enumerate(cols):
+            cell = np.full((len(ys), len(xs)), np.nan)
+            for j, yv in enumerate(ys):
+                for i, xv in enumerate(xs):
+                    vals = [float(r[m]) for r in rows if float(r[ax_x]) == xv
+                            and float(r[ax_y]) == yv and r[m] != ""]
+                    if vals:
+                        cell[j, i] = np.mean(vals)
+            ax = axes[g, c]
+            im = ax.imshow(cell, origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=7)
+            ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys], fontsize=7)
+            ax.set_xlabel(ax_x, fontsize=8)
+            ax.set_ylabel(ax_y, fontsize=8)
+            ax.set_title(m + ("" if axis is None else f" ({axis} {value})"), fontsize=8)
+            fig.colorbar(im, ax=ax)
+    fig.suptitle("mean over samples and other axes; blank: no ok run or the metric is undefined (NaN,"
+                 " e.g. not settled)", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(folder / "heatmap.png", dpi=90)
+    plt.close(fig)
+    return (f"Mean metric over the {ax_x} x {ax_y} grid", "figures/heatmap.png")
+
+
+def write_summary(path: Path, sweep, rows: list, metrics: tuple, wall_time: float | None = None,
+                  figures: bool = True) -> Path:
+    """Write ``summary.md`` (and ``figures/*.png`` next to it) for a finished sweep."""
+    path = Path(path)
+    ok = [r for r in rows if r.get("status") == "ok"]
+    failed = [r for r in rows if r.get("status") != "ok"]
+    counts = {}
+    for r in rows:
+        counts[r.get("status")] = counts.get(r.get("status"), 0) + 1
+    inputs = sweep.input_columns
+    sens = sensitivity(rows, sweep.factor_columns, metrics)
+    base_run = sweep.run or ("see grid.run" if "run" in sweep.grid else "(its only run)")
+    lines = [f"# Sweep `{sweep.name}`", "",
+             f"- sweep file: `{sweep.path}`; base: `{sweep.scenario}` run `{base_run}`",
+             f"- design: {sweep.design}; grid: "
+             + (", ".join(f"{k} = {list(v)}" for k, v in sweep.grid.items()) or "none")
+             + f"; samples: {sweep.samples}; seed: {sweep.seed}",
+             f"- perturbed FMU parameters: {len(sweep.perturbed_variables)}",
+             f"- runs: {len(rows)} of {sweep.n_runs}; "
+             + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())),
+             ]
+    if wall_time is not None:
+        lines.append(f"- wall time of this invocation: {wall_time:.1f} s")
+    lines += ["", "## Metric distributions (ok runs)", "",
+              "| metric | n | mean | std | min | p5 | median | p95 | max |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for m in metrics:
+        col = numeric_column(ok, m)
+        col = np.array([]) if col is None else col[np.isfinite(col)]
+        if col.size:
+            p = np.percentile(col, [5, 50, 95])
+            stats = [col.mean(), col.std(), col.min(), p[0], p[1], p[2], col.max()]
+        else:
+            stats = [math.nan] * 7
+        lines.append(f"| {m} | {col.size} | " + " | ".join(_fmt(s) for s in stats) + " |")
+    lines += ["", "## Sensitivity", "",
+              "Inputs ranked by |Spearman rank correlation| with each metric over the ok runs; "
+              "SRC = standardized regression coefficient of a linear fit of the metric on all "
+              "varying inputs (R² says how much of the metric's variance that fit explains).", ""]
+    if not sens:
+        lines.append("No numeric input varies among the ok runs (or too few ok runs).")
+    for m, s in sens.items():
+        lines += [f"### {m} (linear fit R² = {_fmt(s['r2'])})", "",
+                  "| rank | input | Spearman rho | SRC |", "|---|---|---|---|"]
+        for k, (label, rho, src) in enumerate(s["ranking"][:10], 1):
+            lines.append(f"| {k} | `{label}` | {_fmt(rho)} | {_fmt(src)} |")
+        if len(s["ranking"]) > 10:
+            lines.append(f"| … | {len(s['ranking']) - 10} more | | |")
+        lines.append("")
+    lines += ["## Failed runs", ""]
+    if not failed:
+        lines.append("None.")
+    else:
+        lines += ["| run | status | inputs | message |", "|---|---|---|---|"]
+        grid_inputs = [c for c in inputs if c in sweep.grid or c == "sample"]
+        for r in failed[:50]:
+            shown = ", ".join(f"{c}={r.get(c, '')}" for c in grid_inputs) or "—"
+            message = r.get("message", "").replace("|", "\\|").replace("\n", " ")
+            lines.append(f"| {r[INDEX]} | {r.get('status')} | {shown} | {message[:300]} |")
+        if len(failed) > 50:
+            lines.append(f"\n{len(failed) - 50} more failed runs: see the table.")
+        lines.append("\nEvery input of a failed run (including each perturbed value) is in "
+                     "its table row.")
+    if figures:
+        made = _figures(rows, sweep, metrics, sens, path.parent / "figures")
+        if made:
+            lines += ["", "## Figures", ""]
+            lines += [f"![{title}]({rel})" for title, rel in made]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path

@@ -1,0 +1,23 @@
+"""A wheel of rvm1 carries what its FMU builders and scenarios read at run time."""
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_wheel_ships_c_sources_slave_parameter_sets_and_scenarios(tmp_path):
+    # pip builds in an isolated environment, from the same index `make test` installs from
+    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
+                            "-w", str(tmp_path), str(ROOT)], capture_output=True, text=True)
+    assert built.returncode == 0, built.stderr[-2000:]
+    (wheel,) = tmp_path.glob("rvm1-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    needed = {"rvm1/native_c/model.c", "rvm1/native_c/model.h", "rvm1/native_c/fmu_core.c",
+              "rvm1/native_c/fmi2_glue.c", "rvm1/native_c/fmi3_glue.c",
+              "rvm1/slave/RVM1Plant.py", "rvm1/data/cad.toml", "rvm1/data/solid.toml",
+              "rvm1/scenarios/paper.toml", "rvm1/scenarios/cross.toml",
+              "rvm1/controllers/library.py"}
+    assert needed <= names, sorted(needed - names)
