@@ -1,5 +1,6 @@
 """A wheel of rvm1 carries what its FMU builders and scenarios read at run time."""
 
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -9,11 +10,18 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_wheel_ships_c_sources_slave_parameter_sets_and_scenarios(tmp_path):
+    # Built from a copy: setuptools' own scratch folder is build/, which here holds the FMUs.
+    src = tmp_path / "src"
+    src.mkdir()
+    for part in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / part, src / part)
+    for part in ("fmu_src", "controllers", "scenarios"):
+        shutil.copytree(ROOT / part, src / part, ignore=shutil.ignore_patterns("__pycache__"))
     # pip builds in an isolated environment, from the same index `make test` installs from
     built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
-                            "-w", str(tmp_path), str(ROOT)], capture_output=True, text=True)
+                            "-w", str(tmp_path / "dist"), str(src)], capture_output=True, text=True)
     assert built.returncode == 0, built.stderr[-2000:]
-    (wheel,) = tmp_path.glob("rvm1-*.whl")
+    (wheel,) = (tmp_path / "dist").glob("rvm1-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     needed = {"rvm1/native_c/model.c", "rvm1/native_c/model.h", "rvm1/native_c/fmu_core.c",
               "rvm1/native_c/fmi2_glue.c", "rvm1/native_c/fmi3_glue.c",
