@@ -33,10 +33,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover
-    import tomli as tomllib
+from rvm1._toml import tomllib
 
 from rvm1.parameters import SHIPPED_SETS
 

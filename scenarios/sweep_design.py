@@ -50,10 +50,7 @@ import numpy as np
 from rvm1.fmu_interface import BY_NAME, VARIABLES
 from rvm1.parameters import LINK_NAMES
 
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+from rvm1._toml import tomllib
 
 __all__ = [
     "SweepError",

@@ -21,10 +21,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-try:  # Python >= 3.11
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+from ._toml import tomllib
 
 __all__ = [
     "LINK_NAMES",
