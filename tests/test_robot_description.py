@@ -162,3 +162,52 @@ def test_mjcf_in_mujoco_gives_rvm1_mass_matrix_and_bias(any_set):
         worst_bias = max(worst_bias, rel_diff(d.qfrc_bias, bias))
         np.testing.assert_allclose(d.site_xpos[tool], tool_pose(robot, q)[:3, 3], atol=1e-12)
     assert worst_M < REL and worst_bias < REL, (worst_M, worst_bias)
+
+
+def simulate_paper_run_in_mujoco(spec, csv, integrator):
+    """The run's PD + G law closed on MuJoCo (MJCF of the run's set), torque held per step.
+
+    G(q) is MuJoCo's own (bias force at rest); the references come from rvm1's CSV.
+    Returns the joint errors e = q_ref - q at the samples, shape (K, 5) [rad].
+    """
+    robot = rvm1.load(spec.plant_params)
+    mujoco = pytest.importorskip("mujoco")
+    m = mujoco.MjModel.from_xml_string(to_mjcf(robot, timestep=spec.step, integrator=integrator))
+    d, rest = mujoco.MjData(m), mujoco.MjData(m)
+    kp = np.array(spec.controller_params["Kp"], dtype=float)
+    kd = np.array(spec.controller_params["Kd"], dtype=float)
+    q_ref, qd_ref = (np.column_stack([csv[f"{k}[{i + 1}]"] for i in range(5)])
+                     for k in ("q_ref", "qd_ref"))
+    d.qpos[:] = [csv[f"q[{i + 1}]"][0] for i in range(5)]
+    errors = np.empty_like(q_ref)
+    for k in range(len(q_ref)):
+        q, qd = d.qpos.copy(), d.qvel.copy()
+        rest.qpos[:] = q
+        mujoco.mj_forward(m, rest)
+        errors[k] = q_ref[k] - q
+        d.ctrl[:] = kp * (q_ref[k] - q) + kd * (qd_ref[k] - qd) + rest.qfrc_bias
+        mujoco.mj_step(m, d)
+    return errors
+
+
+@pytest.mark.slow
+def test_paper_scenario_in_mujoco_matches_rvm1_run(tmp_path):
+    """MuJoCo's RK4 at the run's step is the FMU's RK4 (one substep of h_max = h): the joint
+    errors agree to rounding, 1e-12 rad; MuJoCo's Euler integrator, first order, does not
+    (the check can tell integrators apart)."""
+    pytest.importorskip("mujoco")
+    from rvm1.scenarios.config import load_scenario
+    from rvm1.scenarios.report import read_csv
+
+    paper = "scenarios/paper.toml"
+    proc = subprocess.run([sys.executable, "-m", "rvm1.cli", "run", paper, "--out",
+                           str(tmp_path), "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for spec in load_scenario(paper).runs:
+        csv = read_csv(tmp_path / f"{spec.name}.csv")
+        e_rvm1 = np.column_stack([csv[f"e[{i + 1}]"] for i in range(5)])
+        assert np.abs(e_rvm1).max() > 0.05          # the arm really moves and lags
+        e_rk4 = simulate_paper_run_in_mujoco(spec, csv, "RK4")
+        assert np.abs(e_rk4 - e_rvm1).max() < 1e-12, spec.name
+        e_euler = simulate_paper_run_in_mujoco(spec, csv, "Euler")
+        assert np.abs(e_euler - e_rvm1).max() > 1e-7, spec.name
