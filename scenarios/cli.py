@@ -43,6 +43,13 @@ def main_run(args) -> int:
     files = write_results(results, out, title=scenario.title, source=str(args.scenario))
     print(f"wrote {out}: {len(files['csv'])} CSV, {len(files['figures'])} figures, "
           f"{files['summary_md'].name}, {files['summary_json'].name}")
+    from .html_report import write_views
+    views = write_views(out)
+    for key in ("animation", "page"):
+        if views[key]:
+            print(f"wrote {views[key]}")
+    for note in views["notes"]:
+        print(f"rvm1 run: {note}", file=sys.stderr)
     return 0 if all(r.status == "ok" for r in results) else 1
 
 

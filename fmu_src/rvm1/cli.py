@@ -15,8 +15,8 @@ import numpy as np
 from . import __version__
 
 #: Modules that add subcommands (each has ``register(subparsers)``).
-_COMMAND_MODULES = ["rvm1.cli", "rvm1.fmu_build", "rvm1.robot_description", "rvm1.scenarios.cli",
-                    "rvm1.scenarios.sweep"]
+_COMMAND_MODULES = ["rvm1.cli", "rvm1.fmu_build", "rvm1.robot_description",
+                    "rvm1.scenarios.cli", "rvm1.scenarios.replay", "rvm1.scenarios.sweep"]
 
 
 def _deg_vector(values, name):

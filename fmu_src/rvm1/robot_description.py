@@ -30,12 +30,14 @@ import numpy as np
 from .kinematics import ALPHA
 from .parameters import LINK_NAMES, Robot, load
 
-__all__ = ["FORMATS", "VISUAL_RADIUS", "joint_placements", "to_urdf", "to_mjcf", "export",
+__all__ = ["FORMATS", "VISUAL_RADIUS", "WAIST_COLUMN", "joint_placements", "to_urdf", "to_mjcf", "export",
            "register"]
 
 FORMATS = ("urdf", "mjcf")
 #: Radius of the illustrative link visuals [m].
 VISUAL_RADIUS = 0.02
+#: Height of the illustrative waist column below the shoulder [m] (not in the parameter set).
+WAIST_COLUMN = 0.15
 #: URDF joint range [rad] standing for "not enforced" (see the module docstring).
 _WIDE = 2 * math.pi
 
@@ -62,7 +64,7 @@ def _segments(robot: Robot):
     (its length along x, or S5 along the wrist's -y = z5), the hand spans p_z along z5.
     """
     return {
-        "waist": ((0.0, 0.0, -0.15), (0.0, 0.0, 0.0)),
+        "waist": ((0.0, 0.0, -WAIST_COLUMN), (0.0, 0.0, 0.0)),
         "upper_arm": ((0.0, 0.0, 0.0), (robot.a23, 0.0, 0.0)),
         "forearm": ((0.0, 0.0, 0.0), (robot.a34, 0.0, 0.0)),
         "wrist": ((0.0, 0.0, 0.0), (0.0, -robot.S5, 0.0)),

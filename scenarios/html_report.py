@@ -1,0 +1,259 @@
+"""Self-contained browser report of a results folder: ``index.html``, opens offline.
+
+One file holds the summary table, the paper's figures as interactive plotly.js plots
+(zoom, hover values, a click on a legend entry toggles that run in every panel) and the
+arm in 3D with a time slider and a play button; the slider moves a time cursor on every
+plot. plotly.js comes from the ``plotly`` Python package (``pip install rvm1[report]``),
+inlined so that the page needs no network; the data are decimated (about
+``max_points`` samples per curve, the arm at about ``fps`` frames per second) and
+rounded to a resolution far below what a screen shows, so the page stays mailable: its
+size is plotly.js (~4.8 MB) plus some hundred kB.
+
+The page exposes ``window.rvm1Report`` (``times``: the frame times [s], ``frame``: the
+frame shown, ``show(k)``: show frame k) so that a browser test can drive it; the drawn
+arm is in the 3D plot's trace data (``document.getElementById("arm").data``).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .replay import Track, arm_points, frame_indices, read_tracks, view_box
+
+__all__ = ["ReportError", "write_html_report", "write_views", "PAGE_NAME"]
+
+PAGE_NAME = "index.html"
+_DEG, _MM = 180 / math.pi, 1e3
+_JOINTS = ("φ1 waist", "θ2 shoulder", "θ3 elbow", "θ4 wrist pitch", "θ5 wrist roll")
+_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
+
+
+class ReportError(RuntimeError):
+    """The report cannot be written (e.g. plotly is not installed); the message says how."""
+
+
+def _plotly_js() -> str:
+    try:
+        from plotly.offline import get_plotlyjs
+    except ImportError:
+        raise ReportError("the browser report needs plotly.js from the plotly package: "
+                          "pip install 'rvm1[report]' (or pip install plotly)") from None
+    return get_plotlyjs()
+
+
+def _r(values, digits):
+    return np.round(np.asarray(values, dtype=float), digits).tolist()
+
+
+def _panels(tracks, key, indices, scale, unit, labels, stride, reference=None):
+    """Plotly traces and layout of stacked panels sharing the time axis."""
+    n = len(indices)
+    gap = 0.04
+    height = (1 - gap * (n - 1)) / n
+    layout = {"height": 170 * n + 90, "margin": {"l": 70, "r": 20, "t": 30, "b": 40},
+              "hovermode": "x unified", "legend": {"orientation": "h", "y": 1.02, "yanchor": "bottom"},
+              "shapes": []}
+    data = []
+    for row, i in enumerate(indices):
+        ax = "" if row == 0 else str(row + 1)
+        top = 1 - row * (height + gap)
+        layout[f"yaxis{ax}"] = {"domain": [top - height, top], "title": {"text": f"{labels[i]} [{unit}]"},
+                                "anchor": f"x{ax}", "zeroline": False}
+        layout[f"xaxis{ax}"] = {"anchor": f"y{ax}", "showticklabels": row == n - 1,
+                                **({"matches": "x"} if row else {})}
+        if row == n - 1:
+            layout[f"xaxis{ax}"]["title"] = {"text": "time [s]"}
+        sources = [("reference", tracks[0], reference, "#777", "dash")] if reference else []
+        sources += [(t.name, t, key, _COLOURS[k % len(_COLOURS)], "solid")
+                    for k, t in enumerate(tracks)]
+        for name, track, column, colour, dash in sources:
+            sl = slice(None, None, stride)
+            data.append({"type": "scatter", "mode": "lines", "name": name, "legendgroup": name,
+                         "showlegend": row == 0, "x": _r(track.time[sl], 5),
+                         "y": _r(track.table[f"{column}[{i + 1}]"][sl] * scale, 5),
+                         "line": {"color": colour, "dash": dash, "width": 1.5},
+                         "xaxis": f"x{ax}", "yaxis": f"y{ax}"})
+    layout["shapes"].append({"type": "line", "xref": "x", "yref": "paper", "x0": 0, "x1": 0,
+                             "y0": 0, "y1": 1, "line": {"color": "#444", "width": 1}})
+    return {"data": data, "layout": layout}
+
+
+def _arm(tracks: list[Track], idx):
+    """3D figure of the arm at frame 0 and every frame's vertices, rounded to 0.1 mm."""
+    first = tracks[0]
+    shown = [("reference", first.robot, first.q_ref, "#999", 10, 0.35)]
+    shown += [(t.name, t.robot, t.q, _COLOURS[k % len(_COLOURS)], 6, 1.0)
+              for k, t in enumerate(tracks)]
+    frames = []   # frames[trace][frame] = [xs, ys, zs]
+    for _, robot, Q, *_ in shown:
+        frames.append([np.round(arm_points(robot, Q[min(k, len(Q) - 1)]), 4).T.tolist()
+                       for k in idx])
+    centre, half = view_box(tracks, idx)
+    data = [{"type": "scatter3d", "mode": "lines+markers", "name": name,
+             "x": frames[j][0][0], "y": frames[j][0][1], "z": frames[j][0][2],
+             "line": {"color": colour, "width": width}, "opacity": opacity,
+             "marker": {"size": 3, "color": colour}}
+            for j, (name, _, _, colour, width, opacity) in enumerate(shown)]
+    scene = {f"{a}axis": {"range": [c - half, c + half], "title": {"text": f"{a} [m]"}}
+             for a, c in zip("xyz", centre)}
+    scene["aspectmode"] = "cube"
+    layout = {"height": 520, "margin": {"l": 0, "r": 0, "t": 10, "b": 0}, "scene": scene,
+              "legend": {"x": 0, "y": 1}}
+    return {"data": data, "layout": layout}, frames
+
+
+def _fmt(v, scale=1.0):
+    return "-" if v is None else f"{v * scale:.4g}"
+
+
+def _table(rows) -> str:
+    head = ("run", "status", "plant set", "RMS joint err [mrad]", "max joint err [mrad]",
+            "RMS tool err [mm]", "max tool err [mm]", "final tool err [mm]", "settling [s]")
+    cells = ["<tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
+    for r in rows:
+        values = (r["name"], r["status"], Path(str(r["plant_params"])).name,
+                  _fmt(r.get("rms_joint_error"), 1e3), _fmt(r.get("max_joint_error"), 1e3),
+                  _fmt(r.get("rms_tool_error"), 1e3), _fmt(r.get("max_tool_error"), 1e3),
+                  _fmt(r.get("final_tool_error"), 1e3), _fmt(r.get("settling_time")))
+        cells.append("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in values) + "</tr>")
+    return "<table>" + "".join(cells) + "</table>"
+
+
+_SCRIPT = """
+const R = JSON.parse(document.getElementById('rvm1-data').textContent);
+const plotIds = Object.keys(R.plots);
+for (const id of plotIds) Plotly.newPlot(id, R.plots[id].data, R.plots[id].layout, {responsive: true});
+Plotly.newPlot('arm', R.arm.data, R.arm.layout, {responsive: true});
+const slider = document.getElementById('slider'), label = document.getElementById('time');
+const report = {times: R.times, frame: 0, show: null};
+report.show = function (k) {
+  k = Math.max(0, Math.min(R.times.length - 1, k | 0));
+  report.frame = k;
+  slider.value = k;
+  const t = R.times[k];
+  label.textContent = t.toFixed(3) + ' s';
+  const idx = R.frames.map((_, j) => j);
+  Plotly.restyle('arm', {x: R.frames.map(f => f[k][0]),
+                         y: R.frames.map(f => f[k][1]), z: R.frames.map(f => f[k][2])}, idx);
+  for (const id of plotIds) Plotly.relayout(id, {'shapes[0].x0': t, 'shapes[0].x1': t});
+};
+window.rvm1Report = report;
+slider.addEventListener('input', () => report.show(+slider.value));
+let timer = null;
+const play = document.getElementById('play');
+play.addEventListener('click', () => {
+  if (timer) { clearInterval(timer); timer = null; play.textContent = '▶ play'; return; }
+  if (report.frame >= R.times.length - 1) report.show(0);
+  play.textContent = '❚❚ pause';
+  timer = setInterval(() => {
+    if (report.frame >= R.times.length - 1) { clearInterval(timer); timer = null; play.textContent = '▶ play'; return; }
+    report.show(report.frame + 1);
+  }, 1000 / R.fps);
+});
+report.show(0);
+"""
+
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 1.5em auto; max-width: 1100px; color: #222; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
+th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; }
+th:first-child, td:first-child { text-align: left; }
+#controls { display: flex; gap: 1em; align-items: center; margin: 0.5em 0; }
+#slider { flex: 1; }
+.note { color: #555; font-size: 0.9em; }
+"""
+
+
+def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int = 600,
+                      tracks: list[Track] | None = None) -> Path:
+    """Write the browser report of a results folder (atomically: temp file + rename).
+
+    Parameters
+    ----------
+    results_dir : str or Path
+        Folder written by ``rvm1 run`` (``summary.json`` and the run CSVs).
+    out : str or Path, optional
+        Page file (default ``results_dir/index.html``).
+    fps : float
+        Arm frames per simulated second.
+    max_points : int
+        Samples per plotted curve, at most (every ``ceil(K / max_points)``-th sample).
+    tracks : list of Track, optional
+        The folder's tracks if already read (:func:`rvm1.scenarios.replay.read_tracks`).
+
+    Raises
+    ------
+    ReportError
+        If plotly is not installed.
+    ReplayError
+        If the folder is not a readable results folder.
+    """
+    js = _plotly_js()
+    folder = Path(results_dir)
+    tracks = read_tracks(folder) if tracks is None else tracks
+    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    first = tracks[0]
+    stride = max(1, math.ceil(len(first.time) / max_points))
+    idx = frame_indices(first.time, fps)
+    arm, frames = _arm(tracks, idx)
+    plots = {
+        "fig10": _panels(tracks, "q", range(5), _DEG, "deg", _JOINTS, stride, reference="q_ref"),
+        "fig12": _panels(tracks, "e", range(5), _DEG, "deg", [f"e {j}" for j in _JOINTS], stride),
+    }
+    if all("e_p[1]" in t.table for t in tracks):
+        plots["fig13"] = _panels(tracks, "e_p", range(3), _MM, "mm", ("e_x", "e_y", "e_z"), stride)
+    payload = {"plots": plots, "arm": arm, "frames": frames, "fps": fps,
+               "times": _r(first.time[idx], 6)}
+    titles = {"fig10": "Joint angles and reference (cf. paper Fig. 10)",
+              "fig12": "Joint errors e = q_ref − q (cf. paper Fig. 12)",
+              "fig13": "Tool position error p_ref − p (cf. paper Fig. 13)"}
+    title = html.escape(summary.get("title", "rvm1 run"))
+    body = "".join(f"<h2>{titles[k]}</h2><div id='{k}'></div>" for k in plots)
+    data = json.dumps(payload, separators=(",", ":")).replace("</", "<\\/")
+    page = (
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+        f"<title>{title}</title><style>{_STYLE}</style>"
+        f"<script>{js}</script></head><body>"
+        f"<h1>{title}</h1><p class='note'>Scenario <code>{html.escape(summary.get('scenario', ''))}"
+        "</code>. Zoom by dragging, double-click to reset; click a legend entry to hide or "
+        "show that run in every panel. The slider moves the arm and the time cursor.</p>"
+        f"{_table(summary['runs'])}"
+        "<h2>The arm (reference as the grey ghost)</h2>"
+        "<div id='controls'><button id='play'>▶ play</button>"
+        f"<input id='slider' type='range' min='0' max='{len(idx) - 1}' value='0' step='1'>"
+        "<span id='time'></span></div><div id='arm'></div>"
+        f"{body}"
+        f"<script type='application/json' id='rvm1-data'>{data}</script>"
+        f"<script>{_SCRIPT}</script></body></html>")
+    path = Path(out) if out else folder / PAGE_NAME
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(page, encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def write_views(results_dir, fps: float = 25.0) -> dict:
+    """The 3D replay GIF and the browser report of a results folder, each if it can be made.
+
+    Returns ``{"animation": path or None, "page": path or None, "notes": [str]}``; a note
+    says why a view was not written (no run with samples, plotly not installed).
+    """
+    from .replay import ANIMATION_NAME, ReplayError, write_animation
+    folder = Path(results_dir)
+    views = {"animation": None, "page": None, "notes": []}
+    try:
+        tracks = read_tracks(folder)
+    except ReplayError as exc:
+        views["notes"].append(f"no replay: {exc}")
+        return views
+    views["animation"] = write_animation(tracks, folder / ANIMATION_NAME, fps=fps)
+    try:
+        views["page"] = write_html_report(folder, fps=fps, tracks=tracks)
+    except ReportError as exc:
+        views["notes"].append(f"no {PAGE_NAME}: {exc}")
+    return views
