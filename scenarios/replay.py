@@ -166,7 +166,7 @@ def write_animation(tracks, path, fps: float = 25.0, dpi: int = 72) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.animation import PillowWriter
 
     path = Path(path)
     first = tracks[0]
@@ -195,12 +195,15 @@ def write_animation(tracks, path, fps: float = 25.0, dpi: int = 72) -> Path:
             line.set_data(p[:, 0], p[:, 1])
             line.set_3d_properties(p[:, 2])
         title.set_text(f"t = {first.time[sample]:.2f} s")
-        return [ghost, *lines, title]
 
-    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
     tmp = path.with_name(path.name + ".part.gif")
+    writer = PillowWriter(fps=fps)
     try:
-        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
+        # one draw per frame (FuncAnimation.save draws each frame twice)
+        with writer.saving(fig, tmp, dpi):
+            for k in range(len(idx)):
+                draw(k)
+                writer.grab_frame()
         tmp.replace(path)
     finally:
         plt.close(fig)
