@@ -100,6 +100,12 @@ def test_urdf_frames_match_rvm1_kinematics_and_the_test_oracle(any_set):
                                    rtol=0, atol=1e-12)
 
 
+def test_exports_are_well_formed_xml(any_set):
+    import xml.etree.ElementTree as ET
+    urdf, mjcf = ET.fromstring(to_urdf(any_set)), ET.fromstring(to_mjcf(any_set))
+    assert urdf.tag == "robot" and mjcf.tag == "mujoco"
+
+
 def test_urdf_damping_is_the_viscous_friction(tmp_path):
     robot = user_set(tmp_path)
     model, _ = pin_from_urdf(robot)

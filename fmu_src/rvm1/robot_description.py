@@ -85,10 +85,15 @@ def _tensor(inertia) -> tuple:
     return I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]
 
 
+def _comment(text: str) -> str:
+    """Text safe inside an XML comment (which must not hold "--")."""
+    return text.replace("--", "- -")
+
+
 def _header(robot: Robot, fmt: str) -> list[str]:
     return [
-        f"<!-- RV-M1 parameter set {robot.name!r} from {robot.source}, written by rvm1 "
-        f"export-model --format {fmt}. SI units, radians. -->",
+        f"<!-- RV-M1 parameter set {robot.name!r} from {_comment(robot.source)}, written by "
+        f"rvm1 export-model as {fmt.upper()}. SI units, radians. -->",
         "<!-- Frames: modified Denavit-Hartenberg (Crane & Duffy) as in rvm1's docs/model.md; "
         "joint vector = rvm1's q (phi1, theta2, theta3, theta4, theta5). -->",
         "<!-- Joint ranges: the manual's ranges are not mapped to these frames, so no range "
