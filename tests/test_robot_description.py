@@ -53,8 +53,8 @@ def states(seed=13):
 
 
 def rel_diff(a, b):
-    """max |a - b| relative to max |b| (floored at 1 so that near-zero vectors compare absolutely)."""
-    return float(np.abs(np.asarray(a) - b).max() / max(1.0, np.abs(b).max()))
+    """max |a - b| relative to max |b| (never near zero at random states)."""
+    return float(np.abs(np.asarray(a) - b).max() / np.abs(b).max())
 
 
 def pin_from_urdf(robot):
