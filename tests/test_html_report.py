@@ -5,6 +5,7 @@ import json
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -74,8 +75,11 @@ def drawn_arm(driver):
 
 
 def show_frame(driver, k):
-    driver.execute_script("const s = document.getElementById('slider'); s.value = arguments[0];"
-                          "s.dispatchEvent(new Event('input'));", k)
+    """Move the slider to frame ``k`` with the keyboard, as a user would."""
+    from selenium.webdriver.common.keys import Keys
+    slider = driver.find_element("id", "slider")
+    slider.send_keys(Keys.HOME)
+    slider.send_keys(*[Keys.ARROW_RIGHT] * k)
     return driver.execute_script("return window.rvm1Report.frame;")
 
 
@@ -115,6 +119,9 @@ def test_slider_moves_the_arm_to_the_runs_pose_and_the_cursor(browser, page, tmp
     orange = np.abs(pixels - (255, 127, 14)).sum(axis=2) < 60     # the second run's colour
     blue = np.abs(pixels - (31, 119, 180)).sum(axis=2) < 60
     assert orange.sum() > 50 and blue.sum() > 50, (orange.sum(), blue.sum())
+    browser.find_element("id", "play").click()        # plays on from frame k
+    time.sleep(0.5)                                    # 1/fps = 40 ms per frame
+    assert browser.execute_script("return window.rvm1Report.frame;") > k
     full = tmp_path / "page.png"
     browser.save_screenshot(str(full))
     assert np.asarray(Image.open(full).convert("L")).std() > 10     # not a blank page
