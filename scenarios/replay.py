@@ -157,7 +157,8 @@ def write_animation(tracks, path, fps: float = 25.0, dpi: int = 72) -> Path:
     ----------
     tracks : list of Track
     path : str or Path
-        Output ``.gif`` (written to a temporary name and renamed when complete).
+        Output ``.gif`` (Pillow), or ``.mp4`` where ffmpeg is on the PATH (written to a
+        temporary name and renamed when complete).
     fps : float
         Frames per simulated second (the GIF plays in real time).
     dpi : int
@@ -166,9 +167,14 @@ def write_animation(tracks, path, fps: float = 25.0, dpi: int = 72) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.animation import PillowWriter
+    from matplotlib.animation import FFMpegWriter, PillowWriter, writers
 
     path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ReplayError(f"{path}: the replay is written as .gif or .mp4, not {suffix or 'no suffix'}")
+    if suffix == ".mp4" and not writers.is_available("ffmpeg"):
+        raise ReplayError(f"{path}: an MP4 needs ffmpeg on the PATH (not found); write a .gif")
     first = tracks[0]
     idx = frame_indices(first.time, fps)
     centre, half = view_box(tracks, idx)
@@ -196,8 +202,8 @@ def write_animation(tracks, path, fps: float = 25.0, dpi: int = 72) -> Path:
             line.set_3d_properties(p[:, 2])
         title.set_text(f"t = {first.time[sample]:.2f} s")
 
-    tmp = path.with_name(path.name + ".part.gif")
-    writer = PillowWriter(fps=fps)
+    tmp = path.with_name(path.name + ".part" + suffix)
+    writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
     try:
         # one draw per frame (FuncAnimation.save draws each frame twice)
         with writer.saving(fig, tmp, dpi):
@@ -219,7 +225,11 @@ def _cmd_animate(args) -> int:
         print(f"rvm1 animate: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path(args.results) / ANIMATION_NAME
-    write_animation(tracks, out, fps=args.fps)
+    try:
+        write_animation(tracks, out, fps=args.fps)
+    except ReplayError as exc:
+        print(f"rvm1 animate: {exc}", file=sys.stderr)
+        return 2
     print(f"wrote {out} ({len(tracks)} run(s))")
     if args.html:
         from .html_report import ReportError, write_html_report
@@ -236,7 +246,8 @@ def register(sub):
     """The ``animate`` subcommand."""
     p = sub.add_parser("animate", help="3D replay (GIF) of a results folder of rvm1 run")
     p.add_argument("results", help="results folder, e.g. results/paper")
-    p.add_argument("--out", help=f"GIF file (default RESULTS/{ANIMATION_NAME})")
+    p.add_argument("--out", help=f"GIF file, or MP4 where ffmpeg is installed "
+                                 f"(default RESULTS/{ANIMATION_NAME})")
     p.add_argument("--fps", type=float, default=25.0, help="frames per simulated second")
     p.add_argument("--html", action="store_true", help="also (re)write RESULTS/index.html")
     p.set_defaults(func=_cmd_animate)

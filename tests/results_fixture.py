@@ -22,3 +22,14 @@ def paper_results(folder, step=5e-4):
     assert all(r.status == "ok" for r in results), [r.message for r in results]
     write_results(results, folder, title=scenario.title, source=str(PAPER))
     return Path(folder), results
+
+
+_SHARED = {}
+
+
+def shared_paper_results(tmp_path_factory):
+    """One :func:`paper_results` folder per test session (the replay and report tests read
+    it; a test that changes files copies it first)."""
+    if "folder" not in _SHARED:
+        _SHARED["folder"], _ = paper_results(tmp_path_factory.mktemp("paper"))
+    return _SHARED["folder"]

@@ -14,7 +14,7 @@ import pytest
 from rvm1.scenarios.html_report import ReportError, write_html_report
 from rvm1.scenarios.replay import arm_points, read_tracks
 
-from results_fixture import paper_results
+from results_fixture import shared_paper_results
 
 pytest.importorskip("plotly", reason="the report needs the plotly package (rvm1[report])")
 
@@ -24,8 +24,7 @@ CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 
 @pytest.fixture(scope="module")
 def page(tmp_path_factory):
-    folder, _ = paper_results(tmp_path_factory.mktemp("paper"))
-    return write_html_report(folder)
+    return write_html_report(shared_paper_results(tmp_path_factory))
 
 
 def test_page_is_self_contained_and_small(page):

@@ -10,13 +10,12 @@ import rvm1
 from rvm1.scenarios.replay import (ReplayError, arm_points, frame_indices, read_tracks,
                                    write_animation)
 
-from results_fixture import paper_results
+from results_fixture import shared_paper_results
 
 
 @pytest.fixture(scope="module")
 def results_dir(tmp_path_factory):
-    folder, _ = paper_results(tmp_path_factory.mktemp("paper"))
-    return folder
+    return shared_paper_results(tmp_path_factory)
 
 
 def test_arm_polyline_has_the_link_lengths_and_ends_at_the_plants_tool_point(results_dir):
@@ -55,11 +54,12 @@ def test_animation_has_one_frame_per_replay_sample_and_the_arm_moves(results_dir
 
 
 @pytest.mark.slow
-def test_animate_writes_the_replay_of_a_results_folder(results_dir):
+def test_animate_writes_the_replay_of_a_results_folder(results_dir, tmp_path):
+    out = tmp_path / "r.gif"
     proc = subprocess.run([sys.executable, "-m", "rvm1.cli", "animate", str(results_dir),
-                           "--fps", "5"], capture_output=True, text=True)
+                           "--fps", "5", "--out", str(out)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    assert (results_dir / "replay.gif").stat().st_size > 1000
+    assert out.stat().st_size > 1000 and "2 run(s)" in proc.stdout
 
 
 def test_animate_names_a_folder_that_is_not_a_results_folder(tmp_path):
@@ -80,3 +80,15 @@ def test_replay_names_a_run_whose_parameter_set_is_gone(results_dir, tmp_path):
     (folder / "summary.json").write_text(json.dumps(summary))
     with pytest.raises(ReplayError, match="run 'cad'.*deleted.toml"):
         read_tracks(folder)
+
+
+def test_mp4_is_written_with_ffmpeg_and_refused_clearly_without(results_dir, tmp_path):
+    import shutil
+    tracks = read_tracks(results_dir)
+    with pytest.raises(ReplayError, match=r"\.gif or \.mp4"):
+        write_animation(tracks, tmp_path / "replay.avi")
+    if shutil.which("ffmpeg") is None:
+        with pytest.raises(ReplayError, match="needs ffmpeg"):
+            write_animation(tracks, tmp_path / "replay.mp4")
+    else:
+        assert write_animation(tracks, tmp_path / "replay.mp4", fps=5).stat().st_size > 1000
