@@ -7,21 +7,23 @@ import argparse
 import sys
 from pathlib import Path
 
+from rvm1.artifacts import build_dir
 from rvm1.parameters import SHIPPED_SETS
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default=str(Path(__file__).resolve().parent),
-                        help="output folder (default: build/)")
+    parser.add_argument("--out", default=None, type=Path,
+                        help="output folder (default: rvm1.artifacts.build_dir(), the project's build/)")
     args = parser.parse_args(argv)
+    out = args.out or build_dir()
     from rvm1.fmu_build import build_python_fmu
     from rvm1.native_build import build_native_fmu
 
     for params in SHIPPED_SETS:
-        print(build_python_fmu(params=params, out_dir=args.out))
+        print(build_python_fmu(params=params, out_dir=out))
         for version in (2, 3):
-            print(build_native_fmu(params=params, out_dir=args.out, fmi_version=version))
+            print(build_native_fmu(params=params, out_dir=out, fmi_version=version))
     return 0
 
 

@@ -27,7 +27,8 @@ from fmpy.validation import validate_fmu
 
 import rvm1
 from rvm1 import dynamics, kinematics
-from rvm1.fmu_build import build_python_fmu, default_fmu_name
+from rvm1.artifacts import fmu_filename
+from rvm1.fmu_build import build_python_fmu
 from rvm1.fmu_interface import BY_NAME, DEFAULT_EXPERIMENT, VARIABLES, start_values, vrs
 from rvm1.integrate import advance
 from rvm1.parameters import ParameterError
@@ -226,9 +227,12 @@ def test_solid_fmu_differs_from_default_only_in_start_values(fmus):
 
 
 def test_default_file_names_follow_the_project_convention():
-    assert default_fmu_name("cad") == "RVM1Plant"
-    assert default_fmu_name("solid") == "RVM1Plant_solid"
-    assert default_fmu_name("solid", "_native_fmi3") == "RVM1Plant_native_fmi3_solid"
+    assert fmu_filename("python") == "RVM1Plant.fmu"
+    assert fmu_filename("python", 2, "solid") == "RVM1Plant_solid.fmu"
+    assert fmu_filename("native", 3, "solid") == "RVM1Plant_native_fmi3_solid.fmu"
+    assert fmu_filename("native", 2, "my-set") == "RVM1Plant_native_fmi2_my_set.fmu"
+    with pytest.raises(ValueError, match="FMI version"):
+        fmu_filename("python", 3)
 
 
 def test_build_of_missing_parameter_file_names_it(tmp_path):

@@ -20,10 +20,11 @@ import zipfile
 from pathlib import Path
 
 from . import __version__
+from .artifacts import MODEL_NAME, build_dir, fmu_stem
 from .fmu_interface import DEFAULT_EXPERIMENT, UNITS, VARIABLES, start_values
-from .parameters import SHIPPED_SETS, ParameterError, load
+from .parameters import ParameterError, load
 
-__all__ = ["build_python_fmu", "default_fmu_name", "finish_model_description",
+__all__ = ["build_python_fmu", "finish_model_description",
            "unit_definitions", "model_structure", "register", "SLAVE_SCRIPT", "MODEL_IDENTIFIER"]
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -33,7 +34,7 @@ SLAVE_SCRIPT = next((p for p in (PACKAGE_DIR.parent / "rvm1_slave" / "RVM1Plant.
                     PACKAGE_DIR.parent / "rvm1_slave" / "RVM1Plant.py")
 #: Subpackages an installed rvm1 holds that the plant does not need inside the FMU.
 _NOT_IN_FMU = ("controllers", "scenarios", "native_c", "slave")
-MODEL_IDENTIFIER = "RVM1Plant"
+MODEL_IDENTIFIER = MODEL_NAME
 START_FILE = "rvm1_start.json"
 #: CoSimulation capabilities of the pythonfmu FMU (written by pythonfmu's builder).
 CAPABILITIES = {
@@ -45,17 +46,6 @@ CAPABILITIES = {
 }
 # SI base units in the order of the FMI 2.0 BaseUnit attributes.
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-
-
-def default_fmu_name(params: str | Path = "cad", suffix: str = "") -> str:
-    """File stem of a plant FMU: ``RVM1Plant`` for ``cad``, ``RVM1Plant_solid``, ...
-
-    ``suffix`` (e.g. ``"_native_fmi2"``) goes before the set name, as in
-    ``RVM1Plant_native_fmi2_solid``.
-    """
-    text = str(params)
-    set_name = text if text in SHIPPED_SETS else Path(text).stem
-    return MODEL_IDENTIFIER + suffix + ("" if set_name == "cad" else f"_{set_name}")
 
 
 def _format(x: float) -> str:
@@ -159,7 +149,7 @@ def _rewrite_model_description(fmu: Path, values: dict) -> None:
     tmp.replace(fmu)
 
 
-def build_python_fmu(params: str | Path = "cad", out_dir: str | Path = "build",
+def build_python_fmu(params: str | Path = "cad", out_dir: str | Path | None = None,
                      name: str | None = None) -> Path:
     """Build the pythonfmu plant FMU whose start values are a parameter set.
 
@@ -167,10 +157,11 @@ def build_python_fmu(params: str | Path = "cad", out_dir: str | Path = "build",
     ----------
     params : str or Path
         Shipped set name (``cad``, ``solid``) or a parameter TOML file.
-    out_dir : str or Path
-        Output folder (created if missing).
+    out_dir : str or Path, optional
+        Output folder (created if missing); default :func:`rvm1.artifacts.build_dir`.
     name : str, optional
-        FMU file stem; default :func:`default_fmu_name` (``RVM1Plant``, ``RVM1Plant_solid``).
+        FMU file stem; default :func:`rvm1.artifacts.fmu_stem` (``RVM1Plant``,
+        ``RVM1Plant_solid``).
 
     Returns
     -------
@@ -186,9 +177,9 @@ def build_python_fmu(params: str | Path = "cad", out_dir: str | Path = "build",
 
     robot = load(params)
     values = start_values(robot)
-    out_dir = Path(out_dir)
+    out_dir = build_dir() if out_dir is None else Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    dest = out_dir / f"{name or default_fmu_name(params)}.fmu"
+    dest = out_dir / f"{name or fmu_stem('python', 2, robot.name)}.fmu"
     digest = hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
     start = {"parameter_set": robot.name, "source": str(robot.source),
              "rvm1_version": __version__,
@@ -240,7 +231,8 @@ def register(sub) -> None:
     p = sub.add_parser("build", help="build the plant FMU(s) for a parameter set")
     p.add_argument("--params", default="cad",
                    help="parameter set: a shipped name (cad, solid) or a TOML file (default cad)")
-    p.add_argument("--out", default="build", help="output folder (default build/)")
+    p.add_argument("--out", default=None,
+                   help="output folder (default: the project's build/, see rvm1.artifacts)")
     p.add_argument("--kind", choices=["python", "native", "all"], default="python",
                    help="pythonfmu FMU, native C FMUs (FMI 2.0 and 3.0), or all (default python)")
     p.set_defaults(func=_cmd_build)

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .artifacts import MODEL_NAME, build_dir, fmu_stem
 from .fmu_interface import DEFAULT_EXPERIMENT, DEFAULT_H_MAX, UNITS, VARIABLES, start_values
 from .integrate import advance
 from .parameters import load
@@ -233,7 +234,7 @@ def model_description(fmi_version: int, values: dict, token: str, model_identifi
 
     head = ['<?xml version="1.0" encoding="UTF-8"?>']
     if fmi_version == 2:
-        head.append(f"<fmiModelDescription {_attrs(fmiVersion='2.0', modelName='RVM1Plant', guid=token, description=description, generationTool='rvm1.native_build', variableNamingConvention='structured', numberOfEventIndicators='0')}>")
+        head.append(f"<fmiModelDescription {_attrs(fmiVersion='2.0', modelName=MODEL_NAME, guid=token, description=description, generationTool='rvm1.native_build', variableNamingConvention='structured', numberOfEventIndicators='0')}>")
         head.append(f"  <CoSimulation {_attrs(**cs_flags, canInterpolateInputs='false', maxOutputDerivativeOrder='0', canRunAsynchronuously='false', canNotUseMemoryManagementFunctions='true', canGetAndSetFMUstate='true', canSerializeFMUstate='true', providesDirectionalDerivative='false')}>")
         head.append("    <SourceFiles>")
         head += [f"      <File {_attrs(name=f)}/>" for f in C_SOURCES[2]]
@@ -251,7 +252,7 @@ def model_description(fmi_version: int, values: dict, token: str, model_identifi
         body += [f"      <Unknown {_attrs(index=index[v.name])}/>" for v in outputs]
         body += ["    </InitialUnknowns>", "  </ModelStructure>", "</fmiModelDescription>", ""]
     elif fmi_version == 3:
-        head.append(f"<fmiModelDescription {_attrs(fmiVersion='3.0', modelName='RVM1Plant', instantiationToken=token, description=description, generationTool='rvm1.native_build', variableNamingConvention='structured')}>")
+        head.append(f"<fmiModelDescription {_attrs(fmiVersion='3.0', modelName=MODEL_NAME, instantiationToken=token, description=description, generationTool='rvm1.native_build', variableNamingConvention='structured')}>")
         head.append(f"  <CoSimulation {_attrs(**cs_flags, canGetAndSetFMUState='true', canSerializeFMUState='true', providesDirectionalDerivatives='false', providesAdjointDerivatives='false', maxOutputDerivativeOrder='0', providesIntermediateUpdate='false', canReturnEarlyAfterIntermediateUpdate='false', hasEventMode='false')}/>")
         body = ["  <ModelVariables>",
                 f"    <Float64 {_attrs(name='time', valueReference=TIME_VR, causality='independent', variability='continuous', unit='s', description='Simulation time')}/>"]
@@ -337,20 +338,20 @@ def _identifier(name: str) -> str:
     return name
 
 
-def build_native_fmu(params="cad", out_dir="build", fmi_version: int = 2, name: str | None = None) -> Path:
+def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str | None = None) -> Path:
     """Build the native plant FMU for a parameter set.
 
     Parameters
     ----------
     params : str or path
         Shipped set name (``"cad"``, ``"solid"``) or a parameter TOML file.
-    out_dir : str or path
-        Output folder (created if missing).
+    out_dir : str or path, optional
+        Output folder (created if missing); default :func:`rvm1.artifacts.build_dir`.
     fmi_version : {2, 3}
         FMI version of the FMU.
     name : str, optional
-        FMU file stem and modelIdentifier; default ``RVM1Plant_native_fmi<version>``, with
-        ``_<set name>`` appended for sets other than ``cad``.
+        FMU file stem and modelIdentifier; default :func:`rvm1.artifacts.fmu_stem`
+        (``RVM1Plant_native_fmi<version>``, ``_<set name>`` appended for sets but ``cad``).
 
     Returns
     -------
@@ -372,8 +373,7 @@ def build_native_fmu(params="cad", out_dir="build", fmi_version: int = 2, name: 
     robot = load(params)
     set_name = robot.name
     if name is None:
-        name = f"RVM1Plant_native_fmi{fmi_version}" + ("" if set_name == "cad" else
-                                                         "_" + re.sub(r"\W", "_", set_name))
+        name = fmu_stem("native", fmi_version, set_name)
     model_identifier = _identifier(name)
     values = start_values(robot)
     token = _token(values)
@@ -381,7 +381,7 @@ def build_native_fmu(params="cad", out_dir="build", fmi_version: int = 2, name: 
     if shutil.which(compiler) is None:
         raise NativeBuildError(f"C compiler {compiler!r} not found (set CC)")
     src = c_source_dir()
-    out_dir = Path(out_dir)
+    out_dir = build_dir() if out_dir is None else Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fmu_path = out_dir / f"{name}.fmu"
 
