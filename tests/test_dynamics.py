@@ -82,6 +82,7 @@ def test_waist_feels_no_gravity_torque_with_vertical_gravity(robot, rng):
         assert abs(dyn.gravity(robot, q)[0]) < 1e-12
 
 
+@pytest.mark.slow
 def test_passive_motion_conserves_total_energy(robot):
     q = np.array([0.3, 0.8, -1.1, 0.6, 0.4])
     qd = np.array([1.0, -0.5, 0.8, -1.2, 2.0])

@@ -592,7 +592,7 @@ def test_host_value_references_match_the_table():
 HOST_FALLS = {"cad": DEFAULT_EXPERIMENT["stopTime"], "solid": 0.3}
 
 
-@pytest.mark.parametrize("params", SETS)
+@pytest.mark.parametrize("params", [pytest.param("cad", marks=pytest.mark.slow), "solid"])
 def test_c_host_fall_matches_python_model(unzipped, c_host, params):
     folder = unzipped[params, 2]
     h = DEFAULT_EXPERIMENT["stepSize"]

@@ -251,6 +251,7 @@ def test_rvm1_build_command_writes_the_fmu_of_a_parameter_set(tmp_path):
 # --------------------------------------------------------------------------- physics
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("params", SETS)
 def test_holding_gravity_torque_keeps_arm_still(plant_factory, params):
     robot = rvm1.load(params)
@@ -266,6 +267,7 @@ def test_holding_gravity_torque_keeps_arm_still(plant_factory, params):
     assert worst < 1e-9
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("params", SETS)
 def test_free_fall_conserves_total_energy(plant_factory, params):
     robot = rvm1.load(params)
@@ -477,6 +479,7 @@ _SIDE_BY_SIDE = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_instances_run_side_by_side_and_free_cleanly(unzipped):
     # a crash at free would kill pytest itself: run the instances in a child process
     dirs = {k: str(v) for k, v in unzipped.items()}
