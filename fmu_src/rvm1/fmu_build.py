@@ -1,6 +1,6 @@
 """Build the pythonfmu plant FMU (FMI 2.0 co-simulation) and the ``rvm1 build`` command.
 
-The slave is ``fmu_src/rvm1_slave/RVM1Plant.py``; the FMU's resources hold it, a copy of
+The slave is ``fmu_src/rvm1_slave/RVM1Plant.py`` (package data of ``rvm1.slave``); the FMU's resources hold it, a copy of
 this ``rvm1`` package and ``rvm1_start.json`` (the parameter set's start values), so the
 FMU runs from any folder of a host whose Python has numpy. pythonfmu writes neither
 units nor dependencies; :func:`finish_model_description` adds them from
@@ -10,6 +10,7 @@ units nor dependencies; :func:`finish_model_description` adds them from
 from __future__ import annotations
 
 import hashlib
+from importlib import resources
 import json
 import shutil
 import sys
@@ -27,11 +28,10 @@ from .parameters import ParameterError, load
 __all__ = ["build_python_fmu", "finish_model_description",
            "unit_definitions", "model_structure", "register", "SLAVE_SCRIPT", "MODEL_IDENTIFIER"]
 
+#: The model package copied into the FMU: this package's own folder.
 PACKAGE_DIR = Path(__file__).resolve().parent
-#: The slave script: beside the package in the source tree, inside it (rvm1/slave) in a wheel.
-SLAVE_SCRIPT = next((p for p in (PACKAGE_DIR.parent / "rvm1_slave" / "RVM1Plant.py",
-                                 PACKAGE_DIR / "slave" / "RVM1Plant.py") if p.is_file()),
-                    PACKAGE_DIR.parent / "rvm1_slave" / "RVM1Plant.py")
+#: The slave script, package data of ``rvm1.slave``.
+SLAVE_SCRIPT = resources.files("rvm1.slave") / "RVM1Plant.py"
 #: Subpackages an installed rvm1 holds that the plant does not need inside the FMU.
 _NOT_IN_FMU = ("controllers", "scenarios", "native_c", "slave")
 MODEL_IDENTIFIER = MODEL_NAME
@@ -186,8 +186,10 @@ def build_python_fmu(params: str | Path = "cad", out_dir: str | Path | None = No
              # same set => same GUID; another set => another GUID (the start values differ)
              "guid": str(uuid.uuid5(uuid.NAMESPACE_URL, f"rvm1:{MODEL_IDENTIFIER}:{digest}")),
              "values": values}
-    saved_path, saved_module = list(sys.path), sys.modules.get(SLAVE_SCRIPT.stem)
-    with tempfile.TemporaryDirectory(prefix="rvm1_fmu_") as tmp:
+    slave = Path(SLAVE_SCRIPT.name).stem
+    saved_path, saved_module = list(sys.path), sys.modules.get(slave)
+    with tempfile.TemporaryDirectory(prefix="rvm1_fmu_") as tmp, \
+            resources.as_file(SLAVE_SCRIPT) as script:
         tmp = Path(tmp)
         start_file = tmp / START_FILE
         start_file.write_text(json.dumps(start, indent=1))
@@ -195,14 +197,14 @@ def build_python_fmu(params: str | Path = "cad", out_dir: str | Path | None = No
         shutil.copytree(PACKAGE_DIR, package,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc", *_NOT_IN_FMU))
         try:
-            FmuBuilder.build_FMU(SLAVE_SCRIPT, dest=dest, project_files=[package, start_file],
+            FmuBuilder.build_FMU(script, dest=dest, project_files=[package, start_file],
                                  **CAPABILITIES)
         finally:
             # pythonfmu leaves the slave's folder on sys.path and its module imported; an
             # FMU instantiated later in this process must import the copy in its resources.
             sys.path[:] = saved_path
             if saved_module is None:
-                sys.modules.pop(SLAVE_SCRIPT.stem, None)
+                sys.modules.pop(slave, None)
     _rewrite_model_description(dest, values)
     return dest
 

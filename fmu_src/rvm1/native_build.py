@@ -19,7 +19,6 @@ importing tool that compiles ``sources/`` provides its own.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import html
 import os
 import platform
@@ -29,6 +28,7 @@ import subprocess
 import tempfile
 import uuid
 import zipfile
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -77,21 +77,14 @@ class NativeBuildError(RuntimeError):
     """The native FMU could not be built; the message says which step failed and why."""
 
 
-def c_source_dir() -> Path:
-    """Folder of the C sources: ``fmu_src/c`` next to the package, or package data."""
-    here = Path(__file__).resolve().parent.parent / "c"
-    if (here / "model.c").is_file():
-        return here
-    # an installed (non-editable) rvm1 ships them as package data of rvm1.native_c
-    try:
-        spec = importlib.util.find_spec("rvm1.native_c")
-    except ModuleNotFoundError:
-        spec = None
-    for location in (spec.submodule_search_locations or []) if spec else []:
-        if (Path(location) / "model.c").is_file():
-            return Path(location)
-    raise NativeBuildError(f"C sources of the native FMU not found (looked in {here} and in "
-                           "package data rvm1.native_c)")
+def c_source_dir():
+    """The C sources: package data of ``rvm1.native_c`` (``fmu_src/c`` in the source tree).
+
+    Returns
+    -------
+    importlib.resources.abc.Traversable
+    """
+    return resources.files("rvm1.native_c")
 
 
 def fmi_header_dir() -> Path:
@@ -390,7 +383,7 @@ def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str
         sources = tmp / "sources"
         sources.mkdir()
         for f in C_SOURCES[fmi_version] + _HEADERS:
-            shutil.copy2(src / f, sources / f)
+            (sources / f).write_bytes((src / f).read_bytes())
         (sources / "rvm1_variables.h").write_text(generate_header(values, token, set_name))
         if fmi_version == 3:
             (sources / "buildDescription.xml").write_text(_build_description(model_identifier))
