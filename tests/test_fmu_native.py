@@ -22,10 +22,11 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
 import rvm1
-from rvm1 import dynamics, kinematics
-from rvm1.fmu_interface import BY_NAME, DEFAULT_EXPERIMENT, UNITS, VARIABLES, start_values, vrs
+from rvm1 import dynamics
+from rvm1.fmu_interface import (BY_NAME, DEFAULT_EXPERIMENT, OUTPUT_GROUPS, TIME_VR, UNITS,
+                                VARIABLES, outputs, start_values, vrs)
 from rvm1.integrate import advance
-from rvm1.native_build import (CFLAGS, REFERENCE_DURATION, TIME_VR, NativeBuildError,
+from rvm1.native_build import (CFLAGS, REFERENCE_DURATION, NativeBuildError,
                                build_native_fmu, fmi_header_dir, reference_run)
 from rvm1.parameters import ParameterError
 
@@ -128,14 +129,6 @@ class Plant:
 
     def messages(self):
         return "\n".join(m for _, m in self.log)
-
-
-def python_outputs(robot, q, qd, tau):
-    """The outputs the FMU promises, from the Python model."""
-    fr = kinematics.frames(robot, q)
-    return {"q": q, "qd": qd, "qdd": dynamics.forward_dynamics(robot, q, qd, tau),
-            "p": fr.tool[:3, 3], "rpy": kinematics.rpy_from_rotation(fr.tool[:3, :3]),
-            "G": dynamics.gravity(robot, q)}
 
 
 # ----------------------------------------------------------------- interface and build
@@ -296,6 +289,29 @@ def test_mass_matrix_coriolis_and_gravity_match_python_model(unzipped, params, r
             np.testing.assert_allclose(G, G_ref, rtol=0, atol=1e-12 * np.abs(G_ref).max())
 
 
+@pytest.mark.parametrize("params", SETS)
+def test_c_model_outputs_equal_the_python_outputs_function(unzipped, params, rng):
+    """model.c's model_outputs and rvm1.fmu_interface.outputs agree at random states."""
+    lib = ctypes.CDLL(str(binary_of(unzipped[params, 2], 2)))
+    fn = lib.rvm1_test_outputs
+    dp = ctypes.POINTER(ctypes.c_double)
+    fn.argtypes = [dp, dp, dp, ctypes.c_char_p, ctypes.c_size_t]
+    fn.restype = ctypes.c_int
+    base = rvm1.load(params)
+    friction = dict(payload=0.3, viscous=np.array([0.3, 0.2, 0.1, 0.05, 0.01]),
+                    coulomb=np.array([0.2, 0.3, 0.1, 0.05, 0.02]), coulomb_velocity=0.05)
+    for robot in (base, base.replace(**friction)):
+        for _ in range(100):
+            q, qd, tau = rng.uniform(-np.pi, np.pi, 5), rng.uniform(-3, 3, 5), rng.uniform(-5, 5, 5)
+            values = _values_array(robot)
+            values[vrs("tau")] = tau
+            assert fn(values.ctypes.data_as(dp), q.ctypes.data_as(dp), qd.ctypes.data_as(dp),
+                      None, 0) == 0
+            for group, ref in outputs(robot, q, qd, tau).items():
+                np.testing.assert_allclose(values[vrs(group)], ref, rtol=0,
+                                           atol=1e-12 * max(1.0, np.abs(ref).max()), err_msg=group)
+
+
 def test_test_entry_point_rejects_invalid_parameters_with_message(unzipped):
     lib = ctypes.CDLL(str(binary_of(unzipped["cad", 2], 2)))
     values = _values_array(rvm1.load("cad"))
@@ -335,12 +351,12 @@ def test_outputs_match_python_model_under_a_varying_torque(unzipped, version, va
     extra["h_max"] = h_max
     plant = Plant(unzipped[params, version], version)
     plant.initialize(**extra)
-    out_vrs = {k: vrs(k) for k in ("q", "qd", "qdd", "p", "rpy", "G")}
+    out_vrs = {k: vrs(k) for k in OUTPUT_GROUPS}
     worst = 0.0
     for k in range(200):
         tau = _torque_history(robot, k, q)
         plant.set(vrs("tau"), tau)
-        ref = python_outputs(robot, q, qd, tau)
+        ref = outputs(robot, q, qd, tau)
         for key, v in out_vrs.items():
             got = plant.get(v)
             worst = max(worst, np.abs(got - ref[key]).max() / max(1.0, np.abs(ref[key]).max()))

@@ -555,3 +555,25 @@ RVM1_TEST_EXPORT int rvm1_test_terms(const double *values, const double *q, cons
     memcpy(M, Mm, sizeof Mm);
     return 0;
 }
+
+/* Every output (q, qd, qdd, p, rpy, G) at the state q, qd: model_outputs on parameters and
+ * inputs read from values (all RVM1_N_VARIABLES entries, indexed by value reference),
+ * outputs written back into values. For tests through ctypes. Returns 0, or -1 if the
+ * parameters or inputs are invalid (message in msg if msg != NULL). */
+RVM1_TEST_EXPORT int rvm1_test_outputs(double *values, const double *q, const double *qd, char *msg,
+                                       size_t len)
+{
+    ModelData m;
+    char scratch[256];
+    int i;
+    if (msg == NULL) {
+        msg = scratch;
+        len = sizeof scratch;
+    }
+    if (build_params(values, &m.p, msg, len)) return -1;
+    for (i = 0; i < RVM1_NJ; i++) {
+        m.q[i] = q[i];
+        m.qd[i] = qd[i];
+    }
+    return model_outputs(&m, values, msg, len);
+}

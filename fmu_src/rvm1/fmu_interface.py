@@ -4,7 +4,9 @@ Every FMU variable (name, value reference, causality, unit, description, start v
 defined once here. The pythonfmu slave registers them in this order, so value
 references are the list index; the native FMU's modelDescription.xml and its C header
 are generated from the same list. :func:`start_values` maps a parameter set to the
-parameters' start values and :func:`robot_from_values` maps them back.
+parameters' start values and :func:`robot_from_values` maps them back; :func:`outputs`
+computes the outputs from a state, for the pythonfmu slave and every FMU-free plant
+(the native FMU's C ``model_outputs`` is tested against it).
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .dynamics import forward_dynamics, gravity
+from .kinematics import rpy_from_rotation, tool_pose
 from .parameters import LINK_NAMES, ParameterError, Robot, inertia_tensor, validate, Link
 
 __all__ = [
@@ -23,6 +27,9 @@ __all__ = [
     "UNITS",
     "DEFAULT_EXPERIMENT",
     "DEFAULT_H_MAX",
+    "OUTPUT_GROUPS",
+    "TIME_VR",
+    "outputs",
     "start_values",
     "robot_from_values",
     "vrs",
@@ -53,7 +60,9 @@ class Variable:
     """One FMU variable (FMI 2.0 ScalarVariable / FMI 3.0 Float64).
 
     ``field`` names the parameter-set field a parameter maps to (as in error messages of
-    :mod:`rvm1.parameters`), or a state/IO name for inputs and outputs.
+    :mod:`rvm1.parameters`), or a state/IO name for inputs and outputs. ``feedthrough``
+    marks an output that depends directly on the inputs (in the FMUs' ModelStructure);
+    every other output is a function of the state alone.
     """
 
     name: str
@@ -63,6 +72,12 @@ class Variable:
     unit: str
     description: str
     field: str
+    feedthrough: bool = False
+
+    @property
+    def group(self) -> str:
+        """Array name: ``tau`` for ``tau[1]``, ``com`` for ``com[2,3]``, ``a23`` for ``a23``."""
+        return self.name.split("[")[0]
 
     @property
     def display_unit(self):
@@ -82,9 +97,10 @@ _AXIS = ("x", "y", "z")
 def _build():
     rows = []
 
-    def add(name, causality, unit, description, field, variability=None):
-        variability = variability or ("fixed" if causality == "parameter" else "continuous")
-        rows.append(Variable(name, len(rows), causality, variability, unit, description, field))
+    def add(name, causality, unit, description, field, feedthrough=False):
+        variability = "fixed" if causality == "parameter" else "continuous"
+        rows.append(Variable(name, len(rows), causality, variability, unit, description, field,
+                             feedthrough))
 
     for i in range(5):
         add(f"tau[{i+1}]", "input", "N.m",
@@ -94,7 +110,9 @@ def _build():
                             ("qdd", "rad/s2", "acceleration (forward dynamics at the current "
                                               "state and input)")):
         for i in range(5):
-            add(f"{key}[{i+1}]", "output", unit, f"Joint {what} of {_JOINT[i]}", f"{key}.{i}")
+            # qdd = M(q)^-1 (tau - ...): the one output the torque reaches without a step
+            add(f"{key}[{i+1}]", "output", unit, f"Joint {what} of {_JOINT[i]}", f"{key}.{i}",
+                feedthrough=key == "qdd")
     for k in range(3):
         add(f"p[{k+1}]", "output", "m", f"Tool point {_AXIS[k]} in the fixed frame F", f"p.{k}")
     for k, what in enumerate(("roll (about x_F)", "pitch (about y_F)", "yaw (about z_F)")):
@@ -145,6 +163,11 @@ def _build():
 
 VARIABLES = _build()
 BY_NAME = {v.name: v for v in VARIABLES}
+#: Value reference of the independent variable ``time`` (FMI 3.0 lists it; FMI 2.0 defines
+#: time implicitly): the first one after the table.
+TIME_VR = len(VARIABLES)
+#: Output arrays in table order: ``("q", "qd", "qdd", "p", "rpy", "G")``.
+OUTPUT_GROUPS = tuple(dict.fromkeys(v.group for v in VARIABLES if v.causality == "output"))
 _INERTIA_INDEX = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
 
@@ -235,3 +258,46 @@ def robot_from_values(values: dict, name: str = "fmu") -> Robot:
                       or "[" + v.field + "]" in message)]
         raise ParameterError(f"{message} (FMU variable(s): {', '.join(names) or 'see field'})") from None
     return robot
+
+
+def outputs(robot: Robot, q, qd, tau, groups=OUTPUT_GROUPS) -> dict:
+    """The plant FMUs' outputs at a state and input, from the model package.
+
+    Parameters
+    ----------
+    robot : Robot
+        Parameter set.
+    q, qd : array_like, shape (5,)
+        Joint angles [rad] and velocities [rad/s].
+    tau : array_like, shape (5,)
+        Joint torques [N.m] (only ``qdd`` depends on them).
+    groups : iterable of str, optional
+        Which outputs to compute, a subset of :data:`OUTPUT_GROUPS` (default all).
+
+    Returns
+    -------
+    dict of str to ndarray
+        ``q``, ``qd`` (5,) as given; ``qdd`` (5,) [rad/s2] forward dynamics; ``p`` (3,) [m]
+        tool point in F; ``rpy`` (3,) [rad] tool roll-pitch-yaw; ``G`` (5,) [N.m] gravity
+        torque. A non-finite state gives non-finite values, without a warning.
+    """
+    q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+    groups = tuple(groups)
+    unknown = set(groups) - set(OUTPUT_GROUPS)
+    if unknown:
+        raise ValueError(f"unknown output(s) {', '.join(sorted(unknown))}; expected some of "
+                         f"{', '.join(OUTPUT_GROUPS)}")
+    out = {}
+    with np.errstate(all="ignore"):
+        if "q" in groups:
+            out["q"] = q
+        if "qd" in groups:
+            out["qd"] = qd
+        if "qdd" in groups:
+            out["qdd"] = forward_dynamics(robot, q, qd, np.asarray(tau, dtype=float))
+        if "p" in groups or "rpy" in groups:
+            pose = tool_pose(robot, q)
+            out["p"], out["rpy"] = pose[:3, 3], rpy_from_rotation(pose[:3, :3])
+        if "G" in groups:
+            out["G"] = gravity(robot, q)
+    return {k: out[k] for k in OUTPUT_GROUPS if k in groups}

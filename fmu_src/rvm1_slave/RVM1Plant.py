@@ -31,13 +31,16 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.variables import Real
 
 import rvm1
-from rvm1.dynamics import forward_dynamics, gravity
-from rvm1.fmu_interface import DEFAULT_EXPERIMENT, VARIABLES, robot_from_values
+from rvm1.fmu_interface import DEFAULT_EXPERIMENT, VARIABLES, outputs, robot_from_values
 from rvm1.integrate import advance
-from rvm1.kinematics import rpy_from_rotation, tool_pose
 
 START_FILE = "rvm1_start.json"
 _PARAMETERS = tuple(v for v in VARIABLES if v.causality == "parameter")
+_OUTPUTS = [v for v in VARIABLES if v.causality == "output"]
+#: Outputs that follow the input torque, and those that follow the state only: computed
+#: (and invalidated) separately, so reading q does not cost a forward-dynamics solve.
+_FEEDTHROUGH = tuple(dict.fromkeys(v.group for v in _OUTPUTS if v.feedthrough))
+_STATE_ONLY = tuple(dict.fromkeys(v.group for v in _OUTPUTS if not v.feedthrough))
 _N = 5
 
 
@@ -115,7 +118,8 @@ class RVM1Plant(Fmi2Slave):
     # ------------------------------------------------------------------ variable access
     def _set_tau(self, i, value):
         self._tau[i] = value                  # checked at doStep: the input may be mid-update
-        self._cache.pop("qdd", None)
+        for group in _FEEDTHROUGH:
+            self._cache.pop(group, None)
 
     def _set_parameter(self, name, value):
         if self._mode == "step":
@@ -147,19 +151,8 @@ class RVM1Plant(Fmi2Slave):
             self._ready()                     # initial unknowns follow the parameters
         cache = self._cache
         if key not in cache:
-            if key == "q":
-                cache[key] = self._q
-            elif key == "qd":
-                cache[key] = self._qd
-            elif key == "qdd":
-                with np.errstate(all="ignore"):
-                    cache[key] = forward_dynamics(self._robot, self._q, self._qd, self._tau)
-            elif key == "G":
-                cache[key] = gravity(self._robot, self._q)
-            else:
-                pose = tool_pose(self._robot, self._q)
-                cache["p"] = pose[:3, 3]
-                cache["rpy"] = rpy_from_rotation(pose[:3, :3])
+            groups = _FEEDTHROUGH if key in _FEEDTHROUGH else _STATE_ONLY
+            cache.update(outputs(self._robot, self._q, self._qd, self._tau, groups))
         return cache[key]
 
     get_real = _fmi_entry(Fmi2Slave.get_real)
