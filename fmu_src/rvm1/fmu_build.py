@@ -3,8 +3,8 @@
 The slave is ``fmu_src/rvm1_slave/RVM1Plant.py`` (package data of ``rvm1.slave``); the FMU's resources hold it, a copy of
 this ``rvm1`` package and ``rvm1_start.json`` (the parameter set's start values), so the
 FMU runs from any folder of a host whose Python has numpy. pythonfmu writes neither
-units nor dependencies; :func:`finish_model_description` adds them from
-:mod:`rvm1.fmu_interface` after the build.
+units nor dependencies; :func:`finish_model_description` rewrites its modelDescription
+with the one writer, :mod:`rvm1.model_description`, after the build.
 """
 
 from __future__ import annotations
@@ -22,11 +22,12 @@ from pathlib import Path
 
 from . import __version__
 from .artifacts import MODEL_NAME, build_dir, fmu_stem
-from .fmu_interface import DEFAULT_EXPERIMENT, UNITS, VARIABLES, start_values
+from .fmu_interface import VARIABLES, start_values
+from .model_description import model_description
 from .parameters import ParameterError, load
 
-__all__ = ["build_python_fmu", "finish_model_description",
-           "unit_definitions", "model_structure", "register", "SLAVE_SCRIPT", "MODEL_IDENTIFIER"]
+__all__ = ["build_python_fmu", "finish_model_description", "register", "SLAVE_SCRIPT",
+           "MODEL_IDENTIFIER"]
 
 #: The model package copied into the FMU: this package's own folder.
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -44,56 +45,15 @@ CAPABILITIES = {
     "canGetAndSetFMUstate": "true",
     "canSerializeFMUstate": "true",
 }
-# SI base units in the order of the FMI 2.0 BaseUnit attributes.
-_BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-
-
-def _format(x: float) -> str:
-    """Shortest text that reads back as the same double."""
-    return repr(float(x))
-
-
-def unit_definitions() -> ET.Element:
-    """FMI 2.0 ``UnitDefinitions`` for every unit of the variable table (with DisplayUnits)."""
-    root = ET.Element("UnitDefinitions")
-    used = {v.unit for v in VARIABLES}
-    for name, (exponents, displays) in UNITS.items():
-        if name not in used:
-            continue
-        unit = ET.SubElement(root, "Unit", name=name)
-        ET.SubElement(unit, "BaseUnit", {k: str(exponents[k]) for k in _BASE_UNITS if k in exponents})
-        for display, (factor, offset) in displays.items():
-            ET.SubElement(unit, "DisplayUnit", name=display, factor=_format(factor),
-                          offset=_format(offset))
-    return root
-
-
-def model_structure() -> ET.Element:
-    """FMI 2.0 ``ModelStructure``: every output; only qdd depends on the inputs directly.
-
-    ``InitialUnknowns`` lists the outputs (initial="calculated") without a dependency
-    list, i.e. each may depend on every input and exact parameter.
-    """
-    index = {v.name: k + 1 for k, v in enumerate(VARIABLES)}   # 1-based ScalarVariable index
-    inputs = " ".join(str(index[v.name]) for v in VARIABLES if v.causality == "input")
-    n_inputs = sum(v.causality == "input" for v in VARIABLES)
-    root = ET.Element("ModelStructure")
-    outputs = ET.SubElement(root, "Outputs")
-    initial = ET.SubElement(root, "InitialUnknowns")
-    for v in VARIABLES:
-        if v.causality != "output":
-            continue
-        if v.name.startswith("qdd["):
-            ET.SubElement(outputs, "Unknown", index=str(index[v.name]), dependencies=inputs,
-                          dependenciesKind=" ".join(["dependent"] * n_inputs))
-        else:
-            ET.SubElement(outputs, "Unknown", index=str(index[v.name]), dependencies="")
-        ET.SubElement(initial, "Unknown", index=str(index[v.name]))
-    return root
 
 
 def finish_model_description(xml: bytes, values: dict) -> bytes:
-    """Add units, descriptions, exact start values and the model structure to pythonfmu's XML.
+    """pythonfmu's modelDescription.xml rewritten by :func:`rvm1.model_description.model_description`.
+
+    pythonfmu's root attributes (GUID, tool, author ...), CoSimulation capabilities and log
+    categories describe its binary and are kept; the rest (units, variables with
+    descriptions and exact start values, default experiment, model structure) is written
+    from the variable table.
 
     Parameters
     ----------
@@ -113,28 +73,9 @@ def finish_model_description(xml: bytes, values: dict) -> bytes:
     want = [(v.name, v.vr, v.causality) for v in VARIABLES]
     if got != want:
         raise ValueError("pythonfmu's ModelVariables differ from rvm1.fmu_interface.VARIABLES")
-    for sv, var in zip(variables, VARIABLES):
-        sv.set("description", var.description)
-        sv.set("variability", var.variability)
-        real = sv.find("Real")
-        real.set("unit", var.unit)
-        if var.display_unit:
-            real.set("displayUnit", var.display_unit)
-        if var.causality in ("input", "parameter"):
-            real.set("start", _format(values[var.name]))
-    children = list(root)
-    position = next(k for k, child in enumerate(children) if child.tag == "CoSimulation") + 1
-    for tag in ("UnitDefinitions", "ModelStructure", "DefaultExperiment"):
-        old = root.find(tag)
-        if old is not None:
-            root.remove(old)
-    root.insert(position, unit_definitions())
-    experiment = ET.Element("DefaultExperiment", {k: _format(v) for k, v in DEFAULT_EXPERIMENT.items()})
-    after = root.find("LogCategories")
-    root.insert(list(root).index(after) + 1 if after is not None else position + 1, experiment)
-    root.append(model_structure())
-    ET.indent(root)
-    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    attributes = {k: v for k, v in root.attrib.items() if k != "fmiVersion"}
+    categories = [(c.get("name"), c.get("description")) for c in root.iter("Category")]
+    return model_description(2, values, attributes, root.find("CoSimulation").attrib, categories)
 
 
 def _rewrite_model_description(fmu: Path, values: dict) -> None:

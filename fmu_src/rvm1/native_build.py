@@ -6,7 +6,8 @@ module generates from it, for one parameter set,
 * ``rvm1_variables.h``: value references, names, causalities and start values for the C
   sources in ``fmu_src/c`` (``model.c`` is the model, ``fmu_core.c`` the FMI-independent
   instance logic, ``fmi2_glue.c`` / ``fmi3_glue.c`` the entry points);
-* ``modelDescription.xml`` (and ``sources/buildDescription.xml`` for FMI 3.0);
+* ``modelDescription.xml`` through the one writer :mod:`rvm1.model_description` (and
+  ``sources/buildDescription.xml`` for FMI 3.0);
 * a reference result ``documentation/reference_fall.csv``: the default-experiment step of
   0.1 ms with ``tau = 0`` from ``q0 = qd0 = 0`` over :data:`REFERENCE_DURATION`, computed
   with the Python model :func:`rvm1.integrate.advance`;
@@ -27,6 +28,7 @@ import shutil
 import subprocess
 import tempfile
 import uuid
+import xml.etree.ElementTree as ET
 import zipfile
 from importlib import resources
 from pathlib import Path
@@ -34,7 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from .artifacts import MODEL_NAME, build_dir, fmu_stem
-from .fmu_interface import DEFAULT_EXPERIMENT, DEFAULT_H_MAX, UNITS, VARIABLES, start_values
+from .fmu_interface import DEFAULT_EXPERIMENT, DEFAULT_H_MAX, TIME_VR, VARIABLES, start_values
+from .model_description import model_description
 from .integrate import advance
 from .parameters import load
 
@@ -42,13 +45,12 @@ __all__ = [
     "CFLAGS",
     "C_SOURCES",
     "REFERENCE_DURATION",
-    "TIME_VR",
     "NativeBuildError",
     "build_native_fmu",
     "c_source_dir",
     "fmi_header_dir",
     "generate_header",
-    "model_description",
+    "native_model_description",
     "reference_run",
 ]
 
@@ -62,9 +64,6 @@ C_SOURCES = {2: _COMMON_SOURCES + ("fmi2_glue.c",), 3: _COMMON_SOURCES + ("fmi3_
 _PLATFORM_DIR = {2: "linux64", 3: "x86_64-linux"}
 #: Length of the reference run shipped in documentation/ [s].
 REFERENCE_DURATION = 0.2
-#: Value reference of the independent variable ``time`` (FMI 3.0 requires it to be listed;
-#: it is not part of the plant's variable table): the first one after the table.
-TIME_VR = len(VARIABLES)
 _CAUSALITY_CODE = {"input": 0, "output": 1, "parameter": 2}
 _LOG_CATEGORIES = (
     ("logStatusError", "Errors (always reported)"),
@@ -177,96 +176,50 @@ def generate_header(values: dict, token: str, set_name: str) -> str:
     return "\n".join(lines)
 
 
-def _attrs(**attrs) -> str:
-    return " ".join(f'{k}="{html.escape(str(v), quote=True)}"' for k, v in attrs.items()
-                    if v is not None)
-
-
-def _unit_definitions() -> list[str]:
-    lines = ["  <UnitDefinitions>"]
-    for name, (base, displays) in UNITS.items():
-        lines.append(f"    <Unit {_attrs(name=name)}>")
-        lines.append(f"      <BaseUnit {_attrs(**{k: v for k, v in base.items()})}/>")
-        for dname, (factor, offset) in displays.items():
-            lines.append(f"      <DisplayUnit {_attrs(name=dname, factor=repr(factor), offset=repr(offset))}/>")
-        lines.append("    </Unit>")
-    lines.append("  </UnitDefinitions>")
-    return lines
-
-
-def _common_head() -> list[str]:
-    lines = _unit_definitions()
-    lines.append("  <LogCategories>")
-    lines += [f"    <Category {_attrs(name=n, description=d)}/>" for n, d in _LOG_CATEGORIES]
-    lines.append("  </LogCategories>")
-    ex = DEFAULT_EXPERIMENT
-    lines.append(f"  <DefaultExperiment {_attrs(startTime=repr(float(ex['startTime'])), stopTime=repr(float(ex['stopTime'])), stepSize=repr(float(ex['stepSize'])))}/>")
-    return lines
-
-
 _DESCRIPTION = ("Mitsubishi Movemaster RV-M1 5-axis arm plant (Lagrange-Euler dynamics, RK4 with "
                 "torque held over each communication step), native C; parameter set {set}")
+#: CoSimulation capabilities per FMI version (besides modelIdentifier).
+_CAPABILITIES = {
+    2: dict(needsExecutionTool="false", canHandleVariableCommunicationStepSize="true",
+            canBeInstantiatedOnlyOncePerProcess="false", canInterpolateInputs="false",
+            maxOutputDerivativeOrder="0", canRunAsynchronuously="false",
+            canNotUseMemoryManagementFunctions="true", canGetAndSetFMUstate="true",
+            canSerializeFMUstate="true", providesDirectionalDerivative="false"),
+    3: dict(needsExecutionTool="false", canHandleVariableCommunicationStepSize="true",
+            canBeInstantiatedOnlyOncePerProcess="false", canGetAndSetFMUState="true",
+            canSerializeFMUState="true", providesDirectionalDerivatives="false",
+            providesAdjointDerivatives="false", maxOutputDerivativeOrder="0",
+            providesIntermediateUpdate="false", canReturnEarlyAfterIntermediateUpdate="false",
+            hasEventMode="false"),
+}
 
 
-def model_description(fmi_version: int, values: dict, token: str, model_identifier: str,
-                      set_name: str) -> str:
-    """Text of ``modelDescription.xml`` (FMI 2.0 or 3.0) from the variable table."""
-    inputs = [v for v in VARIABLES if v.causality == "input"]
-    outputs = [v for v in VARIABLES if v.causality == "output"]
-    description = _DESCRIPTION.format(set=set_name)
-    cs_flags = dict(modelIdentifier=model_identifier, needsExecutionTool="false",
-                    canHandleVariableCommunicationStepSize="true",
-                    canBeInstantiatedOnlyOncePerProcess="false")
-
-    def start_of(v):
-        return None if v.causality == "output" else repr(values[v.name])
-
-    def depends(v, ref):
-        # only qdd has direct feedthrough from the input torque (forward dynamics)
-        return " ".join(ref(i) for i in inputs) if v.name.startswith("qdd[") else ""
-
-    head = ['<?xml version="1.0" encoding="UTF-8"?>']
-    if fmi_version == 2:
-        head.append(f"<fmiModelDescription {_attrs(fmiVersion='2.0', modelName=MODEL_NAME, guid=token, description=description, generationTool='rvm1.native_build', variableNamingConvention='structured', numberOfEventIndicators='0')}>")
-        head.append(f"  <CoSimulation {_attrs(**cs_flags, canInterpolateInputs='false', maxOutputDerivativeOrder='0', canRunAsynchronuously='false', canNotUseMemoryManagementFunctions='true', canGetAndSetFMUstate='true', canSerializeFMUstate='true', providesDirectionalDerivative='false')}>")
-        head.append("    <SourceFiles>")
-        head += [f"      <File {_attrs(name=f)}/>" for f in C_SOURCES[2]]
-        head += ["    </SourceFiles>", "  </CoSimulation>"]
-        body = ["  <ModelVariables>"]
-        for v in VARIABLES:
-            body.append(f"    <ScalarVariable {_attrs(name=v.name, valueReference=v.vr, description=v.description, causality=v.causality, variability=v.variability, initial=v.initial)}>")
-            body.append(f"      <Real {_attrs(unit=v.unit, displayUnit=v.display_unit, start=start_of(v))}/>")
-            body.append("    </ScalarVariable>")
-        body += ["  </ModelVariables>", "  <ModelStructure>", "    <Outputs>"]
-        index = {v.name: v.vr + 1 for v in VARIABLES}    # 1-based position in ModelVariables
-        body += [f"      <Unknown {_attrs(index=index[v.name], dependencies=depends(v, lambda i: str(index[i.name])))}/>"
-                 for v in outputs]
-        body += ["    </Outputs>", "    <InitialUnknowns>"]
-        body += [f"      <Unknown {_attrs(index=index[v.name])}/>" for v in outputs]
-        body += ["    </InitialUnknowns>", "  </ModelStructure>", "</fmiModelDescription>", ""]
-    elif fmi_version == 3:
-        head.append(f"<fmiModelDescription {_attrs(fmiVersion='3.0', modelName=MODEL_NAME, instantiationToken=token, description=description, generationTool='rvm1.native_build', variableNamingConvention='structured')}>")
-        head.append(f"  <CoSimulation {_attrs(**cs_flags, canGetAndSetFMUState='true', canSerializeFMUState='true', providesDirectionalDerivatives='false', providesAdjointDerivatives='false', maxOutputDerivativeOrder='0', providesIntermediateUpdate='false', canReturnEarlyAfterIntermediateUpdate='false', hasEventMode='false')}/>")
-        body = ["  <ModelVariables>",
-                f"    <Float64 {_attrs(name='time', valueReference=TIME_VR, causality='independent', variability='continuous', unit='s', description='Simulation time')}/>"]
-        for v in VARIABLES:
-            body.append(f"    <Float64 {_attrs(name=v.name, valueReference=v.vr, description=v.description, causality=v.causality, variability=v.variability, initial=v.initial, start=start_of(v), unit=v.unit, displayUnit=v.display_unit)}/>")
-        body += ["  </ModelVariables>", "  <ModelStructure>"]
-        body += [f"    <Output {_attrs(valueReference=v.vr, dependencies=depends(v, lambda i: str(i.vr)))}/>"
-                 for v in outputs]
-        body += [f"    <InitialUnknown {_attrs(valueReference=v.vr)}/>" for v in outputs]
-        body += ["  </ModelStructure>", "</fmiModelDescription>", ""]
-    else:
+def native_model_description(fmi_version: int, values: dict, token: str, model_identifier: str,
+                             set_name: str) -> bytes:
+    """modelDescription.xml (FMI 2.0 or 3.0) of the native FMU, by the one writer."""
+    if fmi_version not in (2, 3):
         raise NativeBuildError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
-    return "\n".join(head + _common_head() + body)
+    attributes = {"modelName": MODEL_NAME,
+                  ("guid" if fmi_version == 2 else "instantiationToken"): token,
+                  "description": _DESCRIPTION.format(set=set_name),
+                  "generationTool": "rvm1.native_build", "variableNamingConvention": "structured"}
+    if fmi_version == 2:
+        attributes["numberOfEventIndicators"] = "0"
+    return model_description(fmi_version, values, attributes,
+                             {"modelIdentifier": model_identifier, **_CAPABILITIES[fmi_version]},
+                             _LOG_CATEGORIES, C_SOURCES[2] if fmi_version == 2 else ())
 
 
-def _build_description(model_identifier: str) -> str:
-    files = "\n".join(f'      <SourceFile name="{f}"/>' for f in C_SOURCES[3])
-    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiBuildDescription fmiVersion="3.0">\n'
-            f'  <BuildConfiguration modelIdentifier="{model_identifier}">\n'
-            f'    <SourceFileSet language="C99">\n{files}\n    </SourceFileSet>\n'
-            f'    <Library name="m"/>\n  </BuildConfiguration>\n</fmiBuildDescription>\n')
+def _build_description(model_identifier: str) -> bytes:
+    """FMI 3.0 ``sources/buildDescription.xml``: the C files and libm."""
+    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
+    config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model_identifier)
+    files = ET.SubElement(config, "SourceFileSet", language="C99")
+    for name in C_SOURCES[3]:
+        ET.SubElement(files, "SourceFile", name=name)
+    ET.SubElement(config, "Library", name="m")
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
 def reference_run(robot, duration: float = REFERENCE_DURATION, every: int = 10):
@@ -386,7 +339,7 @@ def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str
             (sources / f).write_bytes((src / f).read_bytes())
         (sources / "rvm1_variables.h").write_text(generate_header(values, token, set_name))
         if fmi_version == 3:
-            (sources / "buildDescription.xml").write_text(_build_description(model_identifier))
+            (sources / "buildDescription.xml").write_bytes(_build_description(model_identifier))
         binary = tmp / f"{model_identifier}.so"
         cmd = [compiler, *CFLAGS, f"-I{sources}", f"-I{fmi_header_dir()}",
                *(str(sources / f) for f in C_SOURCES[fmi_version]), "-o", str(binary), "-lm"]
@@ -401,7 +354,8 @@ def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str
         tmp_fmu = tmp / fmu_path.name
         with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml",
-                       model_description(fmi_version, values, token, model_identifier, set_name))
+                       native_model_description(fmi_version, values, token, model_identifier,
+                                                set_name))
             z.write(binary, f"binaries/{_PLATFORM_DIR[fmi_version]}/{model_identifier}.so")
             for f in sorted(sources.iterdir()):
                 z.write(f, f"sources/{f.name}")
