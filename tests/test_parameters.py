@@ -139,3 +139,36 @@ def test_cad_conversion_rejects_bad_rotation_and_mass():
         P.centroidal_inertia_from_cad(1.0, np.eye(3), np.zeros(3), np.zeros(3), rotation=2 * np.eye(3))
     with pytest.raises(ParameterError, match="mass"):
         P.centroidal_inertia_from_cad(0.0, np.eye(3), np.zeros(3), np.zeros(3))
+
+
+def test_fmu_start_values_map_back_to_the_same_parameter_set(robot):
+    from rvm1.fmu_interface import robot_from_values, run_settings, start_values
+    variant = robot.replace(payload=0.3, viscous=np.array([0.3, 0.2, 0.1, 0.05, 0.01]),
+                            coulomb=np.array([0.2, 0.3, 0.1, 0.05, 0.02]), coulomb_velocity=0.05)
+    q0, qd0 = np.array([0.1, -0.2, 0.3, -0.4, 0.5]), np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    for r in (robot, variant):
+        values = start_values(r, q0=q0, qd0=qd0, h_max=2e-4)
+        back = robot_from_values(values, name=r.name)
+        assert start_values(back, q0=q0, qd0=qd0, h_max=2e-4) == values
+        assert back.links[2].inertia[0, 1] == back.links[2].inertia[1, 0] == r.links[2].inertia[0, 1]
+        np.testing.assert_array_equal(back.coulomb, r.coulomb)
+        assert back.payload == r.payload and back.p_z == r.p_z
+    settings = run_settings(start_values(robot, q0=q0, qd0=qd0, h_max=2e-4))
+    np.testing.assert_array_equal(settings["q0"], q0)
+    np.testing.assert_array_equal(settings["qd0"], qd0)
+    assert settings["h_max"] == 2e-4
+
+
+@pytest.mark.parametrize("name, value, named, not_named", [
+    ("fv[3]", -0.5, "fv[3]", "fc[1]"),
+    ("m[5]", -1.0, "m[5]", "m[4]"),
+    ("Izz[3]", 1.0, "Izz[3]", "Izz[2]"),
+])
+def test_invalid_fmu_value_names_the_fmu_variables_of_its_field(name, value, named, not_named):
+    from rvm1.fmu_interface import robot_from_values, start_values
+    values = start_values(rvm1.load("cad"))
+    values[name] = value
+    with pytest.raises(ParameterError) as info:
+        robot_from_values(values)
+    variables = str(info.value).split("FMU variable(s): ")[1]
+    assert named in variables and not_named not in variables

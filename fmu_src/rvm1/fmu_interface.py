@@ -18,7 +18,7 @@ import numpy as np
 
 from .dynamics import forward_dynamics, gravity
 from .kinematics import rpy_from_rotation, tool_pose
-from .parameters import LINK_NAMES, ParameterError, Robot, inertia_tensor, validate, Link
+from .parameters import LINK_NAMES, Link, ParameterError, Robot, validate
 
 __all__ = [
     "Variable",
@@ -32,6 +32,7 @@ __all__ = [
     "outputs",
     "start_values",
     "robot_from_values",
+    "run_settings",
     "vrs",
 ]
 
@@ -73,6 +74,11 @@ class Variable:
     description: str
     field: str
     feedthrough: bool = False
+    #: Where an input or parameter lives: paths into the :class:`Robot` (attribute names
+    #: and indices; a symmetric tensor entry has two), or into the run settings
+    #: (``tau``, ``q0``, ``qd0``, ``h_max``). Both mappings, parameter set -> start values
+    #: and back, are derived from these.
+    paths: tuple = ()
 
     @property
     def group(self) -> str:
@@ -92,20 +98,23 @@ class Variable:
 _JOINT = ("waist phi1", "shoulder theta2", "elbow theta3", "wrist pitch theta4",
           "wrist roll theta5")
 _AXIS = ("x", "y", "z")
+_INERTIA_INDEX = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
+#: Inputs and parameters that are not part of a parameter set: the run's settings.
+_RUN_SETTINGS = ("tau", "q0", "qd0", "h_max")
 
 
 def _build():
     rows = []
 
-    def add(name, causality, unit, description, field, feedthrough=False):
+    def add(name, causality, unit, description, field, *paths, feedthrough=False):
         variability = "fixed" if causality == "parameter" else "continuous"
         rows.append(Variable(name, len(rows), causality, variability, unit, description, field,
-                             feedthrough))
+                             feedthrough, paths))
 
     for i in range(5):
         add(f"tau[{i+1}]", "input", "N.m",
             f"Joint torque of {_JOINT[i]}, held constant over each communication step",
-            f"tau.{i}")
+            f"tau.{i}", ("tau", i))
     for key, unit, what in (("q", "rad", "angle"), ("qd", "rad/s", "velocity"),
                             ("qdd", "rad/s2", "acceleration (forward dynamics at the current "
                                               "state and input)")):
@@ -123,41 +132,46 @@ def _build():
             f"Gravity torque G(q) of {_JOINT[i]} at the current q (for gravity compensation)",
             f"G.{i}")
     for i in range(5):
-        add(f"q0[{i+1}]", "parameter", "rad", f"Initial angle of {_JOINT[i]}", f"q0.{i}")
+        add(f"q0[{i+1}]", "parameter", "rad", f"Initial angle of {_JOINT[i]}", f"q0.{i}",
+            ("q0", i))
     for i in range(5):
-        add(f"qd0[{i+1}]", "parameter", "rad/s", f"Initial velocity of {_JOINT[i]}", f"qd0.{i}")
-    add("a23", "parameter", "m", "Upper arm length a23 (Table I)", "geometry.a23")
-    add("a34", "parameter", "m", "Forearm length a34 (Table I)", "geometry.a34")
-    add("S5", "parameter", "m", "Wrist roll joint offset S5 along z5 (Table I)", "geometry.S5")
-    add("p_z", "parameter", "m", "Tool point distance beyond frame 5 along z5", "geometry.p_z")
+        add(f"qd0[{i+1}]", "parameter", "rad/s", f"Initial velocity of {_JOINT[i]}", f"qd0.{i}",
+            ("qd0", i))
+    add("a23", "parameter", "m", "Upper arm length a23 (Table I)", "geometry.a23", ("a23",))
+    add("a34", "parameter", "m", "Forearm length a34 (Table I)", "geometry.a34", ("a34",))
+    add("S5", "parameter", "m", "Wrist roll joint offset S5 along z5 (Table I)", "geometry.S5", ("S5",))
+    add("p_z", "parameter", "m", "Tool point distance beyond frame 5 along z5", "geometry.p_z", ("p_z",))
     for k in range(3):
         add(f"g[{k+1}]", "parameter", "m/s2", f"Gravity vector, {_AXIS[k]} component in F",
-            f"gravity.{k}")
+            f"gravity.{k}", ("gravity", k))
     for i, link in enumerate(LINK_NAMES):
-        add(f"m[{i+1}]", "parameter", "kg", f"Mass of link {i+1} ({link})", f"links.{link}.mass")
+        add(f"m[{i+1}]", "parameter", "kg", f"Mass of link {i+1} ({link})", f"links.{link}.mass",
+            ("links", i, "mass"))
     for i, link in enumerate(LINK_NAMES):
         for k in range(3):
             add(f"com[{i+1},{k+1}]", "parameter", "m",
                 f"Centre of mass of link {i+1} ({link}), {_AXIS[k]} in the link frame",
-                f"links.{link}.com.{k}")
-    for key in ("xx", "yy", "zz", "xy", "xz", "yz"):
+                f"links.{link}.com.{k}", ("links", i, "com", k))
+    for key, (r, c) in _INERTIA_INDEX.items():
         for i, link in enumerate(LINK_NAMES):
             add(f"I{key}[{i+1}]", "parameter", "kg.m2",
                 f"Inertia tensor entry I_{key} of link {i+1} ({link}) about its CoM, link axes",
-                f"links.{link}.inertia.{key}")
-    add("m_payload", "parameter", "kg", "Payload point mass at the tool point", "payload.mass")
+                f"links.{link}.inertia.{key}", *dict.fromkeys(
+                [("links", i, "inertia", (r, c)), ("links", i, "inertia", (c, r))]))
+    add("m_payload", "parameter", "kg", "Payload point mass at the tool point", "payload.mass",
+        ("payload",))
     for i in range(5):
         add(f"fv[{i+1}]", "parameter", "N.m.s/rad", f"Viscous friction of {_JOINT[i]}",
-            f"friction.viscous.{i}")
+            f"friction.viscous.{i}", ("viscous", i))
     for i in range(5):
         add(f"fc[{i+1}]", "parameter", "N.m",
             f"Coulomb friction of {_JOINT[i]}, smoothed as fc tanh(qd / v_coulomb)",
-            f"friction.coulomb.{i}")
+            f"friction.coulomb.{i}", ("coulomb", i))
     add("v_coulomb", "parameter", "rad/s", "Velocity scale of the smooth Coulomb friction",
-        "friction.coulomb_velocity")
+        "friction.coulomb_velocity", ("coulomb_velocity",))
     add("h_max", "parameter", "s",
         "Longest internal RK4 step; each communication step is cut into equal substeps no longer than this",
-        "integrator.h_max")
+        "integrator.h_max", ("h_max",))
     return tuple(rows)
 
 
@@ -168,7 +182,6 @@ BY_NAME = {v.name: v for v in VARIABLES}
 TIME_VR = len(VARIABLES)
 #: Output arrays in table order: ``("q", "qd", "qdd", "p", "rpy", "G")``.
 OUTPUT_GROUPS = tuple(dict.fromkeys(v.group for v in VARIABLES if v.causality == "output"))
-_INERTIA_INDEX = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
 
 def vrs(prefix: str) -> list[int]:
@@ -176,52 +189,65 @@ def vrs(prefix: str) -> list[int]:
     return [v.vr for v in VARIABLES if v.name.split("[")[0] == prefix]
 
 
+def _get(obj, path):
+    for key in path:
+        obj = getattr(obj, key) if isinstance(key, str) and not isinstance(obj, dict) else obj[key]
+    return obj
+
+
+def _put(tree: dict, path, value) -> None:
+    for key in path[:-1]:
+        tree = tree.setdefault(key, {})
+    tree[path[-1]] = value
+
+
+def _assemble(node):
+    """Nested ``{key: ...}`` from :func:`_put` as attributes, lists and arrays.
+
+    String keys stay a dict (keyword arguments); integer keys 0..n-1 become a list, an
+    array if its items are numbers; index-tuple keys become an array of that shape.
+    """
+    if not isinstance(node, dict):
+        return node
+    keys = list(node)
+    if all(isinstance(k, str) for k in keys):
+        return {k: _assemble(v) for k, v in node.items()}
+    if all(isinstance(k, tuple) for k in keys):
+        array = np.zeros(tuple(max(k[d] for k in keys) + 1 for d in range(len(keys[0]))))
+        for k, v in node.items():
+            array[k] = v
+        return array
+    items = [_assemble(node[k]) for k in range(len(keys))]
+    return np.array(items, dtype=float) if all(isinstance(x, float) for x in items) else items
+
+
+_SET_VARIABLES = tuple(v for v in VARIABLES if v.paths and v.paths[0][0] not in _RUN_SETTINGS)
+
+
 def start_values(robot: Robot, q0=None, qd0=None, h_max: float = DEFAULT_H_MAX) -> dict:
-    """Start value of every parameter and input for a parameter set.
+    """Start value of every parameter and input for a parameter set (inputs tau = 0).
 
     Returns
     -------
     dict
         ``{variable name: float}`` for causality ``parameter`` and ``input``.
     """
-    q0 = np.zeros(5) if q0 is None else np.asarray(q0, dtype=float)
-    qd0 = np.zeros(5) if qd0 is None else np.asarray(qd0, dtype=float)
-    links = {link.name: link for link in robot.links}
-    values = {}
-    for var in VARIABLES:
-        parts = var.field.split(".")
-        head = parts[0]
-        if var.causality == "output":
-            continue
-        if head == "tau":
-            value = 0.0
-        elif head == "q0":
-            value = q0[int(parts[1])]
-        elif head == "qd0":
-            value = qd0[int(parts[1])]
-        elif head == "geometry":
-            value = getattr(robot, parts[1])
-        elif head == "gravity":
-            value = robot.gravity[int(parts[1])]
-        elif head == "links":
-            link = links[parts[1]]
-            if parts[2] == "mass":
-                value = link.mass
-            elif parts[2] == "com":
-                value = link.com[int(parts[3])]
-            else:
-                value = link.inertia[_INERTIA_INDEX[parts[3]]]
-        elif head == "payload":
-            value = robot.payload
-        elif head == "friction":
-            value = (robot.coulomb_velocity if parts[1] == "coulomb_velocity"
-                     else getattr(robot, parts[1])[int(parts[2])])
-        elif head == "integrator":
-            value = h_max
-        else:  # pragma: no cover - the table and this mapping are written together
-            raise KeyError(var.field)
-        values[var.name] = float(value)
-    return values
+    settings = {"tau": np.zeros(5),
+                "q0": np.zeros(5) if q0 is None else np.asarray(q0, dtype=float),
+                "qd0": np.zeros(5) if qd0 is None else np.asarray(qd0, dtype=float),
+                "h_max": h_max}
+    return {v.name: float(_get(settings if v.paths[0][0] in _RUN_SETTINGS else robot,
+                               v.paths[0]))
+            for v in VARIABLES if v.causality != "output"}
+
+
+def run_settings(values: dict) -> dict:
+    """The parameters that are run settings: ``{"q0", "qd0": ndarray (5,), "h_max": float}``."""
+    tree: dict = {}
+    for v in VARIABLES:
+        if v.causality == "parameter" and v.paths[0][0] in _RUN_SETTINGS:
+            _put(tree, v.paths[0], float(values[v.name]))
+    return _assemble(tree)
 
 
 def robot_from_values(values: dict, name: str = "fmu") -> Robot:
@@ -231,32 +257,23 @@ def robot_from_values(values: dict, name: str = "fmu") -> Robot:
     ------
     ParameterError
         Naming the FMU variable(s) of the offending field, e.g.
-        ``FMU parameters: [links.hand.mass] (m[5]): mass must be ...``.
+        ``FMU parameters: [links.hand.mass]: mass must be ... (FMU variable(s): m[5])``.
     """
-    def get(name_):
-        return float(values[name_])
-
-    links = []
-    for i, link in enumerate(LINK_NAMES):
-        entries = [get(f"I{key}[{i+1}]") for key in ("xx", "yy", "zz", "xy", "xz", "yz")]
-        links.append(Link(link, get(f"m[{i+1}]"),
-                          np.array([get(f"com[{i+1},{k+1}]") for k in range(3)]),
-                          inertia_tensor(*entries)))
-    robot = Robot(
-        name=name, a23=get("a23"), a34=get("a34"), S5=get("S5"), p_z=get("p_z"),
-        links=tuple(links), gravity=np.array([get(f"g[{k+1}]") for k in range(3)]),
-        viscous=np.array([get(f"fv[{i+1}]") for i in range(5)]),
-        coulomb=np.array([get(f"fc[{i+1}]") for i in range(5)]),
-        coulomb_velocity=get("v_coulomb"), payload=get("m_payload"), source="FMU parameters",
-    )
+    tree: dict = {}
+    for var in _SET_VARIABLES:
+        for path in var.paths:
+            _put(tree, path, float(values[var.name]))
+    fields = _assemble(tree)
+    links = tuple(Link(link, **entries) for link, entries in zip(LINK_NAMES, fields.pop("links")))
+    robot = Robot(name=name, links=links, source="FMU parameters", **fields)
     try:
         validate(robot)
     except ParameterError as exc:
-        message = str(exc)
-        names = [v.name for v in VARIABLES if v.causality == "parameter"
-                 and ("[" + v.field.rsplit(".", 1)[0] + "]" in message
-                      or "[" + v.field + "]" in message)]
-        raise ParameterError(f"{message} (FMU variable(s): {', '.join(names) or 'see field'})") from None
+        where = getattr(exc, "field", None) or ""
+        names = [v.name for v in _SET_VARIABLES
+                 if where and (v.field == where or v.field.startswith(where + "."))]
+        raise ParameterError(f"{exc} (FMU variable(s): {', '.join(names) or 'see field'})",
+                             field=where or None) from None
     return robot
 
 

@@ -48,7 +48,14 @@ N_JOINTS = 5
 
 
 class ParameterError(ValueError):
-    """A parameter file or value is invalid; the message names file, section and field."""
+    """A parameter file or value is invalid; the message names file, section and field.
+
+    ``field`` is that place as data (e.g. ``links.hand.mass``), or None.
+    """
+
+    def __init__(self, message: str, field: str | None = None):
+        super().__init__(message)
+        self.field = field
 
 
 def inertia_tensor(xx, yy, zz, xy, xz, yz) -> np.ndarray:
@@ -227,7 +234,7 @@ class _Reader:
         self.provenance: dict[str, str] = {}
 
     def fail(self, where: str, message: str):
-        raise ParameterError(f"{self.source}: [{where}]: {message}")
+        raise ParameterError(f"{self.source}: [{where}]: {message}", field=where)
 
     def keys(self, table: Any, where: str, required: tuple, optional: tuple = ()):
         if not isinstance(table, dict):
@@ -346,7 +353,7 @@ def _check_inertia(tensor: np.ndarray, place: str, fail) -> None:
 def validate(robot: Robot) -> None:
     """Check physical validity; raise :class:`ParameterError` naming source, link and field."""
     def fail(where, message):
-        raise ParameterError(f"{robot.source}: [{where}]: {message}")
+        raise ParameterError(f"{robot.source}: [{where}]: {message}", field=where)
 
     for key in _GEOMETRY_KEYS:
         value = getattr(robot, key)
@@ -367,12 +374,14 @@ def validate(robot: Robot) -> None:
         if np.shape(link.inertia) != (3, 3) or not np.all(np.isfinite(link.inertia)):
             fail(f"{where}.inertia", "expected a finite 3x3 tensor")
         _check_inertia(np.asarray(link.inertia), f"{where}.inertia", fail)
-    for key, shape in (("gravity", (3,)), ("viscous", (N_JOINTS,)), ("coulomb", (N_JOINTS,))):
+    for key, where, shape in (("gravity", "gravity", (3,)), ("viscous", "friction.viscous", (N_JOINTS,)),
+                              ("coulomb", "friction.coulomb", (N_JOINTS,))):
         value = np.asarray(getattr(robot, key))
         if value.shape != shape or not np.all(np.isfinite(value)):
-            fail(key, f"expected {shape[0]} finite numbers, got {value!r}")
-    if np.any(robot.viscous < 0) or np.any(robot.coulomb < 0):
-        fail("friction", "friction coefficients must be >= 0")
+            fail(where, f"expected {shape[0]} finite numbers, got {value!r}")
+    for key in ("viscous", "coulomb"):
+        if np.any(getattr(robot, key) < 0):
+            fail(f"friction.{key}", "friction coefficients must be >= 0")
     if not math.isfinite(robot.coulomb_velocity) or robot.coulomb_velocity <= 0:
         fail("friction.coulomb_velocity", f"must be > 0 rad/s, got {robot.coulomb_velocity}")
     if not math.isfinite(robot.payload) or robot.payload < 0:

@@ -31,7 +31,8 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.variables import Real
 
 import rvm1
-from rvm1.fmu_interface import DEFAULT_EXPERIMENT, VARIABLES, outputs, robot_from_values
+from rvm1.fmu_interface import (DEFAULT_EXPERIMENT, VARIABLES, outputs, robot_from_values,
+                                 run_settings)
 from rvm1.integrate import advance
 
 START_FILE = "rvm1_start.json"
@@ -133,17 +134,16 @@ class RVM1Plant(Fmi2Slave):
         if self._robot is not None:
             return
         robot = robot_from_values(self._values)
+        settings = run_settings(self._values)
         for key in ("q0", "qd0"):
-            values = [self._values[f"{key}[{i+1}]"] for i in range(_N)]
-            bad = [f"{key}[{i+1}]" for i, x in enumerate(values) if not math.isfinite(x)]
+            bad = [f"{key}[{i+1}]" for i, x in enumerate(settings[key]) if not math.isfinite(x)]
             if bad:
                 raise ValueError(f"FMU parameter(s) {', '.join(bad)}: expected finite numbers")
-        h_max = self._values["h_max"]
+        h_max = settings["h_max"]
         if not (math.isfinite(h_max) and h_max > 0):
             raise ValueError(f"FMU parameter h_max: expected a finite number > 0 s, got {h_max}")
         self._robot = robot
-        self._q = np.array([self._values[f"q0[{i+1}]"] for i in range(_N)])
-        self._qd = np.array([self._values[f"qd0[{i+1}]"] for i in range(_N)])
+        self._q, self._qd = settings["q0"], settings["qd0"]
         self._cache = {}
 
     def _output(self, key):
