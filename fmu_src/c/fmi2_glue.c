@@ -260,7 +260,7 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *va
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
 {
-    if (fmu_check(INST, "fmi2GetRealStatus", ST_ANY)) return fmi2Error;
+    if (fmu_check(INST, "fmi2GetRealStatus", CALL_GET_STATUS)) return fmi2Error;
     if (s != fmi2LastSuccessfulTime || value == NULL)
         return STATUS(fmu_unsupported(INST, "fmi2GetRealStatus (only fmi2LastSuccessfulTime)"));
     *value = INST->d.time;

@@ -1,4 +1,7 @@
-/* FMI 3.0 co-simulation entry points over the shared core (fmu_core.c). */
+/* FMI 3.0 co-simulation entry points over the shared core (fmu_core.c).
+ *
+ * Just over 400 lines: FMI 3.0 has one entry point per variable type and per mode, each
+ * a few lines mapping onto the core; they are listed in the order of fmi3Functions.h. */
 #include <stdlib.h>
 #include <string.h>
 

@@ -1,4 +1,8 @@
-/* FMI-version-independent core of the native FMU (see fmu_core.h). */
+/* FMI-version-independent core of the native FMU (see fmu_core.h).
+ *
+ * Over 400 lines on purpose: the call-sequence table, value access, logging and the FMU
+ * state functions share the instance's private helpers (fail, update_outputs,
+ * valid_data); split up, they would need a private header for nothing else. */
 #include "fmu_core.h"
 
 #include <math.h>
@@ -12,6 +16,23 @@
 
 static const char *const CATEGORY_NAMES[] = {"logStatusError", "logStatusWarning", "logCalls"};
 #define N_CATEGORIES ((int)(sizeof CATEGORY_NAMES / sizeof CATEGORY_NAMES[0]))
+
+/* Call-sequence table: the states each call is allowed in (FMI 2.0 section 4.2.4 and
+ * FMI 3.0 section 4.2, co-simulation). Every call checks its entry in fmu_check. */
+static const int ALLOWED[N_CALLS] = {
+    [CALL_SET_DEBUG_LOGGING] = ST_ANY,
+    [CALL_SETUP_EXPERIMENT] = ST_INSTANTIATED,
+    [CALL_ENTER_INIT] = ST_INSTANTIATED,
+    [CALL_EXIT_INIT] = ST_INIT,
+    [CALL_TERMINATE] = ST_STEP | ST_ERROR,
+    [CALL_RESET] = ST_ANY,
+    [CALL_GET_REAL] = ST_INIT | ST_STEP | ST_TERMINATED | ST_ERROR,
+    [CALL_SET_REAL] = ST_INSTANTIATED | ST_INIT | ST_STEP,
+    [CALL_OTHER_TYPE] = ST_ANY,
+    [CALL_DO_STEP] = ST_STEP,
+    [CALL_FMU_STATE] = ST_ANY,
+    [CALL_GET_STATUS] = ST_ANY,
+};
 
 static const char *mode_name(int mode)
 {
@@ -104,10 +125,10 @@ void fmu_free(FmuInstance *inst)
     free(inst);
 }
 
-FmuStatus fmu_check(FmuInstance *inst, const char *fn, int allowed)
+FmuStatus fmu_check(FmuInstance *inst, const char *fn, FmuCall call)
 {
     if (inst == NULL) return FMU_ERROR; /* nothing to log to */
-    if (!(inst->d.mode & allowed)) {
+    if ((unsigned)call >= N_CALLS || !(inst->d.mode & ALLOWED[call])) {
         fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: illegal call sequence: not allowed in state %s",
                 fn, mode_name(inst->d.mode));
         return FMU_ERROR;
@@ -127,7 +148,7 @@ FmuStatus fmu_set_debug_logging(FmuInstance *inst, const char *fn, int on, size_
 {
     int mask = 0, k;
     size_t i;
-    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_SET_DEBUG_LOGGING)) return FMU_ERROR;
     if (n > 0 && categories == NULL) return fail(inst, fn, "categories is NULL");
     for (i = 0; i < n; i++) {
         int found = 0;
@@ -150,7 +171,7 @@ FmuStatus fmu_set_debug_logging(FmuInstance *inst, const char *fn, int on, size_
 
 FmuStatus fmu_setup_experiment(FmuInstance *inst, const char *fn, double start_time)
 {
-    if (fmu_check(inst, fn, ST_INSTANTIATED)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_SETUP_EXPERIMENT)) return FMU_ERROR;
     if (!isfinite(start_time)) return fail(inst, fn, "startTime must be finite");
     inst->d.time = start_time;
     return FMU_OK;
@@ -158,7 +179,7 @@ FmuStatus fmu_setup_experiment(FmuInstance *inst, const char *fn, double start_t
 
 FmuStatus fmu_enter_init(FmuInstance *inst, const char *fn)
 {
-    if (fmu_check(inst, fn, ST_INSTANTIATED)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_ENTER_INIT)) return FMU_ERROR;
     inst->d.mode = ST_INIT;
     inst->d.outputs_valid = 0;
     return FMU_OK;
@@ -167,7 +188,7 @@ FmuStatus fmu_enter_init(FmuInstance *inst, const char *fn)
 FmuStatus fmu_exit_init(FmuInstance *inst, const char *fn)
 {
     char msg[MESSAGE_SIZE];
-    if (fmu_check(inst, fn, ST_INIT)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_EXIT_INIT)) return FMU_ERROR;
     if (model_setup(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
         fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: invalid parameter: %s", fn, msg);
         return FMU_ERROR;
@@ -179,14 +200,14 @@ FmuStatus fmu_exit_init(FmuInstance *inst, const char *fn)
 
 FmuStatus fmu_terminate(FmuInstance *inst, const char *fn)
 {
-    if (fmu_check(inst, fn, ST_STEP | ST_ERROR)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_TERMINATE)) return FMU_ERROR;
     inst->d.mode = ST_TERMINATED;
     return FMU_OK;
 }
 
 FmuStatus fmu_reset(FmuInstance *inst, const char *fn)
 {
-    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_RESET)) return FMU_ERROR;
     reset_data(&inst->d);
     return FMU_OK;
 }
@@ -231,7 +252,7 @@ FmuStatus fmu_get_real(FmuInstance *inst, const char *fn, const unsigned int vr[
                        double value[])
 {
     size_t i;
-    if (fmu_check(inst, fn, ST_INIT | ST_STEP | ST_TERMINATED | ST_ERROR)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_GET_REAL)) return FMU_ERROR;
     if (check_refs(inst, fn, vr, nvr, value)) return FMU_ERROR;
     for (i = 0; i < nvr; i++)
         if (vr[i] != RVM1_VR_TIME && RVM1_CAUSALITY[vr[i]] == RVM1_OUTPUT) {
@@ -246,7 +267,7 @@ FmuStatus fmu_set_real(FmuInstance *inst, const char *fn, const unsigned int vr[
                        const double value[])
 {
     size_t i;
-    if (fmu_check(inst, fn, ST_INSTANTIATED | ST_INIT | ST_STEP)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_SET_REAL)) return FMU_ERROR;
     if (check_refs(inst, fn, vr, nvr, value)) return FMU_ERROR;
     /* all or nothing: check every reference before changing any value */
     for (i = 0; i < nvr; i++) {
@@ -276,7 +297,7 @@ FmuStatus fmu_set_real(FmuInstance *inst, const char *fn, const unsigned int vr[
 
 FmuStatus fmu_no_such_type(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr)
 {
-    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_OTHER_TYPE)) return FMU_ERROR;
     if (nvr == 0) return FMU_OK;
     if (vr == NULL) return fail(inst, fn, "valueReferences is NULL");
     fmu_log(inst, FMU_ERROR, LOG_ERROR,
@@ -289,7 +310,7 @@ FmuStatus fmu_do_step(FmuInstance *inst, const char *fn, double t, double h)
     char msg[MESSAGE_SIZE];
     double tol;
     int rc;
-    if (fmu_check(inst, fn, ST_STEP)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_DO_STEP)) return FMU_ERROR;
     if (!isfinite(h) || !(h > 0.0)) {
         fmu_log(inst, FMU_ERROR, LOG_ERROR,
                 "%s: communicationStepSize must be a finite number > 0 s, got %.17g", fn, h);
@@ -331,7 +352,7 @@ static int valid_data(const FmuData *d)
 FmuStatus fmu_get_state(FmuInstance *inst, const char *fn, void **state)
 {
     FmuData *copy;
-    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_FMU_STATE)) return FMU_ERROR;
     if (state == NULL) return fail(inst, fn, "FMUState pointer is NULL");
     copy = (FmuData *)*state;
     if (copy != NULL && !valid_data(copy))
@@ -345,7 +366,7 @@ FmuStatus fmu_get_state(FmuInstance *inst, const char *fn, void **state)
 
 FmuStatus fmu_set_state(FmuInstance *inst, const char *fn, const void *state)
 {
-    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_FMU_STATE)) return FMU_ERROR;
     if (state == NULL || !valid_data((const FmuData *)state))
         return fail(inst, fn, "not an FMU state of this FMU");
     inst->d = *(const FmuData *)state;
@@ -354,7 +375,7 @@ FmuStatus fmu_set_state(FmuInstance *inst, const char *fn, const void *state)
 
 FmuStatus fmu_free_state(FmuInstance *inst, const char *fn, void **state)
 {
-    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_FMU_STATE)) return FMU_ERROR;
     if (state == NULL) return fail(inst, fn, "FMUState pointer is NULL");
     free(*state);
     *state = NULL;
@@ -363,7 +384,7 @@ FmuStatus fmu_free_state(FmuInstance *inst, const char *fn, void **state)
 
 FmuStatus fmu_serialized_size(FmuInstance *inst, const char *fn, const void *state, size_t *size)
 {
-    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_FMU_STATE)) return FMU_ERROR;
     if (state == NULL || size == NULL) return fail(inst, fn, "FMUState or size is NULL");
     *size = sizeof(FmuData);
     return FMU_OK;
@@ -372,7 +393,7 @@ FmuStatus fmu_serialized_size(FmuInstance *inst, const char *fn, const void *sta
 FmuStatus fmu_serialize(FmuInstance *inst, const char *fn, const void *state, unsigned char *bytes,
                         size_t size)
 {
-    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_FMU_STATE)) return FMU_ERROR;
     if (state == NULL || bytes == NULL || !valid_data((const FmuData *)state))
         return fail(inst, fn, "not an FMU state of this FMU, or no buffer");
     if (size < sizeof(FmuData)) {
@@ -388,7 +409,7 @@ FmuStatus fmu_deserialize(FmuInstance *inst, const char *fn, const unsigned char
                           void **state)
 {
     FmuData data;
-    if (fmu_check(inst, fn, ST_ANY)) return FMU_ERROR;
+    if (fmu_check(inst, fn, CALL_FMU_STATE)) return FMU_ERROR;
     if (bytes == NULL || state == NULL) return fail(inst, fn, "serializedState or FMUState is NULL");
     if (size != sizeof(FmuData)) {
         fmu_log(inst, FMU_ERROR, LOG_ERROR,

@@ -25,6 +25,24 @@ enum {
     ST_ANY = (1 << 5) - 1
 };
 
+/* The core's FMI calls, each with one entry in the call-sequence table of fmu_core.c
+ * (the states it is allowed in, in the manner of the Reference FMUs' state masks). */
+typedef enum {
+    CALL_SET_DEBUG_LOGGING,
+    CALL_SETUP_EXPERIMENT,
+    CALL_ENTER_INIT,
+    CALL_EXIT_INIT,
+    CALL_TERMINATE,
+    CALL_RESET,
+    CALL_GET_REAL,
+    CALL_SET_REAL,
+    CALL_OTHER_TYPE, /* get/set of Integer, Boolean, String ...: refused by value reference */
+    CALL_DO_STEP,
+    CALL_FMU_STATE,  /* get, set, free, serialize, deserialize an FMU state */
+    CALL_GET_STATUS,
+    N_CALLS
+} FmuCall;
+
 /* Log categories (bit flags); names as in the modelDescription's LogCategories. */
 enum { LOG_ERROR = 1 << 0, LOG_WARNING = 1 << 1, LOG_CALLS = 1 << 2, LOG_ALL = (1 << 3) - 1 };
 
@@ -63,8 +81,9 @@ void fmu_log(const FmuInstance *inst, FmuStatus status, int category, const char
     __attribute__((format(printf, 4, 5)))
 #endif
     ;
-/* FMU_OK if inst is in one of the states of the mask, else logs and returns FMU_ERROR. */
-FmuStatus fmu_check(FmuInstance *inst, const char *fn, int allowed);
+/* FMU_OK if inst is in a state the call-sequence table allows for call, else logs and
+ * returns FMU_ERROR. */
+FmuStatus fmu_check(FmuInstance *inst, const char *fn, FmuCall call);
 FmuStatus fmu_unsupported(FmuInstance *inst, const char *fn);
 FmuStatus fmu_set_debug_logging(FmuInstance *inst, const char *fn, int on, size_t n,
                                 const char *const categories[]);

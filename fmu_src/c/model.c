@@ -7,6 +7,10 @@
  * torque C qd from a forward recursion of link accelerations at qdd = 0, G from the CoM
  * Jacobians (eq. 31), and qdd by a Cholesky solve. Variable names and value references
  * come from the generated rvm1_variables.h; nothing here holds mutable global state.
+ *
+ * One file of over 400 lines on purpose: kinematics, dynamics, RK4 and the parameter
+ * checks share static helpers the compiler inlines into the hot path (forward_dynamics
+ * runs four times per substep); the two test entry points at the end reuse them.
  */
 #include "model.h"
 #include "rvm1_variables.h"
