@@ -1,15 +1,19 @@
 """A wheel of rvm1 carries what its FMU builders and scenarios read at run time."""
 
+import os
 import shutil
 import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_wheel_ships_c_sources_slave_parameter_sets_and_scenarios(tmp_path):
+@pytest.mark.slow
+def test_wheel_ships_c_sources_slave_parameter_sets_and_scenarios_and_builds_both_fmus(tmp_path):
     # Built from a copy: setuptools' own scratch folder is build/, which here holds the FMUs.
     src = tmp_path / "src"
     src.mkdir()
@@ -29,3 +33,19 @@ def test_wheel_ships_c_sources_slave_parameter_sets_and_scenarios(tmp_path):
               "rvm1/scenarios/paper.toml", "rvm1/scenarios/cross.toml",
               "rvm1/controllers/library.py"}
     assert needed <= names, sorted(needed - names)
+    # installed from the wheel (not this checkout), rvm1 finds its package data and builds both FMUs
+    target = tmp_path / "site"
+    installed = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+                                "--target", str(target), str(wheel)], capture_output=True, text=True)
+    assert installed.returncode == 0, installed.stderr[-2000:]
+    script = ("import sys, rvm1; from rvm1.fmu_build import build_python_fmu; "
+              "from rvm1.native_build import build_native_fmu; print(rvm1.__file__); "
+              "print(build_python_fmu('solid', out_dir='out')); "
+              "print(build_native_fmu('cad', out_dir='out', fmi_version=3))")
+    run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(target)})
+    assert run.returncode == 0, run.stderr[-2000:]
+    origin, *fmus = run.stdout.split()
+    assert Path(origin).is_relative_to(target)
+    assert [Path(f).name for f in fmus] == ["RVM1Plant_solid.fmu", "RVM1Plant_native_fmi3.fmu"]
+    assert all((tmp_path / f).is_file() for f in fmus)
