@@ -4,18 +4,22 @@ One file holds the summary table, the paper's figures as interactive plotly.js p
 (zoom, hover values, a click on a legend entry toggles that run in every panel) and the
 arm in 3D with a time slider and a play button; the slider moves a time cursor on every
 plot. plotly.js comes from the ``plotly`` Python package (``pip install rvm1[report]``),
-inlined so that the page needs no network; the data are decimated (about
-``max_points`` samples per curve, the arm at about ``fps`` frames per second) and
-rounded to a resolution far below what a screen shows, so the page stays mailable: its
-size is plotly.js (~4.8 MB) plus some hundred kB.
+inlined so that the page needs no network, gzip-compressed and base64-encoded (1.9 MB
+instead of 4.8 MB; the page unpacks it with the browser's DecompressionStream, in every
+current browser); the data are decimated (about ``max_points`` samples per curve, the
+arm at about ``fps`` frames per second) and rounded far below what a screen shows, so the
+page stays mailable: about 2.3 MB for the paper scenario.
 
-The page exposes ``window.rvm1Report`` (``times``: the frame times [s], ``frame``: the
-frame shown, ``show(k)``: show frame k) so that a browser test can drive it; the drawn
-arm is in the 3D plot's trace data (``document.getElementById("arm").data``).
+Once plotly.js is unpacked the page exposes ``window.rvm1Report`` (``times``: the frame
+times [s], ``frame``: the frame shown, ``show(k)``: show frame k) so that a browser test
+can drive it; the drawn arm is in the 3D plot's trace data
+(``document.getElementById("arm").data``).
 """
 
 from __future__ import annotations
 
+import base64
+import gzip
 import html
 import json
 import math
@@ -124,7 +128,25 @@ def _table(rows) -> str:
     return "<table>" + "".join(cells) + "</table>"
 
 
+_LOADER = """
+(async function () {
+  if (typeof DecompressionStream === 'undefined') {
+    document.getElementById('unsupported').hidden = false;
+    return;
+  }
+  const packed = atob(document.getElementById('plotly-gz').textContent);
+  const bytes = new Uint8Array(packed.length);
+  for (let i = 0; i < packed.length; i++) bytes[i] = packed.charCodeAt(i);
+  const stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream('gzip'));
+  const library = document.createElement('script');
+  library.textContent = await new Response(stream).text();
+  document.head.appendChild(library);
+  rvm1Main();
+})();
+"""
+
 _SCRIPT = """
+function rvm1Main() {
 const R = JSON.parse(document.getElementById('rvm1-data').textContent);
 const plotIds = Object.keys(R.plots);
 for (const id of plotIds) Plotly.newPlot(id, R.plots[id].data, R.plots[id].layout, {responsive: true});
@@ -156,6 +178,7 @@ play.addEventListener('click', () => {
   }, 1000 / R.fps);
 });
 report.show(0);
+}
 """
 
 _STYLE = """
@@ -193,7 +216,7 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
     ReplayError
         If the folder is not a readable results folder.
     """
-    js = _plotly_js()
+    packed = base64.b64encode(gzip.compress(_plotly_js().encode("utf-8"), 9, mtime=0)).decode("ascii")
     folder = Path(results_dir)
     tracks = read_tracks(folder) if tracks is None else tracks
     summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
@@ -217,8 +240,9 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
     data = json.dumps(payload, separators=(",", ":")).replace("</", "<\\/")
     page = (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
-        f"<title>{title}</title><style>{_STYLE}</style>"
-        f"<script>{js}</script></head><body>"
+        f"<title>{title}</title><style>{_STYLE}</style></head><body>"
+        "<p id='unsupported' hidden>This browser cannot unpack the page's plotting library "
+        "(it lacks DecompressionStream); open the page in a current browser.</p>"
         f"<h1>{title}</h1><p class='note'>Scenario <code>{html.escape(summary.get('scenario', ''))}"
         "</code>. Zoom by dragging, double-click to reset; click a legend entry to hide or "
         "show that run in every panel. The slider moves the arm and the time cursor.</p>"
@@ -229,7 +253,8 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
         "<span id='time'></span></div><div id='arm'></div>"
         f"{body}"
         f"<script type='application/json' id='rvm1-data'>{data}</script>"
-        f"<script>{_SCRIPT}</script></body></html>")
+        f"<script type='application/gzip+base64' id='plotly-gz'>{packed}</script>"
+        f"<script>{_SCRIPT}{_LOADER}</script></body></html>")
     path = Path(out) if out else folder / PAGE_NAME
     tmp = path.with_name(path.name + ".part")
     tmp.write_text(page, encoding="utf-8")

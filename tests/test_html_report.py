@@ -28,12 +28,10 @@ def page(tmp_path_factory):
 
 
 def test_page_is_self_contained_and_small(page):
-    from plotly.offline import get_plotlyjs
     text = page.read_text(encoding="utf-8")
     # no external resource: every script inline, no stylesheet or image links
     assert "<script src" not in text and "<link" not in text and "<img" not in text
-    # plotly.js plus the decimated data: under 1 MB on top of the library
-    assert page.stat().st_size < len(get_plotlyjs().encode()) + 1_000_000
+    assert page.stat().st_size < 3_000_000        # mailable (plotly.js packed: 1.9 MB)
 
 
 def test_report_without_plotly_says_how_to_install(page, monkeypatch):
@@ -85,8 +83,9 @@ def show_frame(driver, k):
 @pytest.mark.slow
 def test_slider_moves_the_arm_to_the_runs_pose_and_the_cursor(browser, page, tmp_path):
     from PIL import Image
+    from selenium.webdriver.support.ui import WebDriverWait
     browser.get(page.as_uri())
-    browser.implicitly_wait(5)
+    WebDriverWait(browser, 60).until(lambda d: d.execute_script("return !!window.rvm1Report;"))
     errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
     assert not errors, errors
     times = browser.execute_script("return window.rvm1Report.times;")
