@@ -25,6 +25,9 @@ import numpy as np
 from rvm1 import dynamics
 from rvm1.parameters import Robot
 
+from .signals import (N, REQUIRED_INPUTS, SIGNALS, TAU, Layout, controller_inputs,
+                      signal_names)
+
 __all__ = [
     "ControllerError",
     "N",
@@ -44,19 +47,6 @@ __all__ = [
     "make_controller",
     "check_system",
 ]
-
-N = 5
-
-
-def _names(prefix):
-    return [f"{prefix}[{i + 1}]" for i in range(N)]
-
-
-#: Signal groups a controller may read, in the runner's input-vector order.
-SIGNALS = {key: _names(key) for key in ("q_ref", "qd_ref", "q", "qd", "qdd_ref", "G")}
-#: Input groups of the common interface; ``qdd_ref`` and ``G`` are optional extras.
-REQUIRED_INPUTS = ("q_ref", "qd_ref", "q", "qd")
-TAU = _names("tau")
 
 #: Paper gains (eq. 44-46, MODEL_CARD erratum 7).
 PAPER_KP = (18.0, 56.0, 20.0, 40.0, 6.0)    # N·m/rad
@@ -93,21 +83,23 @@ def _model(model):
     return model
 
 
-def _inputs(gravity, extra=()):
+def _inputs(gravity, extra=()) -> Layout:
+    """The controller's input layout: the common groups, ``extra``, ``G`` if read."""
     if gravity not in _GRAVITY_MODES:
         raise ControllerError(f"parameter gravity: expected one of {_GRAVITY_MODES}, "
                               f"got {gravity!r}")
-    groups = list(REQUIRED_INPUTS) + list(extra) + (["G"] if gravity == "input" else [])
-    names = [name for key in groups for name in SIGNALS[key]]
-    return names, 5 * groups.index("G") if gravity == "input" else None
+    return controller_inputs(REQUIRED_INPUTS + tuple(extra)
+                             + (("G",) if gravity == "input" else ()))
 
 
-def _gravity_term(model, gravity, g_index):
+def _gravity_term(model, gravity, inputs: Layout):
     """A function ``u -> G`` for the chosen gravity source."""
     if gravity == "model":
-        return lambda u: dynamics.gravity(model, u[10:15])
+        q = inputs.find("q")
+        return lambda u: dynamics.gravity(model, u[q])
     if gravity == "input":
-        return lambda u: u[g_index:g_index + N]
+        g = inputs.find("G")
+        return lambda u: u[g]
     zero = np.zeros(N)
     return lambda u: zero
 
@@ -148,13 +140,14 @@ def pd_gravity(model: Robot, Kp=PAPER_KP, Kd=PAPER_KD, gravity: str = "model",
     """
     model = _model(model)
     params = {"Kp": _vector(Kp, "Kp", "N·m/rad"), "Kd": _vector(Kd, "Kd", "N·m·s/rad")}
-    inputs, g_index = _inputs(gravity)
-    g = _gravity_term(model, gravity, g_index)
+    inputs = _inputs(gravity)
+    g = _gravity_term(model, gravity, inputs)
+    q_ref, qd_ref, q, qd = (inputs.find(k) for k in REQUIRED_INPUTS)
 
     def out(t, x, u, p):
-        return p["Kp"] * (u[0:5] - u[10:15]) + p["Kd"] * (u[5:10] - u[15:20]) + g(u)
+        return p["Kp"] * (u[q_ref] - u[q]) + p["Kd"] * (u[qd_ref] - u[qd]) + g(u)
 
-    return ct.nlsys(None, out, inputs=inputs, outputs=TAU, params=params, name=name)
+    return ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params, name=name)
 
 
 def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
@@ -180,21 +173,22 @@ def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
     params = {"Kp": _vector(Kp, "Kp", "N·m/rad"), "Ki": _vector(Ki, "Ki", "N·m/(rad·s)"),
               "Kd": _vector(Kd, "Kd", "N·m·s/rad"),
               "limit": _vector(integral_limit, "integral_limit", "N·m", positive=True)}
-    inputs, g_index = _inputs(gravity)
-    g = _gravity_term(model, gravity, g_index)
+    inputs = _inputs(gravity)
+    g = _gravity_term(model, gravity, inputs)
+    q_ref, qd_ref, q, qd = (inputs.find(k) for k in REQUIRED_INPUTS)
 
     def upd(t, x, u, p):
-        e = u[0:5] - u[10:15]
+        e = u[q_ref] - u[q]
         held = (np.abs(p["Ki"] * x) >= p["limit"]) & (e * x * p["Ki"] > 0)
         return np.where(held, 0.0, e)
 
     def out(t, x, u, p):
         integral = np.clip(p["Ki"] * x, -p["limit"], p["limit"])
-        return (p["Kp"] * (u[0:5] - u[10:15]) + integral + p["Kd"] * (u[5:10] - u[15:20])
+        return (p["Kp"] * (u[q_ref] - u[q]) + integral + p["Kd"] * (u[qd_ref] - u[qd])
                 + g(u))
 
-    return ct.nlsys(upd, out, inputs=inputs, outputs=TAU, states=_names("z"), params=params,
-                    name=name)
+    return ct.nlsys(upd, out, inputs=list(inputs.names), outputs=TAU, states=signal_names("z"),
+                    params=params, name=name)
 
 
 def computed_torque(model: Robot, Kp=(400.0,) * N, Kd=(40.0,) * N,
@@ -214,13 +208,15 @@ def computed_torque(model: Robot, Kp=(400.0,) * N, Kd=(40.0,) * N,
     """
     model = _model(model)
     params = {"Kp": _vector(Kp, "Kp", "1/s²"), "Kd": _vector(Kd, "Kd", "1/s")}
-    inputs, _ = _inputs("none", extra=("qdd_ref",))
+    inputs = _inputs("none", extra=("qdd_ref",))
+    q_ref, qd_ref, q, qd = (inputs.find(k) for k in REQUIRED_INPUTS)
+    qdd_ref = inputs.find("qdd_ref")
 
     def out(t, x, u, p):
-        v = u[20:25] + p["Kp"] * (u[0:5] - u[10:15]) + p["Kd"] * (u[5:10] - u[15:20])
-        return dynamics.inverse_dynamics(model, u[10:15], u[15:20], v)
+        v = u[qdd_ref] + p["Kp"] * (u[q_ref] - u[q]) + p["Kd"] * (u[qd_ref] - u[qd])
+        return dynamics.inverse_dynamics(model, u[q], u[qd], v)
 
-    return ct.nlsys(None, out, inputs=inputs, outputs=TAU, params=params, name=name)
+    return ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params, name=name)
 
 
 def lqr(model: Robot, q_op=(0.0,) * N, q_weight=(1e3,) * N, qd_weight=(1e-3,) * N,
@@ -255,14 +251,15 @@ def lqr(model: Robot, q_op=(0.0,) * N, q_weight=(1e3,) * N, qd_weight=(1e-3,) * 
     except Exception as exc:  # noqa: BLE001 - slycot/scipy raise assorted types
         raise ControllerError(f"lqr design failed for Q={np.diag(Q)}, R={np.diag(R)}: {exc}") from None
     params = {"K": np.asarray(K)}
-    inputs, g_index = _inputs(gravity)
-    g = _gravity_term(model, gravity, g_index)
+    inputs = _inputs(gravity)
+    g = _gravity_term(model, gravity, inputs)
+    q_ref, qd_ref, q, qd = (inputs.find(k) for k in REQUIRED_INPUTS)
 
     def out(t, x, u, p):
         K_ = p["K"]
-        return K_[:, :5] @ (u[0:5] - u[10:15]) + K_[:, 5:] @ (u[5:10] - u[15:20]) + g(u)
+        return K_[:, :N] @ (u[q_ref] - u[q]) + K_[:, N:] @ (u[qd_ref] - u[qd]) + g(u)
 
-    return ct.nlsys(None, out, inputs=inputs, outputs=TAU, params=params, name=name)
+    return ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params, name=name)
 
 
 #: Shipped factories by scenario name.

@@ -1,7 +1,7 @@
 """A controller system run at a fixed communication step, with low per-step overhead.
 
-The runner's input vector has a fixed layout (:data:`LAYOUT`): the groups of
-:data:`rvm1.controllers.library.SIGNALS` in order, 5 entries each. :class:`Sampled`
+The runner's input vector has a fixed layout (:data:`rvm1.controllers.signals.INPUTS`,
+names :data:`LAYOUT`): the groups of :data:`~rvm1.controllers.signals.SIGNALS` in order. :class:`Sampled`
 maps that vector to the controller's own input order once, and then calls
 
 * for ``ct.ss``: precomputed matrices (continuous systems discretised with a zero-order
@@ -18,18 +18,15 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from .library import SIGNALS, TAU, ControllerError
+from .library import ControllerError
+from .signals import INPUTS, LAYOUT, SIGNALS, TAU
 
 __all__ = ["LAYOUT", "Sampled", "velocity_gain"]
-
-#: Signal names of the runner's input vector, in order (30 entries).
-LAYOUT = tuple(name for names in SIGNALS.values() for name in names)
-_INDEX = {name: i for i, name in enumerate(LAYOUT)}
 
 
 def _order(system):
     """Index of each controller input in :data:`LAYOUT` and of each tau in the outputs."""
-    perm = np.array([_INDEX[s] for s in system.input_labels], dtype=np.intp)
+    perm = np.array([INPUTS.index(s) for s in system.input_labels], dtype=np.intp)
     out = np.array([list(system.output_labels).index(t) for t in TAU], dtype=np.intp)
     return perm, out
 

@@ -15,7 +15,7 @@ import scipy.linalg
 
 import rvm1
 from rvm1 import dynamics
-from rvm1.controllers import (LAYOUT, PAPER_KD, PAPER_KP, ControllerError, Sampled,
+from rvm1.controllers import (INPUTS, LAYOUT, PAPER_KD, PAPER_KP, ControllerError, Sampled,
                               computed_torque, lqr, make_controller, pd_gravity, pid_gravity,
                               plant_system, velocity_gain)
 from rvm1.parameters import to_toml
@@ -26,15 +26,27 @@ from rvm1.scenarios import ModelPlant, Pose, RunSpec, run
 FAST_KP = [200.0, 200.0, 40.0, 5.0, 0.15]
 FAST_KD = [20.0, 20.0, 3.6, 0.5, 0.014]
 NEAR = Pose((0.24, 0.03, 0.03), (180.0, 0.0, 10.0))
+Q_REF, QD_REF, Q, QD, QDD_REF, G = (INPUTS.find(k) for k in
+                                    ("q_ref", "qd_ref", "q", "qd", "qdd_ref", "G"))
+COMMON = INPUTS.find("q_ref", "qd_ref", "q", "qd")     # the four required groups
 
 
 def _u(rng, model=None):
     u = np.zeros(len(LAYOUT))
-    u[:20] = rng.uniform(-1, 1, 20)
-    u[20:25] = rng.uniform(-5, 5, 5)
+    u[COMMON] = rng.uniform(-1, 1, 20)
+    u[QDD_REF] = rng.uniform(-5, 5, 5)
     if model is not None:
-        u[25:30] = dynamics.gravity(model, u[10:15])
+        u[G] = dynamics.gravity(model, u[Q])
     return u
+
+
+def test_input_layout_finds_groups_by_name_and_refuses_unknown_or_split_spans():
+    assert LAYOUT[Q] == tuple(f"q[{i}]" for i in range(1, 6))
+    assert LAYOUT[COMMON][-1] == "qd[5]" and len(LAYOUT[COMMON]) == 20
+    with pytest.raises(KeyError, match=r"'tau'.*q_ref, qd_ref, q, qd, qdd_ref, G"):
+        INPUTS.find("tau")
+    with pytest.raises(ValueError, match="not adjacent"):
+        INPUTS.find("q_ref", "q")
 
 
 def _out(system, u):
@@ -43,7 +55,7 @@ def _out(system, u):
 
 def test_pd_gravity_output_is_pd_law_plus_gravity(robot, rng):
     u = _u(rng, robot)
-    e, ed, q = u[0:5] - u[10:15], u[5:10] - u[15:20], u[10:15]
+    e, ed, q = u[Q_REF] - u[Q], u[QD_REF] - u[QD], u[Q]
     expected = np.array(PAPER_KP) * e + np.array(PAPER_KD) * ed + dynamics.gravity(robot, q)
     np.testing.assert_allclose(_out(pd_gravity(robot), u), expected, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(_out(pd_gravity(robot, gravity="input"), u), expected,
@@ -56,8 +68,8 @@ def test_computed_torque_with_exact_model_imposes_outer_loop_acceleration(robot,
     u = _u(rng)
     kp, kd = np.array([400.0] * 5), np.array([40.0] * 5)
     tau = _out(computed_torque(robot, Kp=kp, Kd=kd), u)
-    qdd = dynamics.forward_dynamics(robot, u[10:15], u[15:20], tau)
-    v = u[20:25] + kp * (u[0:5] - u[10:15]) + kd * (u[5:10] - u[15:20])
+    qdd = dynamics.forward_dynamics(robot, u[Q], u[QD], tau)
+    v = u[QDD_REF] + kp * (u[Q_REF] - u[Q]) + kd * (u[QD_REF] - u[QD])
     np.testing.assert_allclose(qdd, v, rtol=1e-9, atol=1e-9)
 
 
@@ -89,11 +101,11 @@ def test_lqr_gain_solves_the_riccati_equation_and_stabilises(robot):
 
 def test_velocity_gain_of_pd_is_kd_and_of_computed_torque_is_inertia_times_kd(robot, rng):
     u = _u(rng, robot)
-    u[15:20] = 0.0      # at rest the Coriolis term has no velocity derivative
+    u[QD] = 0.0         # at rest the Coriolis term has no velocity derivative
     np.testing.assert_allclose(np.diag(velocity_gain(pd_gravity(robot), u)), PAPER_KD, rtol=1e-6)
     kd = np.array([40.0, 30.0, 20.0, 10.0, 5.0])
     gain = velocity_gain(computed_torque(robot, Kd=kd), u)
-    M = dynamics.mass_matrix(robot, u[10:15])
+    M = dynamics.mass_matrix(robot, u[Q])
     np.testing.assert_allclose(gain, M * kd[None, :], rtol=1e-5, atol=1e-5)
 
 
@@ -101,7 +113,7 @@ def test_pid_integral_torque_is_clamped_by_anti_windup(robot):
     ki = np.array([10.0, 20.0, 30.0, 40.0, 50.0])
     sampled = Sampled(pid_gravity(robot, Ki=ki, integral_limit=0.5, gravity="none"), 1e-3)
     u = np.zeros(len(LAYOUT))
-    u[0:5] = 0.1                              # constant error 0.1 rad, no velocity
+    u[Q_REF] = 0.1                            # constant error 0.1 rad, no velocity
     for k in range(2000):
         sampled.update(k * 1e-3, u)
     z = sampled.x
@@ -111,7 +123,7 @@ def test_pid_integral_torque_is_clamped_by_anti_windup(robot):
     tau = sampled.output(2.0, u)
     np.testing.assert_allclose(tau, np.array(PAPER_KP) * 0.1 + 0.5, rtol=1e-12)
     # the error reverses: the integral unwinds at once
-    u[0:5] = -0.1
+    u[Q_REF] = -0.1
     sampled.update(2.0, u)
     assert np.all(sampled.x < z)
 
@@ -120,14 +132,14 @@ def test_continuous_state_space_controller_is_zoh_discretised():
     a, b, h = 50.0, 3.0, 1e-3
     # first-order lag on the joint-1 error: x' = -a x + b e1, tau1 = x
     B = np.zeros((1, 20))
-    B[0, 0], B[0, 10] = b, -b
+    B[0, INPUTS.index("q_ref[1]")], B[0, INPUTS.index("q[1]")] = b, -b
     C = np.zeros((5, 1))
     C[0, 0] = 1.0
-    system = ct.ss([[-a]], B, C, np.zeros((5, 20)), inputs=list(LAYOUT[:20]),
+    system = ct.ss([[-a]], B, C, np.zeros((5, 20)), inputs=list(LAYOUT[COMMON]),
                    outputs=[f"tau[{i}]" for i in range(1, 6)])
     sampled = Sampled(system, h)
     u = np.zeros(len(LAYOUT))
-    u[0] = 0.2
+    u[INPUTS.index("q_ref[1]")] = 0.2
     for k in range(100):
         sampled.update(k * h, u)
     t = 100 * h
@@ -137,7 +149,7 @@ def test_continuous_state_space_controller_is_zoh_discretised():
 
 def test_discrete_controller_with_another_sampling_time_is_refused():
     system = ct.ss(np.zeros((0, 0)), np.zeros((0, 20)), np.zeros((5, 0)), np.zeros((5, 20)),
-                   dt=1e-3, inputs=list(LAYOUT[:20]), outputs=[f"tau[{i}]" for i in range(1, 6)])
+                   dt=1e-3, inputs=list(LAYOUT[COMMON]), outputs=[f"tau[{i}]" for i in range(1, 6)])
     with pytest.raises(ControllerError, match=r"sampling time 0.001 s.*communication step is 0.0001 s"):
         Sampled(system, 1e-4, "mine")
     Sampled(system, 1e-3)      # the matching step is accepted
@@ -230,6 +242,7 @@ def test_pd_gravity_with_another_model_set_keeps_the_static_balance_error(robot,
     np.testing.assert_allclose(e_final, expected, rtol=0, atol=1e-7)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["pd_gravity", "pid_gravity", "computed_torque", "lqr"])
 def test_every_shipped_controller_tracks_the_reference_scenario(controller):
     result = run(RunSpec(controller=controller, step=2e-4, h_max=2e-4), ModelPlant())

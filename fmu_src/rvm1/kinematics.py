@@ -211,43 +211,62 @@ def inverse_all(robot: Robot, target, *, project: bool = False, tol: float = 1e-
         ``{"up": q_up, "down": q_down}``, each a joint vector of shape (5,) [rad] with
         angles wrapped to [-pi, pi).
     """
+    R, p = _checked_pose(target)
+    phi = _waist_angle(p, R[:, 2], tol, phi_hint)
+    R = _in_arm_plane(R, phi, project, tol)
+    return _elbow_branches(robot, R, p, phi, tol)
+
+
+def _checked_pose(target):
+    """Rotation (3, 3) and position (3,) of a finite 4x4 pose with a proper rotation."""
     T = np.asarray(target, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise UnreachableError(f"target must be a finite 4x4 pose, got shape {T.shape}")
     R = T[:3, :3]
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or np.linalg.det(R) <= 0:
         raise UnreachableError("target rotation is not a proper rotation matrix")
-    p = T[:3, 3]
-    approach = R[:, 2].copy()
-    # The whole arm lies in the vertical plane through the waist angle, tool point included.
-    if math.hypot(p[0], p[1]) > tol:
-        phi = math.atan2(p[1], p[0])
-    elif math.hypot(approach[0], approach[1]) > tol:
-        phi = math.atan2(approach[1], approach[0])
-    else:
-        phi = float(phi_hint)
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    normal = np.array([-sphi, cphi, 0.0])
-    off_plane = float(normal @ approach)
-    if abs(off_plane) > tol:
-        if not project:
-            raise UnreachableError(
-                f"orientation not reachable by a 5-axis arm: the approach vector leaves the "
-                f"arm's vertical plane (waist angle {math.degrees(phi):.3f} deg) by "
-                f"{math.degrees(math.asin(max(-1.0, min(1.0, off_plane)))):.6f} deg; "
-                "pass project=True to use the nearest reachable orientation")
-        approach = approach - off_plane * normal
-        norm = np.linalg.norm(approach)
-        if norm < 1e-12:
-            raise UnreachableError("approach vector is normal to the arm's plane; "
-                                   "no reachable orientation is nearest")
-        approach /= norm
-        x_axis = R[:, 0] - (R[:, 0] @ approach) * approach
-        if np.linalg.norm(x_axis) < 1e-12:
-            x_axis = np.cross(R[:, 1], approach)
-        x_axis /= np.linalg.norm(x_axis)
-        R = np.column_stack([x_axis, np.cross(approach, x_axis), approach])
+    return R, T[:3, 3]
 
+
+def _waist_angle(p, approach, tol, phi_hint) -> float:
+    """phi1 [rad]: the whole arm lies in the vertical plane through it, tool point included."""
+    if math.hypot(p[0], p[1]) > tol:
+        return math.atan2(p[1], p[0])
+    if math.hypot(approach[0], approach[1]) > tol:
+        return math.atan2(approach[1], approach[0])
+    return float(phi_hint)
+
+
+def _in_arm_plane(R, phi, project, tol):
+    """``R`` if its approach lies in the arm's plane at ``phi``, else its projection (or raise)."""
+    approach = R[:, 2].copy()
+    normal = np.array([-math.sin(phi), math.cos(phi), 0.0])
+    off_plane = float(normal @ approach)
+    if abs(off_plane) <= tol:
+        return R
+    if not project:
+        raise UnreachableError(
+            f"orientation not reachable by a 5-axis arm: the approach vector leaves the "
+            f"arm's vertical plane (waist angle {math.degrees(phi):.3f} deg) by "
+            f"{math.degrees(math.asin(max(-1.0, min(1.0, off_plane)))):.6f} deg; "
+            "pass project=True to use the nearest reachable orientation")
+    approach = approach - off_plane * normal
+    norm = np.linalg.norm(approach)
+    if norm < 1e-12:
+        raise UnreachableError("approach vector is normal to the arm's plane; "
+                               "no reachable orientation is nearest")
+    approach /= norm
+    x_axis = R[:, 0] - (R[:, 0] @ approach) * approach
+    if np.linalg.norm(x_axis) < 1e-12:
+        x_axis = np.cross(R[:, 1], approach)
+    x_axis /= np.linalg.norm(x_axis)
+    return np.column_stack([x_axis, np.cross(approach, x_axis), approach])
+
+
+def _elbow_branches(robot, R, p, phi, tol) -> dict:
+    """Both elbow solutions for a pose whose approach lies in the arm's plane at ``phi``."""
+    approach = R[:, 2]
+    cphi, sphi = math.cos(phi), math.sin(phi)
     # theta234 from the approach z5 = (c_phi s234, s_phi s234, -c234).
     t234 = math.atan2(cphi * approach[0] + sphi * approach[1], -approach[2])
     wrist = p - (robot.S5 + robot.p_z) * approach   # origin of frames 4 and 5
