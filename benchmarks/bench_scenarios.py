@@ -18,7 +18,7 @@ import numpy as np
 
 from rvm1 import dynamics, load
 from rvm1.scenarios.config import load_scenario
-from rvm1.scenarios.runner import FMUPlant, ScenarioError, fmu_path, run
+from rvm1.scenarios import FMUPlant, ScenarioError, fmu_path, run
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 

@@ -27,7 +27,7 @@ import warnings
 from pathlib import Path
 
 from rvm1.scenarios import sweep as sw
-from rvm1.scenarios.runner import build_dir, fmu_path
+from rvm1.scenarios import fmu_path
 
 PAPER = Path(sw.__file__).resolve().parent / "paper.toml"
 
@@ -84,8 +84,7 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", default="0,1,2", help="modes to time; 0 = serial, no Dask")
     parser.add_argument("--batch-size", type=int, default=None)
     args = parser.parse_args(argv)
-    kind = args.fmu or ("native" if (build_dir() / "RVM1Plant_native_fmi2.fmu").is_file()
-                        else "python")
+    kind = args.fmu or ("native" if fmu_path("native", build=False).is_file() else "python")
     fmu = fmu_path(kind)
     modes = [int(w) for w in args.workers.split(",")]
     print(f"bench_sweep: {args.runs} runs of {args.duration} s at 0.1 ms steps, FMU {fmu} "

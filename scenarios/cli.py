@@ -12,7 +12,9 @@ def main_run(args) -> int:
     """Run every run of the scenario on one reused FMU; exit 0 only if all are ``ok``."""
     from .config import load_scenario
     from .report import write_results
-    from .runner import FMUPlant, ScenarioError, fmu_path, run
+    from .loop import run
+    from .plants import FMUPlant, fmu_path
+    from .spec import ScenarioError
 
     try:
         scenario = load_scenario(args.scenario)

@@ -38,7 +38,8 @@ from rvm1._toml import tomllib
 from rvm1.parameters import SHIPPED_SETS
 
 from .references import Pose
-from .runner import FMU_KINDS, RunSpec, ScenarioError, check_spec
+from .plants import FMU_KINDS
+from .spec import RunSpec, ScenarioError, check_spec
 
 __all__ = ["load_scenario", "loads_scenario", "Scenario", "RUN_KEYS"]
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .runner import METRIC_NAMES, RunResult
+from .metrics import METRIC_NAMES, RunResult
 
 __all__ = ["write_results", "write_csv", "read_csv", "csv_name", "summary_rows"]
 

@@ -2,7 +2,7 @@
 
 ``rvm1 sweep FILE [--out DIR] [--workers N | --scheduler tcp://HOST:PORT] [--resume]``
 reads a sweep file (:mod:`rvm1.scenarios.sweep_design`), expands it into runs of the
-scenario runner (:mod:`rvm1.scenarios.runner`), executes them
+scenario runner (:mod:`rvm1.scenarios.loop`), executes them
 (:mod:`rvm1.scenarios.sweep_exec`) and writes ``DIR/results.csv`` (one row per run:
 varied inputs, metrics, status, message, wall time), ``DIR/summary.md`` and
 ``DIR/figures/`` (:mod:`rvm1.scenarios.sweep_report`).
@@ -130,7 +130,7 @@ def point_inputs(point: Point, values: dict) -> dict:
 
 
 class RunnerBackend:
-    """The scenario runner (:mod:`rvm1.scenarios.runner`) as a sweep backend.
+    """The scenario runner (:func:`rvm1.scenarios.loop.run`) as a sweep backend.
 
     A job is ``(spec, values)``: the runner's ``RunSpec`` with this run's gains, step and
     duration, and the plant's FMU parameter values when they differ from a named set
@@ -140,13 +140,14 @@ class RunnerBackend:
     """
 
     def __init__(self):
-        from . import runner
-        self.metric_names = tuple(runner.METRIC_NAMES)
+        from .metrics import METRIC_NAMES
+        self.metric_names = tuple(METRIC_NAMES)
 
     # ---------------------------------------------------------------- submitting side
     def prepare(self, sweep: Sweep, points: list) -> list:
         from .config import load_scenario
-        from .runner import ScenarioError, fmu_path
+        from .plants import fmu_path
+        from .spec import ScenarioError
 
         try:
             runs = {s.name: s for s in load_scenario(sweep.scenario).runs}
@@ -220,19 +221,19 @@ class RunnerBackend:
 
     # ------------------------------------------------------------------- worker side
     def open_plant(self, fmu_path: str):
-        from . import runner
-        return runner.FMUPlant(fmu_path)
+        from .plants import FMUPlant
+        return FMUPlant(fmu_path)
 
     def close_plant(self, plant) -> None:
         plant.close()
 
     def run(self, job, fmu_path: str, plant):
-        from . import runner
+        from .loop import run
         spec, values = job
         spec = spec.replace(fmu=fmu_path)
         if values is not None:
             spec = spec.replace(plant_params=robot_from_values(values, name="perturbed"))
-        result = runner.run(spec, plant=plant)
+        result = run(spec, plant=plant)
         return result.status, result.message or "", result.metrics
 
 
@@ -342,11 +343,7 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
     backend = backend or RunnerBackend()
-    metrics = sweep.metrics or tuple(backend.metric_names)
-    unknown = [m for m in metrics if m not in backend.metric_names]
-    if unknown:
-        raise SweepError(f"{sweep.path}: [sweep.metrics]: unknown metric(s) {', '.join(unknown)}; "
-                         f"expected some of {', '.join(backend.metric_names)}")
+    metrics = _metric_columns(sweep, backend)
     prepared = backend.prepare(sweep, expand(sweep))
     columns = (INDEX,) + sweep.input_columns + tuple(metrics) + TAIL_COLUMNS
     out = Path(out)
@@ -355,44 +352,69 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
     existing = _check_resume(table, columns, prepared, resume)
     done = {int(r[INDEX]) for r in existing}
     todo = [p for p in prepared if p.point.index not in done]
-    by_index = {p.point.index: p for p in prepared}
-
-    bar = Progress(len(prepared), len(done), enabled=progress, label=f"sweep {sweep.name}")
-    writer = TableWriter(table, columns)
-    new_rows = []
-
-    def record(rows):
-        full = []
-        for r in rows:
-            p = by_index[r["run"]]
-            row = {INDEX: r["run"], **p.inputs, **{m: r["metrics"].get(m) for m in metrics},
-                   "status": r["status"], "message": r["message"],
-                   "wall_time_s": r["wall_time_s"], "worker": r["worker"]}
-            full.append(row)
-        writer.write(full)
-        new_rows.extend({c: format_value(row.get(c)) for c in columns} for row in full)
-        bar.update(len(full), sum(r["status"] != "ok" for r in full))
-
+    recorder = _Recorder(table, columns, metrics, prepared,
+                         Progress(len(prepared), len(done), enabled=progress,
+                                  label=f"sweep {sweep.name}"))
     try:
-        invalid = [p for p in todo if p.error is not None]
-        if invalid:
-            record([dict(run=p.point.index, status="error", message=p.error, metrics={},
-                         wall_time_s=0.0, worker="") for p in invalid])
-        jobs = [(p.point.index, p.fmu, p.job) for p in todo if p.error is None]
-        if jobs:
-            execute(backend, jobs, record, workers=workers, scheduler=scheduler,
-                    batch_size=batch_size, client_hook=client_hook)
+        _execute(backend, todo, recorder, workers=workers, scheduler=scheduler,
+                 batch_size=batch_size, client_hook=client_hook)
     finally:
-        writer.close()
-        bar.close()
-    rows = sorted(existing + new_rows, key=lambda r: int(r[INDEX]))
+        recorder.close()
+    rows = sorted(existing + recorder.rows, key=lambda r: int(r[INDEX]))
     write_table(table, columns, rows)
     wall = time.perf_counter() - t0
     summary_path = out / "summary.md"
     if summary:
         write_summary(summary_path, sweep, rows, metrics, wall_time=wall)
-    return SweepResult(table=table, summary=summary_path, rows=rows, ran=len(new_rows),
+    return SweepResult(table=table, summary=summary_path, rows=rows, ran=len(recorder.rows),
                        failed=sum(r["status"] != "ok" for r in rows), wall_time_s=wall)
+
+
+def _metric_columns(sweep: Sweep, backend) -> tuple:
+    """The sweep's metrics (default: all of the backend's); unknown ones are refused."""
+    metrics = sweep.metrics or tuple(backend.metric_names)
+    unknown = [m for m in metrics if m not in backend.metric_names]
+    if unknown:
+        raise SweepError(f"{sweep.path}: [sweep.metrics]: unknown metric(s) {', '.join(unknown)}; "
+                         f"expected some of {', '.join(backend.metric_names)}")
+    return tuple(metrics)
+
+
+class _Recorder:
+    """Writes finished runs to the table as they arrive and keeps their text rows."""
+
+    def __init__(self, table: Path, columns: tuple, metrics: tuple, prepared: list, bar):
+        self.columns, self.metrics, self.bar = columns, metrics, bar
+        self.by_index = {p.point.index: p for p in prepared}
+        self.writer = TableWriter(table, columns)
+        self.rows = []
+
+    def __call__(self, results) -> None:
+        full = []
+        for r in results:
+            p = self.by_index[r["run"]]
+            full.append({INDEX: r["run"], **p.inputs,
+                         **{m: r["metrics"].get(m) for m in self.metrics},
+                         "status": r["status"], "message": r["message"],
+                         "wall_time_s": r["wall_time_s"], "worker": r["worker"]})
+        self.writer.write(full)
+        self.rows.extend({c: format_value(row.get(c)) for c in self.columns} for row in full)
+        self.bar.update(len(full), sum(r["status"] != "ok" for r in full))
+
+    def close(self) -> None:
+        self.writer.close()
+        self.bar.close()
+
+
+def _execute(backend, todo: list, record, **options) -> None:
+    """Record the runs that cannot start as errors, execute the others."""
+    invalid = [p for p in todo if p.error is not None]
+    if invalid:
+        record([dict(run=p.point.index, status="error", message=p.error, metrics={},
+                     wall_time_s=0.0, worker="") for p in invalid])
+    jobs = [(p.point.index, p.fmu, p.job) for p in todo if p.error is None]
+    if jobs:
+        execute(backend, jobs, record, **options)
 
 
 def _cmd_sweep(args) -> int:

@@ -520,7 +520,7 @@ def test_a_sweep_row_is_the_runner_run_of_its_perturbed_plant_and_gains(tmp_path
     from rvm1.fmu_interface import robot_from_values
     from rvm1.parameters import to_toml
     from rvm1.scenarios.config import load_scenario
-    from rvm1.scenarios.runner import run
+    from rvm1.scenarios import run
 
     _, result = fmu_serial
     row = next(r for r in result.rows if r["kp_scale"] == "2.0" and r["step"] == "0.0001"
@@ -562,7 +562,7 @@ def test_pose_axis_moves_the_target_and_an_unreachable_one_is_a_recorded_error(t
                                                                               plant_fmu):
     from rvm1.scenarios.config import load_scenario
     from rvm1.scenarios.references import Pose
-    from rvm1.scenarios.runner import run
+    from rvm1.scenarios import run
 
     path = tmp_path / "poses.toml"
     path.write_text(f'[sweep]\nscenario = "{PAPER}"\nrun = "solid"\nfmu = "{plant_fmu}"\n'

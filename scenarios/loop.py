@@ -1,0 +1,315 @@
+"""The sampled co-simulation loop: :func:`run` one :class:`~rvm1.scenarios.spec.RunSpec`.
+
+A communication step at sample ``k`` (``t_k = start_time + k h``): read the plant outputs
+(q, qd, p, rpy, G at ``t_k``), evaluate the controller output ``tau_k``, set it, step the
+plant over ``[t_k, t_k + h]`` with ``tau_k`` held, advance the controller state. Samples
+``k = 0 .. n`` are recorded (``n = round(duration / h)``), the last one without a step.
+The controller's input vector and the plant's output row are addressed by signal group
+(:data:`~rvm1.controllers.signals.INPUTS`, :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`).
+
+Before the loop the sampled loop is checked (MODEL_CARD §6): with the torque held over
+``h``, joint ``j`` needs ``h < 2 M_jj / K_v,j``, M the plant's mass matrix at the initial
+configuration and ``K_v = -d tau / d qd`` from the controller's linearisation (``Kd``
+for the PD family). A step that fails it is refused with the numbers. A joint error
+beyond the spec's limit, or a non-finite value, stops the run as diverged.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from rvm1 import dynamics
+from rvm1.controllers import ControllerError, Sampled, make_controller, velocity_gain
+from rvm1.controllers.signals import INPUTS, PLANT_OUTPUTS, N
+from rvm1.fmu_interface import start_values
+from rvm1.kinematics import UnreachableError
+from rvm1.parameters import ParameterError, Robot, load
+
+from .metrics import RunResult, empty_metrics, metrics
+from .plants import FMUPlant, ModelPlant, fmu_path, same_parameters
+from .references import reference
+from .spec import JOINT_NAMES, RunSpec, SampledLoopError, ScenarioError, check_spec
+
+__all__ = ["run", "check_sampled_loop"]
+
+_Q_OUT, _QD_OUT = PLANT_OUTPUTS.find("q"), PLANT_OUTPUTS.find("qd")
+
+
+def check_sampled_loop(plant_robot: Robot, system, u0, h: float, q0, strict: bool = True) -> dict:
+    """The sampled-loop estimate ``h < 2 M_jj / K_v,j`` (MODEL_CARD §6).
+
+    Parameters
+    ----------
+    plant_robot : Robot
+    system : python-control controller system
+    u0 : ndarray, shape (30,)
+        Controller input (:data:`rvm1.controllers.signals.INPUTS`) at the operating point.
+    h : float
+        Communication step [s].
+    q0 : ndarray, shape (5,)
+        Initial configuration [rad] (M is evaluated there).
+
+    Returns
+    -------
+    dict
+        ``h``, ``M_diag`` (5,), ``velocity_gain`` (5,), ``limit`` (5,) [s] (inf: no
+        velocity gain), ``ok``.
+
+    Raises
+    ------
+    SampledLoopError
+        If ``strict`` and ``h`` is not below every joint's limit; the message gives
+        each violation.
+    """
+    M = np.diag(dynamics.mass_matrix(plant_robot, q0))
+    kv = np.diag(velocity_gain(system, u0))
+    with np.errstate(divide="ignore"):
+        limit = np.where(kv > 0, 2 * M / np.where(kv > 0, kv, 1.0), np.inf)
+    info = {"h": h, "M_diag": M.tolist(), "velocity_gain": kv.tolist(), "limit": limit.tolist(),
+            "ok": bool(np.all(h < limit))}
+    if strict and not info["ok"]:
+        bad = [f"joint {j + 1} {JOINT_NAMES[j]}: 2 M{j + 1}{j + 1}/Kv{j + 1} = 2 x {M[j]:.4g} kg·m² / "
+               f"{kv[j]:.4g} N·m·s/rad = {limit[j] * 1e3:.4g} ms" for j in range(N) if h >= limit[j]]
+        raise SampledLoopError(
+            f"communication step {h * 1e3:.4g} ms is too long for the controller's velocity "
+            f"gains (the torque is held over each step; the loop diverges for h >= 2 M_jj/Kv_j, "
+            f"M of plant set {plant_robot.name!r} at the initial configuration): "
+            + "; ".join(bad) + f". Use a step below {limit.min() * 1e3:.4g} ms or lower Kd.")
+    return info
+
+
+class _Progress:
+    """A one-line progress bar on stderr, shown once a run has taken over a second."""
+
+    def __init__(self, label, total, enabled):
+        self.label, self.total, self.enabled = label, total, enabled
+        self.t0 = time.perf_counter()
+        self.last = 0.0
+        self.shown = False
+
+    def update(self, k):
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self.t0 < 1.0 or now - self.last < 0.2:
+            return
+        self.last, self.shown = now, True
+        frac = k / self.total
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r{self.label[:30]:30s} [{bar:30s}] {100 * frac:5.1f}% "
+                         f"{now - self.t0:6.1f} s")
+        sys.stderr.flush()
+
+    def done(self):
+        if self.shown:
+            sys.stderr.write(f"\r{self.label[:30]:30s} [{'#' * 30}] 100.0% "
+                             f"{time.perf_counter() - self.t0:6.1f} s\n")
+            sys.stderr.flush()
+
+
+def _load(name, what):
+    if isinstance(name, Robot):
+        return name
+    try:
+        return load(name)
+    except ParameterError as exc:
+        raise ScenarioError(f"{what}: {exc}") from None
+
+
+def _prepare(spec: RunSpec):
+    check_spec(spec)
+    plant_robot = _load(spec.plant_params, "plant_params")
+    model = plant_robot if spec.controller_model is None else _load(spec.controller_model,
+                                                                     "controller_model")
+    use_g = same_parameters(plant_robot, model)
+    try:
+        system = make_controller(spec.controller, model, spec.controller_params,
+                                 gravity_input=use_g)
+        sampled = Sampled(system, spec.step, spec.controller)
+    except ControllerError as exc:
+        raise ScenarioError(f"controller: {exc}") from None
+    n = int(round(spec.duration / spec.step))
+    t = spec.step * np.arange(n + 1)
+    try:
+        ref = reference(plant_robot, spec.reference, spec.initial, spec.final, t, spec.start,
+                        spec.move_time, spec.elbow)
+    except UnreachableError as exc:
+        raise ScenarioError(f"reference: {exc}") from None
+    q0 = ref.q_initial if spec.q0 is None else np.asarray(spec.q0, dtype=float)
+    return plant_robot, model, system, sampled, t, ref, q0
+
+
+def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
+        progress: bool = False) -> RunResult:
+    """Co-simulate one run.
+
+    Parameters
+    ----------
+    spec : RunSpec
+    plant : FMUPlant or ModelPlant, optional
+        A plant to reuse (it is reset with the spec's parameter set); default: open the
+        spec's FMU for this run and close it afterwards.
+    progress : bool
+        Show a progress bar on stderr for runs longer than a second.
+
+    Returns
+    -------
+    RunResult
+        Never raises for a bad spec, a refused step or a failed run: ``status`` is
+        ``"error"`` (or ``"diverged"``) and ``message`` says why.
+    """
+    t_start = time.perf_counter()
+    result = RunResult(spec.name, np.zeros(0), {}, empty_metrics(), "error", spec=spec)
+    try:
+        plant_robot, model, system, sampled, t, ref, q0 = _prepare(spec)
+        u0 = np.zeros(len(INPUTS))
+        u0[INPUTS.find("q_ref")] = u0[INPUTS.find("q")] = q0
+        u0[INPUTS.find("G")] = dynamics.gravity(plant_robot, q0)
+        result.sampled_loop = check_sampled_loop(plant_robot, system, u0, spec.step, q0,
+                                                 strict=spec.check_step)
+        own = plant is None
+        if own:
+            plant = FMUPlant(fmu_path(spec.fmu))
+    except (ScenarioError, ParameterError, ControllerError) as exc:
+        result.message = str(exc)
+        result.timing = {"total": time.perf_counter() - t_start}
+        return result
+    try:
+        plant.reset(start_values(plant_robot, q0=q0, qd0=np.zeros(N), h_max=spec.h_max))
+        _loop(spec, plant, sampled, t, ref, result, progress, t_start)
+    except Exception as exc:  # noqa: BLE001 - a user's controller may raise anything
+        result.status, result.message = "error", f"{type(exc).__name__}: {exc}"
+    finally:
+        if own:
+            plant.close()
+    if result.time.size:
+        t_m = time.perf_counter()
+        result.metrics = metrics(result, plant_robot, ref, spec)
+        result.timing["metrics"] = time.perf_counter() - t_m
+    result.timing["total"] = time.perf_counter() - t_start
+    return result
+
+
+def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
+    h = spec.step
+    n = len(t) - 1
+    Y = np.full((n + 1, len(PLANT_OUTPUTS)), np.nan)
+    TAU = np.full((n + 1, N), np.nan)
+    QQ = np.ascontiguousarray(np.hstack([ref.q, ref.qd]))
+    QDD = ref.qdd
+    u = np.zeros(len(INPUTS))
+    # the reference and measured (q, qd) pairs are adjacent groups: one copy each
+    u_ref, u_meas = INPUTS.find("q_ref", "qd_ref"), INPUTS.find("q", "qd")
+    u_qdd, u_g = INPUTS.find("qdd_ref"), INPUTS.find("G")
+    y_meas, y_g = PLANT_OUTPUTS.find("q", "qd"), PLANT_OUTPUTS.find("G")
+    names = sampled.system.input_labels
+    use_g = any(s.startswith("G[") for s in names)
+    use_qdd = any(s.startswith("qdd_ref[") for s in names)
+    read, step_plant = plant.read, plant.step
+    output, update = sampled.output, sampled.update
+    limit = spec.divergence_limit
+    bar = _Progress(spec.name, n, progress)
+    clock = time.perf_counter
+    t_fmu = t_ctrl = 0.0
+    block = 64
+    stop = None
+    failure = ""
+    loop_start = clock()
+    result.timing["setup"] = loop_start - t_start
+    for k in range(n + 1):
+        tk = t[k]
+        c0 = clock()
+        row = Y[k]
+        read(row)
+        c1 = clock()
+        u[u_ref] = QQ[k]
+        u[u_meas] = row[y_meas]
+        if use_qdd:
+            u[u_qdd] = QDD[k]
+        if use_g:
+            u[u_g] = row[y_g]
+        c2 = clock()
+        tau = output(tk, u)
+        c3 = clock()
+        TAU[k] = tau
+        t_fmu += c1 - c0
+        t_ctrl += c3 - c2
+        if k == n:
+            break
+        c4 = clock()
+        try:
+            step_plant(tk, h, tau)
+        except RuntimeError as exc:
+            # a blown-up state can make the FMU fail: report it as divergence if it is one
+            stop = _divergence(Y, TAU, ref.q, 0, k + 1, limit)
+            if stop is None:
+                raise
+            failure = f" (then the FMU failed: {exc})"
+            break
+        c5 = clock()
+        update(tk, u)
+        c6 = clock()
+        t_fmu += c5 - c4
+        t_ctrl += c6 - c5
+        if k % block == block - 1:
+            stop = _divergence(Y, TAU, ref.q, k - block + 1, k + 1, limit)
+            if stop is not None:
+                break
+            bar.update(k)
+    if stop is None:
+        stop = _divergence(Y, TAU, ref.q, (n // block) * block, min(k + 1, n + 1), limit)
+    bar.done()
+    loop_time = clock() - loop_start
+    result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl)
+    end = n + 1
+    if stop is not None:
+        end = stop[0]
+        result.status = "diverged"
+        result.message = _divergence_message(stop, t, h, limit, result.sampled_loop) + failure
+    else:
+        result.status, result.message = "ok", ""
+    result.time = t[:end].copy()
+    result.signals = _signals(Y[:end], TAU[:end], ref, end)
+
+
+def _divergence_message(stop, t, h, limit, sampled_loop) -> str:
+    """Why a run stopped at ``stop = (sample, joint, |error|)``, with the step check's verdict."""
+    k_bad, joint, value = stop
+    what = (f"joint {joint + 1} {JOINT_NAMES[joint]} error {value:.4g} rad exceeds the limit "
+            f"{limit:.4g} rad" if math.isfinite(value) else
+            f"a non-finite value of joint {joint + 1} {JOINT_NAMES[joint]}")
+    why = ("the sampled-loop estimate passed, so the cause is beyond the linear check: "
+           "try a shorter step or lower gains" if sampled_loop.get("ok", True) else
+           "the step fails the sampled-loop estimate, h < "
+           f"{min(sampled_loop['limit']):.4g} s, and check_step was off")
+    return f"diverged at t = {t[k_bad]:.6g} s: {what} (step {h:g} s; {why})"
+
+
+def _divergence(Y, TAU, q_ref, lo, hi, limit):
+    """First (sample, joint, |error|) in samples [lo, hi) beyond ``limit`` or non-finite."""
+    if hi <= lo:
+        return None
+    err = np.abs(q_ref[lo:hi] - Y[lo:hi, _Q_OUT])
+    bad = ~(err <= limit) | ~np.isfinite(TAU[lo:hi]) | ~np.isfinite(Y[lo:hi, _QD_OUT])
+    if not bad.any():
+        return None
+    k, j = np.argwhere(bad)[0]
+    return lo + int(k), int(j), float(err[k, j])
+
+
+def _signals(Y, TAU, ref, end):
+    sig = {}
+    for key, arr in (("q_ref", ref.q), ("qd_ref", ref.qd), ("qdd_ref", ref.qdd)):
+        for i in range(N):
+            sig[f"{key}[{i + 1}]"] = arr[:end, i].copy()
+    for j, name in enumerate(PLANT_OUTPUTS.names):
+        sig[name] = Y[:, j].copy()
+    for i in range(N):
+        sig[f"e[{i + 1}]"] = sig[f"q_ref[{i + 1}]"] - sig[f"q[{i + 1}]"]
+    for i in range(N):
+        sig[f"tau[{i + 1}]"] = TAU[:, i].copy()
+    return sig

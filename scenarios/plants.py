@@ -1,0 +1,179 @@
+"""The plants a run closes its loop on: the plant FMU (:class:`FMUPlant`) and the model.
+
+Both have one interface, reusable across runs: ``reset(parameters, q0, qd0)`` (FMU start
+values), ``read(row)`` (the outputs of :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`
+into a row), ``step(t, h, tau)``, ``close()`` (or ``with``). :class:`ModelPlant`
+integrates the model package directly (``rvm1.integrate.advance``), the FMU-free
+reference of the same loop. :func:`fmu_path` finds (or builds) an FMU by kind.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from rvm1 import artifacts, dynamics
+from rvm1.controllers.signals import PLANT_OUTPUTS, N
+from rvm1.fmu_interface import BY_NAME, DEFAULT_H_MAX, VARIABLES, start_values, vrs
+from rvm1.integrate import advance
+from rvm1.kinematics import frames, rpy_from_rotation
+from rvm1.parameters import Robot
+
+from .host import FMUError, FMUHost
+from .spec import ScenarioError
+
+__all__ = ["FMU_KINDS", "FMUPlant", "ModelPlant", "fmu_path", "same_parameters"]
+
+#: FMU kinds a spec may name instead of a path.
+FMU_KINDS = artifacts.FMU_KINDS
+
+
+def fmu_path(kind: str, build: bool = True) -> Path:
+    """The FMU file of ``kind`` (``python``, ``native``: FMI 2.0) or a path; built if missing.
+
+    Only the default (``cad``) variant is needed: a run sets every parameter's start value.
+    """
+    if kind not in FMU_KINDS:
+        path = Path(kind)
+        if not path.is_file():
+            raise ScenarioError(f"fmu: {kind!r} is neither one of {', '.join(FMU_KINDS)} nor an "
+                                "existing FMU file")
+        return path
+    path = artifacts.build_dir() / artifacts.fmu_filename(kind)
+    if path.is_file() or not build:
+        return path
+    try:
+        if kind == "python":
+            from rvm1.fmu_build import build_python_fmu
+            built = build_python_fmu(params="cad", out_dir=path.parent)
+        else:
+            from rvm1.native_build import build_native_fmu
+            built = build_native_fmu(params="cad", out_dir=path.parent, fmi_version=2)
+    except ImportError as exc:
+        raise ScenarioError(f"fmu: {path} does not exist and the {kind} FMU builder is not "
+                            f"available ({exc}); run `make fmu`") from None
+    return Path(built)
+
+
+def same_parameters(a: Robot, b: Robot) -> bool:
+    """Whether two parameter sets give the same plant (all FMU parameter values equal)."""
+    return start_values(a) == start_values(b)
+
+
+class FMUPlant:
+    """One instantiated plant FMU (FMI 2.0 or 3.0 co-simulation), reusable across runs.
+
+    Parameters
+    ----------
+    fmu_path : str or Path
+        The ``.fmu`` file; its variables must be those of :mod:`rvm1.fmu_interface`.
+    instance_name : str
+        Also names the logger of the FMU's messages, ``rvm1.fmu.<instance_name>``.
+
+    Notes
+    -----
+    The hot path goes through :meth:`rvm1.scenarios.host.FMUHost.real_io` (the FMU's C
+    functions, preallocated ctypes arrays, no per-step allocation): :meth:`read` fills a
+    row with the outputs of :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`, :meth:`step`
+    sets ``tau`` and calls doStep; a failed call raises
+    :class:`~rvm1.scenarios.host.FMUError` (a ``RuntimeError``) quoting the FMU's log.
+    """
+
+    kind = "fmu"
+
+    def __init__(self, fmu_path, instance_name: str = "rvm1"):
+        self.path = Path(fmu_path)
+        if not self.path.is_file():
+            raise ScenarioError(f"fmu: no such file {self.path}")
+        try:
+            self.host = FMUHost(self.path, instance_name)
+        except FMUError as exc:
+            raise ScenarioError(str(exc)) from None
+        wrong = [v.name for v in VARIABLES if self.host.vr.get(v.name) != v.vr]
+        if wrong:
+            self.host.close()
+            raise ScenarioError(f"fmu: {self.path} does not have the rvm1 plant's variables "
+                                f"(missing or other value reference: {', '.join(wrong[:5])} ...)")
+        self._io = self.host.real_io([BY_NAME[n].vr for n in PLANT_OUTPUTS.names], vrs("tau"))
+        self.read, self.step = self._io.read, self._io.step
+
+    def reset(self, parameters: dict | None = None, q0=None, qd0=None,
+              start_time: float = 0.0) -> None:
+        """Reset (after the first use), set start values, initialise.
+
+        Parameters
+        ----------
+        parameters : dict, optional
+            ``{FMU variable name: value}``, e.g. ``fmu_interface.start_values(robot)``.
+        q0, qd0 : array_like, shape (5,), optional
+            Initial joint angles [rad] / velocities [rad/s] (override ``parameters``).
+        start_time : float
+            Time of the first communication point [s].
+        """
+        values = dict(parameters or {})
+        for key, vec in (("q0", q0), ("qd0", qd0)):
+            if vec is not None:
+                values.update({f"{key}[{i + 1}]": float(x) for i, x in enumerate(vec)})
+        unknown = [k for k in values if k not in BY_NAME or BY_NAME[k].causality == "output"]
+        if unknown:
+            raise ScenarioError(f"FMUPlant.reset: not a parameter or input of the plant FMU: "
+                                f"{', '.join(unknown)}")
+        self.host.reset()
+        self.host.initialize(values, start_time)
+
+    def close(self) -> None:
+        """Terminate and free the instance; remove the unpacked FMU."""
+        self.host.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class ModelPlant:
+    """The same plant without an FMU: ``rvm1.integrate.advance`` on a :class:`Robot`.
+
+    Same interface as :class:`FMUPlant`; ``reset(parameters=...)`` rebuilds the robot from
+    FMU start values (``fmu_interface.robot_from_values``), so a run is identical.
+    """
+
+    kind = "model"
+    _Q, _QD, _P, _RPY, _G = (PLANT_OUTPUTS.find(g) for g in ("q", "qd", "p", "rpy", "G"))
+
+    def __init__(self, robot: Robot | None = None):
+        self.robot = robot
+        self.h_max = DEFAULT_H_MAX
+
+    def reset(self, parameters: dict | None = None, q0=None, qd0=None,
+              start_time: float = 0.0) -> None:
+        from rvm1.fmu_interface import robot_from_values
+        if self.robot is None and not parameters:
+            raise ScenarioError("ModelPlant.reset: no robot given and no parameters to build one")
+        values = start_values(self.robot) if self.robot is not None else {}
+        values.update(parameters or {})
+        self.robot = robot_from_values(values, name="model")
+        self.h_max = values["h_max"]
+        self.q = np.array([values[f"q0[{i + 1}]"] for i in range(N)]) if q0 is None else np.array(q0, float)
+        self.qd = np.array([values[f"qd0[{i + 1}]"] for i in range(N)]) if qd0 is None else np.array(qd0, float)
+
+    def read(self, row) -> None:
+        fr = frames(self.robot, self.q)
+        row[self._Q], row[self._QD] = self.q, self.qd
+        row[self._P] = fr.tool[:3, 3]
+        row[self._RPY] = rpy_from_rotation(fr.tool[:3, :3])
+        row[self._G] = dynamics.gravity(self.robot, self.q)
+
+    def step(self, t: float, h: float, tau) -> None:
+        self.q, self.qd = advance(self.robot, self.q, self.qd, tau, h, self.h_max)
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
