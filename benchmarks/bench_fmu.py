@@ -1,7 +1,9 @@
-"""Speed of the plant FMUs through fmpy: doStep calls per second and real-time factor.
+"""Speed of the plant FMUs in the rvm1 host: doStep calls per second and real-time factor.
 
-Each FMU runs the reference step (1e-4 s): every step sets the five torques (gravity
-compensation of the start pose), calls doStep and reads all 28 outputs. The pythonfmu
+Each FMU runs the reference step (1e-4 s) through the per-step path the scenario runner
+uses (``rvm1.scenarios.host.FMUHost.real_io``: the FMU's C functions via fmpy's ctypes
+bindings): every step sets the five torques (gravity compensation of the start pose),
+calls doStep and reads all 28 outputs. The pythonfmu
 FMU is always measured in the same run, and every other FMU is reported relative to it.
 
 Usage: python benchmarks/bench_fmu.py [FMU ...] [--seconds S] [--stop T]
@@ -14,13 +16,11 @@ import argparse
 import os
 import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
 Q0 = np.array([0.4, 0.7, -1.1, 0.5, 0.3])
 
 
@@ -39,53 +39,28 @@ def machine() -> str:
             f"pythonfmu {pythonfmu.__version__}")
 
 
-def _open(path: Path, unzip_root: Path):
-    """Instantiated, initialized slave and its (set, get, step) functions."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-    from fmpy.fmi3 import FMU3Slave
-
-    md = read_model_description(str(path))
-    unzip = extract(str(path), str(unzip_root))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    kwargs = dict(guid=md.guid, unzipDirectory=unzip,
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
-    if md.fmiVersion.startswith("3"):
-        fmu = FMU3Slave(**kwargs)
-        fmu.instantiate()
-        fmu.enterInitializationMode(startTime=0.0)
-        set_, get = fmu.setFloat64, fmu.getFloat64
-    else:
-        fmu = FMU2Slave(**kwargs)
-        fmu.instantiate()
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        set_, get = fmu.setReal, fmu.getReal
-    set_([vr[f"q0[{i+1}]"] for i in range(5)], list(Q0))
-    fmu.exitInitializationMode()
-    return md, fmu, vr, set_, get
-
-
-def measure(path: Path, unzip_root: Path, h: float, stop: float, seconds: float) -> dict:
+def measure(path: Path, h: float, stop: float, seconds: float) -> dict:
     """Run one FMU for ``stop`` s of simulated time or ``seconds`` of wall time."""
-    md, fmu, vr, set_, get = _open(path, unzip_root)
-    tau_refs = [vr[f"tau[{i+1}]"] for i in range(5)]
-    out_refs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
-    tau = list(get([vr[f"G[{i+1}]"] for i in range(5)]))
-    n, t = 0, 0.0
-    start = time.perf_counter()
-    while t < stop - 0.5 * h:
-        set_(tau_refs, tau)
-        fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-        outputs = get(out_refs)
-        n += 1
-        t = n * h
-        if n % 100 == 0 and time.perf_counter() - start > seconds:
-            break
-    wall = time.perf_counter() - start
-    drift = float(np.max(np.abs(np.array(outputs[:5]) - Q0)))
-    fmu.terminate()
-    fmu.freeInstance()
+    from rvm1.scenarios.host import FMUHost
+
+    with FMUHost(path, "bench") as host:
+        md = host.md
+        host.initialize({f"q0[{i + 1}]": q for i, q in enumerate(Q0)})
+        out_refs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+        io = host.real_io(out_refs, [f"tau[{i + 1}]" for i in range(5)])
+        tau = host.get_real([f"G[{i + 1}]" for i in range(5)])
+        outputs = np.empty(len(out_refs))
+        n, t = 0, 0.0
+        start = time.perf_counter()
+        while t < stop - 0.5 * h:
+            io.step(t, h, tau)
+            io.read(outputs)
+            n += 1
+            t = n * h
+            if n % 100 == 0 and time.perf_counter() - start > seconds:
+                break
+        wall = time.perf_counter() - start
+    drift = float(np.max(np.abs(outputs[:5] - Q0)))
     return {"fmu": path.name, "fmi": md.fmiVersion, "tool": md.generationTool, "steps": n,
             "sim": t, "wall": wall, "rate": n / wall, "rtf": t / wall, "drift": drift}
 
@@ -99,11 +74,9 @@ def main(argv=None) -> int:
                         help="wall-time cap per FMU [s]; a capped run reports its own span (5)")
     args = parser.parse_args(argv)
 
-    build = ROOT / "build"
-    reference = build / "RVM1Plant.fmu"
-    if not reference.exists():
-        from rvm1.fmu_build import build_python_fmu
-        print(f"building {build_python_fmu(params='cad', out_dir=build)}", file=sys.stderr)
+    from rvm1.scenarios import fmu_path
+    reference = fmu_path("python")            # built if missing
+    build = reference.parent
     missing = [p for p in args.fmus if not p.exists()]
     if missing:
         raise SystemExit(f"bench_fmu: no such FMU: {', '.join(map(str, missing))}")
@@ -113,12 +86,9 @@ def main(argv=None) -> int:
     print(f"machine: {machine()}")
     print(f"each doStep: set 5 torques, doStep(h = {args.step:g} s), get all outputs; "
           f"up to {args.stop:g} s simulated or {args.seconds:g} s wall per FMU")
-    results = []
-    with tempfile.TemporaryDirectory(prefix="bench_fmu_") as tmp:
-        for k, path in enumerate(fmus):
-            # a fresh folder per FMU: the pythonfmu library stays mapped after freeInstance,
-            # and extracting over a loaded .so crashes the process
-            results.append(measure(path, Path(tmp) / str(k), args.step, args.stop, args.seconds))
+    # FMUHost unpacks every FMU into a fresh folder: the pythonfmu library stays mapped
+    # after freeInstance, and extracting over a loaded .so crashes the process
+    results = [measure(path, args.step, args.stop, args.seconds) for path in fmus]
     base = next(r["rate"] for r in results if r["fmu"] == reference.name)
     print(f"{'FMU':34s} {'FMI':4s} {'steps':>6s} {'sim [s]':>8s} {'wall [s]':>8s} "
           f"{'doStep/s':>10s} {'RTF':>8s} {'x python':>9s} {'|q-q0| [rad]':>12s}")
