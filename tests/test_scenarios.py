@@ -190,6 +190,7 @@ controller_params = { Kp = [9, 9, 9, 9, 9] }
 """
 
 
+@pytest.mark.slow
 def test_rvm1_run_paper_writes_figures_csvs_and_summaries_that_match_the_data(fmu_file, tmp_path):
     out = tmp_path / "paper"
     assert rvm1_main(["run", PAPER, "--out", str(out), "--fmu", str(fmu_file), "--quiet"]) == 0

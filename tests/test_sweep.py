@@ -295,6 +295,7 @@ def test_serial_sweep_writes_a_row_per_run_with_inputs_metrics_and_status(tmp_pa
     assert (tmp_path / "out" / "figures" / "histograms.png").is_file()
 
 
+@pytest.mark.slow
 def test_dask_sweep_gives_the_serial_table_row_for_row(tmp_path):
     path = write_sweep(tmp_path, MC)
     serial = sw.run_sweep(path, tmp_path / "serial", workers=0, backend=Toy(), progress=False)
@@ -306,6 +307,7 @@ def test_dask_sweep_gives_the_serial_table_row_for_row(tmp_path):
     assert len(hosts) == 2     # both worker processes took batches
 
 
+@pytest.mark.slow
 def test_a_failing_or_diverging_run_is_recorded_and_the_sweep_goes_on(tmp_path, local_cluster):
     path = write_sweep(tmp_path, '[grid]\nkp_scale = [1.0, 4.0]\nkd_scale = [1.0, 5.0]\n')
     result = sw.run_sweep(path, tmp_path / "out", scheduler=local_cluster.scheduler_address,
@@ -334,6 +336,7 @@ def test_invalid_perturbation_is_that_runs_recorded_error(tmp_path):
         assert "triangle inequality" in row["message"] and row["Ixx[3]"] != ""
 
 
+@pytest.mark.slow
 def test_killing_a_worker_mid_sweep_still_yields_every_row(tmp_path, local_cluster):
     from distributed import Client
     path = write_sweep(tmp_path, MC)
@@ -368,6 +371,7 @@ def test_killing_a_worker_mid_sweep_still_yields_every_row(tmp_path, local_clust
     assert all(not row["worker"].endswith(f":{killed['pid']}") for row in result.rows)
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_tables_and_another_seed_does_not(tmp_path):
     path = write_sweep(tmp_path, MC)
     other = write_sweep(tmp_path, MC.replace("seed = 7", "seed = 8"), "other.toml")
@@ -493,6 +497,7 @@ def fmu_serial(tmp_path_factory, plant_fmu):
     return path, sw.run_sweep(path, folder / "serial", workers=0, progress=False)
 
 
+@pytest.mark.slow
 def test_fmu_sweep_on_two_local_workers_gives_the_serial_table(tmp_path, fmu_serial):
     path, serial = fmu_serial
     parallel = sw.run_sweep(path, tmp_path / "dask", workers=2, progress=False)
@@ -543,6 +548,7 @@ def test_a_sweep_row_is_the_runner_run_of_its_perturbed_plant_and_gains(tmp_path
     assert nominal.metrics["rms_joint_error"] != direct.metrics["rms_joint_error"]
 
 
+@pytest.mark.slow
 def test_rvm1_sweep_command_runs_serially_and_rejects_a_bad_file(tmp_path, plant_fmu, capsys):
     from rvm1.cli import main
     path = fmu_sweep(tmp_path, plant_fmu)
@@ -558,6 +564,7 @@ def test_rvm1_sweep_command_runs_serially_and_rejects_a_bad_file(tmp_path, plant
     assert not (tmp_path / "bad").exists()
 
 
+@pytest.mark.slow
 def test_pose_axis_moves_the_target_and_an_unreachable_one_is_a_recorded_error(tmp_path,
                                                                               plant_fmu):
     from rvm1.scenarios.config import load_scenario
