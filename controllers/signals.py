@@ -13,6 +13,8 @@ name (``layout.find("q")`` -> ``slice(10, 15)``), as python-control's
 
 from __future__ import annotations
 
+from rvm1.fmu_interface import vrs
+
 __all__ = ["N", "Layout", "SIGNALS", "REQUIRED_INPUTS", "TAU", "INPUTS", "LAYOUT",
            "PLANT_OUTPUTS", "controller_inputs",
            "signal_names"]
@@ -96,8 +98,8 @@ INPUTS = Layout({key: N for key in SIGNALS})
 #: Its signal names, in order (30 entries).
 LAYOUT = INPUTS.names
 #: Plant outputs read every step, in this order: q, qd [rad, rad/s], tool point p [m],
-#: tool roll-pitch-yaw rpy [rad], gravity torque G [N·m].
-PLANT_OUTPUTS = Layout({"q": N, "qd": N, "p": 3, "rpy": 3, "G": N})
+#: tool roll-pitch-yaw rpy [rad], gravity torque G [N·m] (sizes from the FMU's variables).
+PLANT_OUTPUTS = Layout({g: len(vrs(g)) for g in ("q", "qd", "p", "rpy", "G")})
 
 
 def controller_inputs(groups) -> Layout:

@@ -13,11 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rvm1 import artifacts, dynamics
+from rvm1 import artifacts
 from rvm1.controllers.signals import PLANT_OUTPUTS, N
-from rvm1.fmu_interface import BY_NAME, DEFAULT_H_MAX, VARIABLES, start_values, vrs
+from rvm1.fmu_interface import BY_NAME, DEFAULT_H_MAX, VARIABLES, outputs, start_values, vrs
 from rvm1.integrate import advance
-from rvm1.kinematics import frames, rpy_from_rotation
 from rvm1.parameters import Robot
 
 from .host import FMUError, FMUHost
@@ -141,7 +140,8 @@ class ModelPlant:
     """
 
     kind = "model"
-    _Q, _QD, _P, _RPY, _G = (PLANT_OUTPUTS.find(g) for g in ("q", "qd", "p", "rpy", "G"))
+    _SLICES = {g: PLANT_OUTPUTS.find(g) for g in PLANT_OUTPUTS.groups}
+    _NO_TAU = np.zeros(N)     # no output read here depends on the torque (only qdd does)
 
     def __init__(self, robot: Robot | None = None):
         self.robot = robot
@@ -160,11 +160,10 @@ class ModelPlant:
         self.qd = np.array([values[f"qd0[{i + 1}]"] for i in range(N)]) if qd0 is None else np.array(qd0, float)
 
     def read(self, row) -> None:
-        fr = frames(self.robot, self.q)
-        row[self._Q], row[self._QD] = self.q, self.qd
-        row[self._P] = fr.tool[:3, 3]
-        row[self._RPY] = rpy_from_rotation(fr.tool[:3, :3])
-        row[self._G] = dynamics.gravity(self.robot, self.q)
+        """The FMU's outputs at the current state (``fmu_interface.outputs``) into ``row``."""
+        values = outputs(self.robot, self.q, self.qd, self._NO_TAU, self._SLICES)
+        for group, where in self._SLICES.items():
+            row[where] = values[group]
 
     def step(self, t: float, h: float, tau) -> None:
         self.q, self.qd = advance(self.robot, self.q, self.qd, tau, h, self.h_max)
