@@ -83,7 +83,7 @@ class FMUHost:
         2 or 3.
     vr : dict[str, int]
         Value reference of every variable by name.
-    log : deque of (status, category, message)
+    log : deque of (status, message, category)
         The latest messages of the FMU.
     logger : logging.Logger
 
@@ -149,18 +149,18 @@ class FMUHost:
     def _record(self, status, category, message):
         text = message.decode("utf-8", "replace") if message else ""
         cat = category.decode("utf-8", "replace") if category else ""
-        self.log.append((int(status), cat, text))
+        self.log.append((int(status), text, cat))
         self._logged += 1
         self.logger.log(_LEVELS.get(int(status), logging.ERROR), "%s%s",
                         f"[{cat}] " if cat else "", text)
 
     def _messages_since(self, mark: int) -> list:
         n = min(self._logged - mark, len(self.log))
-        return [m for _, _, m in list(self.log)[len(self.log) - n:]] if n > 0 else []
+        return [m for _, m, _ in list(self.log)[len(self.log) - n:]] if n > 0 else []
 
     def log_text(self) -> str:
         """The kept log messages, one a line."""
-        return "\n".join(m for _, _, m in self.log)
+        return "\n".join(m for _, m, _ in self.log)
 
     def failure(self, function: str, status: int, mark: int, where: str = "") -> FMUError:
         """The :class:`FMUError` of a call that returned ``status`` (log messages since ``mark``)."""

@@ -16,9 +16,6 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-from fmpy.fmi2 import defaultCallbacks as fmi2_default_callbacks
-from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
 import rvm1
@@ -29,6 +26,7 @@ from rvm1.integrate import advance
 from rvm1.native_build import (CFLAGS, REFERENCE_DURATION, NativeBuildError,
                                build_native_fmu, fmi_header_dir, reference_run)
 from rvm1.parameters import ParameterError
+from rvm1.scenarios.host import FMUError, FMUHost
 
 SETS = ("cad", "solid")
 VERSIONS = (2, 3)
@@ -75,60 +73,39 @@ def c_host(tmp_path_factory):
     return exe
 
 
-class Plant:
-    """One instance of a native FMU through fmpy, FMI 2 or 3 alike; log messages in ``log``."""
+class Plant(FMUHost):
+    """One instance of a native FMU in the rvm1 host, with the tests' clock ``t``.
+
+    ``log`` holds ``(status, message, category)``; raw fmpy calls for fault injection go
+    through ``plant.fmu`` (they raise fmpy's ``FMICallException``).
+    """
 
     def __init__(self, folder: Path, version: int, name: str = "plant"):
+        super().__init__(folder, name)
+        assert self.fmi_version == version
         self.version = version
-        self.md = read_model_description(str(folder))
-        self.log: list[tuple[int, str]] = []
-        cls = FMU2Slave if version == 2 else FMU3Slave
-        guid = self.md.guid if version == 2 else self.md.instantiationToken
-        self.fmu = cls(guid=guid, unzipDirectory=str(folder),
-                       modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-
-        def record(*args):
-            status, message = (args[2], args[4]) if version == 2 else (args[1], args[3])
-            self.log.append((int(status), message.decode()))
-
-        if version == 2:
-            self._cb = fmi2CallbackFunctions()
-            self._cb.logger = fmi2CallbackLoggerTYPE(record)
-            self._cb.allocateMemory = fmi2_default_callbacks.allocateMemory
-            self._cb.freeMemory = fmi2_default_callbacks.freeMemory
-            self.fmu.instantiate(callbacks=self._cb)
-        else:
-            self.fmu.instantiate(logMessage=record)
         self.t = 0.0
 
-    def set(self, vrs_, values):
-        f = self.fmu.setReal if self.version == 2 else self.fmu.setFloat64
-        f(list(vrs_), [float(v) for v in values])
-
-    def get(self, vrs_):
-        f = self.fmu.getReal if self.version == 2 else self.fmu.getFloat64
-        return np.array(f(list(vrs_)))
-
-    def enter_init(self):
-        if self.version == 2:
-            self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
+    set, get = FMUHost.set_real, FMUHost.get_real
 
     def initialize(self, **params):
-        self.enter_init()
-        if params:
-            self.set([BY_NAME[k].vr for k in params], params.values())
-        self.fmu.exitInitializationMode()
+        """Enter initialisation, set ``params`` there (as an importer may), exit it."""
+        self.enter_initialization()
+        self.set_values(params)
+        self.exit_initialization()
+
+    def enter_init(self):
+        self.enter_initialization()
 
     def step(self, h):
-        self.fmu.doStep(self.t, h)
+        self.do_step(self.t, h)
         self.t += h
 
     def free(self):
         self.fmu.freeInstance()
 
     def messages(self):
-        return "\n".join(m for _, m in self.log)
+        return self.log_text()
 
 
 # ----------------------------------------------------------------- interface and build
@@ -364,7 +341,7 @@ def test_outputs_match_python_model_under_a_varying_torque(unzipped, version, va
         q, qd = advance(robot, q, qd, tau, h, h_max)
     plant.free()
     assert worst < 1e-10
-    assert plant.log == []
+    assert not plant.log
 
 
 @pytest.mark.parametrize("h, h_max, n", [(0.01, 0.01, 1), (0.03, 0.01, 3), (0.012, 0.004, 3),
@@ -487,8 +464,11 @@ def test_illegal_calls_are_refused_with_a_message(unzipped, version):
     cases = []
 
     def refused(call, *args, expect):
-        with pytest.raises(FMICallException):
+        # raw fmpy calls raise FMICallException, the host's FMUError quoting the FMU
+        with pytest.raises((FMICallException, FMUError)) as info:
             call(*args)
+        if info.type is FMUError:
+            assert plant.log[-1][1] in str(info.value)
         cases.append((expect, plant.log[-1][1]))
 
     refused(plant.fmu.doStep, 0.0, 1e-4, expect="illegal call sequence")
@@ -512,7 +492,7 @@ def test_illegal_calls_are_refused_with_a_message(unzipped, version):
     cases.append(("not supported", plant.log[-1][1]))
     for expect, message in cases:
         assert expect in message, (expect, message)
-    assert all(status == 3 for status, _ in plant.log)
+    assert all(status == 3 for status, *_ in plant.log)
     plant.step(1e-4)                           # none of it broke the instance
     plant.fmu.terminate()
     refused(plant.fmu.doStep, plant.t, 1e-4, expect="Terminated")
