@@ -1,7 +1,7 @@
 """The pythonfmu plant FMU (build/RVM1Plant.fmu): interface, physics, faults, FMI life cycle.
 
-The FMUs are built once per session into a temporary folder and driven with fmpy's
-FMU2Slave. Reference values come from the model package (rvm1.dynamics, rvm1.integrate,
+The FMUs are built once per session into a temporary folder and driven through the rvm1
+host (rvm1.scenarios.host, over fmpy); fault injection uses raw fmpy calls. Reference values come from the model package (rvm1.dynamics, rvm1.integrate,
 rvm1.kinematics), energy, and the parameter files, never from the FMU itself.
 """
 
@@ -22,7 +22,6 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, defaultCallbacks
 from fmpy.validation import validate_fmu
 
 import rvm1
@@ -32,6 +31,7 @@ from rvm1.fmu_build import build_python_fmu
 from rvm1.fmu_interface import BY_NAME, DEFAULT_EXPERIMENT, VARIABLES, start_values, vrs
 from rvm1.integrate import advance
 from rvm1.parameters import ParameterError
+from rvm1.scenarios.host import FMUError, FMUHost
 
 HERE = Path(__file__).resolve().parent
 SETS = ("cad", "solid")
@@ -59,44 +59,32 @@ def descriptions(fmus):
     return {name: read_model_description(str(path)) for name, path in fmus.items()}
 
 
-class Plant:
-    """One FMU instance with a log recorder and vector helpers (SI units)."""
+class Plant(FMUHost):
+    """One FMU instance in the rvm1 host (logging on) with the tests' clock ``t`` (SI units).
 
-    def __init__(self, unzip_dir, md, name="plant"):
-        self.messages = []
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
-        self._callbacks.freeMemory = defaultCallbacks.freeMemory
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+    Raw fmpy calls for fault injection go through ``plant.fmu`` (they raise fmpy's
+    ``FMICallException``); the host's calls raise :class:`FMUError`.
+    """
+
+    def __init__(self, unzip_dir, name="plant"):
+        super().__init__(unzip_dir, name, logging_on=True)
         self.t = 0.0
 
-    def _log(self, env, instance, status, category, message):
-        self.messages.append((status, message.decode()))
-
-    def log_text(self):
-        return "\n".join(m for _, m in self.messages)
+    get = FMUHost.get_real
 
     def start(self, q0=Q0, **params):
         """Set up, set the start values (``q0`` and ``{name: value}``) and initialize."""
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.fmu.setReal(vrs("q0"), list(q0))
-        for name, value in params.items():
-            self.fmu.setReal([BY_NAME[name].vr], [value])
-        self.fmu.exitInitializationMode()
+        self.enter_initialization()
+        self.set_real(vrs("q0"), q0)
+        self.set_values(params)
+        self.exit_initialization()
         self.t = 0.0
         return self
 
     def step(self, tau, h):
-        self.fmu.setReal(TAU, list(tau))
-        self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
+        self.set_real(TAU, tau)
+        self.do_step(self.t, h)
         self.t += h
-
-    def get(self, refs):
-        return np.array(self.fmu.getReal(refs))
 
     def free(self):
         self.fmu.terminate()
@@ -104,11 +92,11 @@ class Plant:
 
 
 @pytest.fixture
-def plant_factory(unzipped, descriptions):
+def plant_factory(unzipped):
     made = []
 
     def make(params="cad", name="plant"):
-        plant = Plant(unzipped[params], descriptions[params], name)
+        plant = Plant(unzipped[params], name)
         made.append(plant)
         return plant
     yield make
@@ -377,7 +365,7 @@ def test_non_finite_torque_is_refused_and_state_kept(plant_factory, bad):
     before = plant.get(Q + QD)
     tau = np.zeros(5)
     tau[2] = bad
-    with pytest.raises(FMICallException, match="discard"):
+    with pytest.raises(FMUError, match="DISCARD"):
         plant.step(tau, 1e-3)
     assert "tau[3]" in plant.log_text() and "non-finite" in plant.log_text()
     assert np.array_equal(plant.get(Q + QD), before)
@@ -388,7 +376,7 @@ def test_non_finite_torque_is_refused_and_state_kept(plant_factory, bad):
 def test_state_turning_non_finite_is_reported_not_returned(plant_factory):
     plant = plant_factory().start()
     before = plant.get(Q + QD)
-    with pytest.raises(FMICallException, match="discard"):
+    with pytest.raises(FMUError, match="DISCARD"):
         plant.step(np.full(5, 1e300), 1e-2)           # finite input, overflowing state
     assert "non-finite" in plant.log_text()
     assert np.array_equal(plant.get(Q + QD), before)
@@ -398,7 +386,7 @@ def test_state_turning_non_finite_is_reported_not_returned(plant_factory):
 def test_non_positive_step_size_is_refused(plant_factory, h):
     plant = plant_factory().start()
     before = plant.get(Q + QD)
-    with pytest.raises(FMICallException, match="discard"):
+    with pytest.raises(FMUError, match="DISCARD"):
         plant.step(np.zeros(5), h)
     assert "step size" in plant.log_text()
     assert np.array_equal(plant.get(Q + QD), before)
@@ -407,7 +395,7 @@ def test_non_positive_step_size_is_refused(plant_factory, h):
 def test_step_from_wrong_time_is_refused(plant_factory):
     plant = plant_factory().start()
     plant.t = 0.5
-    with pytest.raises(FMICallException, match="discard"):
+    with pytest.raises(FMUError, match="DISCARD"):
         plant.step(np.zeros(5), 1e-3)
     assert "currentCommunicationPoint" in plant.log_text()
 
@@ -452,12 +440,11 @@ _SIDE_BY_SIDE = textwrap.dedent("""
     import numpy as np
     sys.path.insert(0, sys.argv[1])
     from test_fmu_python import Plant, Q, QD, direct_run, torque_history, Q0
-    from fmpy import read_model_description
     import rvm1
     dirs = json.loads(sys.argv[2])
     result = {}
     for round_ in range(2):                    # instantiate again after everything was freed
-        plants = {key: Plant(dirs[params], read_model_description(dirs[params]), key)
+        plants = {key: Plant(dirs[params], key)
                   for key, params in (("a", "cad"), ("b", "cad"), ("c", "solid"))}
         seeds = {"a": 1, "b": 2, "c": 3}
         torques = {k: torque_history(rvm1.load("cad"), 50, seeds[k]) for k in plants}
@@ -494,10 +481,8 @@ _FAILED_INSTANCES = textwrap.dedent("""
     import sys, gc
     sys.path.insert(0, sys.argv[1])
     from test_fmu_python import Plant, BY_NAME, Q
-    from fmpy import read_model_description
-    md = read_model_description(sys.argv[2])
     for k in range(3):
-        plant = Plant(sys.argv[2], md, f"bad{k}")
+        plant = Plant(sys.argv[2], f"bad{k}")
         plant.fmu.setupExperiment(startTime=0.0)
         plant.fmu.enterInitializationMode()
         plant.fmu.setReal([BY_NAME["m[1]"].vr], [-1.0])
@@ -507,7 +492,7 @@ _FAILED_INSTANCES = textwrap.dedent("""
             pass
         plant.fmu.freeInstance()
         gc.collect()
-    plant = Plant(sys.argv[2], md, "good").start()
+    plant = Plant(sys.argv[2], "good").start()
     plant.step([0.0] * 5, 1e-3)
     plant.free()
     gc.collect()
@@ -528,7 +513,7 @@ def test_instances_failed_in_initialization_free_without_crash(unzipped):
 def test_step_after_terminate_is_refused(plant_factory):
     plant = plant_factory().start()
     plant.fmu.terminate()
-    with pytest.raises(FMICallException, match="discard"):
+    with pytest.raises(FMUError, match="DISCARD"):
         plant.step(np.zeros(5), 1e-3)
     assert "exitInitializationMode" in plant.log_text()
 
