@@ -22,6 +22,7 @@ import pytest
 from rvm1.fmu_interface import start_values
 from rvm1.parameters import load
 from rvm1.scenarios import sweep as sw
+from rvm1.scenarios import sweep_backend
 from rvm1.scenarios.sweep_design import GROUPS, SweepError, draw_sample, expand, load_sweep
 from rvm1.scenarios.sweep_report import ranks, sensitivity, spearman, standardized_regression
 from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows, write_table
@@ -506,6 +507,7 @@ def test_fmu_sweep_on_two_local_workers_gives_the_serial_table(tmp_path, fmu_ser
     assert len({r["worker"] for r in parallel.rows if r["status"] == "ok"}) == 2
 
 
+@pytest.mark.slow     # the fmu_serial fixture builds an FMU and runs a sweep (~14 s)
 def test_fmu_sweep_records_refused_steps_with_their_inputs_and_runs_the_rest(fmu_serial):
     _, result = fmu_serial
     for row in result.rows:
@@ -520,6 +522,7 @@ def test_fmu_sweep_records_refused_steps_with_their_inputs_and_runs_the_rest(fmu
     assert result.failed == 10
 
 
+@pytest.mark.slow     # the fmu_serial fixture builds an FMU and runs a sweep (~14 s)
 def test_a_sweep_row_is_the_runner_run_of_its_perturbed_plant_and_gains(tmp_path, fmu_serial,
                                                                         plant_fmu):
     from rvm1.fmu_interface import robot_from_values
@@ -594,7 +597,8 @@ def test_shipped_sweep_files_describe_the_requested_studies():
     assert set(mc.perturbed_variables) == {v for group in GROUPS.values()
                                            for i in range(1, 6) for v in group(i)}
     assert {p.scale for p in mc.perturbations} == {0.1}
-    base = {k: v for k, v in start_values(load("cad")).items() if not k.startswith(sw._NOT_PLANT)}
+    base = {k: v for k, v in start_values(load("cad")).items()
+            if not k.startswith(sweep_backend._NOT_PLANT)}
     for point in expand(mc):          # all 200 perturbed plants are physically valid
         values, error = sw.plant_values(base, point.draws)
         assert error is None
