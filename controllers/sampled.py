@@ -1,8 +1,8 @@
 """A controller system run at a fixed communication step, with low per-step overhead.
 
 The runner's input vector has a fixed layout (:data:`rvm1.controllers.signals.INPUTS`,
-names :data:`LAYOUT`): the groups of :data:`~rvm1.controllers.signals.SIGNALS` in order. :class:`Sampled`
-maps that vector to the controller's own input order once, and then calls
+names :data:`LAYOUT`): the groups of :data:`~rvm1.controllers.signals.SIGNALS` in order.
+:class:`Sampled` maps that vector to the controller's own input order once, and then calls
 
 * for ``ct.ss``: precomputed matrices (continuous systems discretised with a zero-order
   hold over the step, ``ct.c2d(..., "zoh")``),

@@ -1,8 +1,9 @@
 """The pythonfmu plant FMU (build/RVM1Plant.fmu): interface, physics, faults, FMI life cycle.
 
 The FMUs are built once per session into a temporary folder and driven through the rvm1
-host (rvm1.scenarios.host, over fmpy); fault injection uses raw fmpy calls. Reference values come from the model package (rvm1.dynamics, rvm1.integrate,
-rvm1.kinematics), energy, and the parameter files, never from the FMU itself.
+host (rvm1.scenarios.host, over fmpy); fault injection uses raw fmpy calls. Reference
+values come from the model package (rvm1.dynamics, rvm1.integrate, rvm1.kinematics),
+energy, and the parameter files, never from the FMU itself.
 """
 
 from __future__ import annotations
