@@ -48,7 +48,7 @@ __all__ = [
     "check_system",
 ]
 
-#: Paper gains (eq. 44-46, MODEL_CARD erratum 7).
+#: Paper gains (eq. 44-46, docs/model.md erratum 7).
 PAPER_KP = (18.0, 56.0, 20.0, 40.0, 6.0)    # N·m/rad
 PAPER_KD = (2.0, 8.0, 5.0, 2.0, 1.0)        # N·m·s/rad
 
@@ -133,7 +133,7 @@ def pd_gravity(model: Robot, Kp=PAPER_KP, Kd=PAPER_KD, gravity: str = "model",
     model : Robot
         Parameter set whose G(q) is compensated.
     Kp : 5 numbers [N·m/rad]; Kd : 5 numbers [N·m·s/rad]
-        Diagonal gains; the paper's by default (MODEL_CARD §5).
+        Diagonal gains; the paper's by default (docs/scenario.md).
     gravity : {"model", "input", "none"}
         ``G`` from ``rvm1.dynamics.gravity(model, q)``, from inputs ``G[i]`` (the plant
         FMU's output, valid when the plant's set is ``model``) or not compensated.

@@ -7,7 +7,7 @@ plant over ``[t_k, t_k + h]`` with ``tau_k`` held, advance the controller state.
 The controller's input vector and the plant's output row are addressed by signal group
 (:data:`~rvm1.controllers.signals.INPUTS`, :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`).
 
-Before the loop the sampled loop is checked (MODEL_CARD §6): with the torque held over
+Before the loop the sampled loop is checked (docs/scenario.md, the sampled-loop limit): with the torque held over
 ``h``, joint ``j`` needs ``h < 2 M_jj / K_v,j``, M the plant's mass matrix at the initial
 configuration and ``K_v = -d tau / d qd`` from the controller's linearisation (``Kd``
 for the PD family). A step that fails it is refused with the numbers. A joint error
@@ -40,7 +40,7 @@ _Q_OUT, _QD_OUT = PLANT_OUTPUTS.find("q"), PLANT_OUTPUTS.find("qd")
 
 
 def check_sampled_loop(plant_robot: Robot, system, u0, h: float, q0, strict: bool = True) -> dict:
-    """The sampled-loop estimate ``h < 2 M_jj / K_v,j`` (MODEL_CARD §6).
+    """The sampled-loop estimate ``h < 2 M_jj / K_v,j`` (docs/scenario.md, the sampled-loop limit).
 
     Parameters
     ----------

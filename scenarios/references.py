@@ -3,7 +3,7 @@
 Kinds (``RunSpec.reference``):
 
 * ``"quintic"`` - joint-space quintic between the IK solutions of two tool poses, zero
-  velocity and acceleration at both ends (MODEL_CARD §6), held before and after;
+  velocity and acceleration at both ends (docs/scenario.md), held before and after;
 * ``"cartesian"`` - the tool point on the straight line between the two positions with
   the same quintic time scaling; the orientation turns about one fixed axis
   (slerp); joint references from the closed-form IK (a 5-axis arm: an intermediate

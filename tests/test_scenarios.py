@@ -85,7 +85,7 @@ def test_too_long_step_is_refused_with_the_numbers(plant):
     robot = rvm1.load("cad")
     q0 = inverse(robot, result.spec.initial.matrix(), elbow="up")
     limit_ms = 2 * dynamics.mass_matrix(robot, q0)[4, 4] / PAPER_KD[4] * 1e3
-    assert 0.5 < limit_ms < 1.0                 # MODEL_CARD §6: marginal at 0.5 ms
+    assert 0.5 < limit_ms < 1.0                 # docs/scenario.md: marginal at 0.5 ms
     assert "communication step 1 ms is too long" in result.message
     assert "joint 5" in result.message and f"{limit_ms:.4g} ms" in result.message
     assert result.time.size == 0
@@ -98,7 +98,7 @@ def test_a_diverging_run_stops_saying_when_and_which_joint(plant):
     assert result.metrics["diverged"] is True
     assert "joint 5" in result.message
     t_msg = float(result.message.split("t = ")[1].split(" s")[0])
-    assert t_msg < 0.05                         # MODEL_CARD §6: within 0.05 s
+    assert t_msg < 0.05                         # docs/scenario.md: within 0.05 s
     assert result.time[-1] < t_msg
     assert np.all(np.isfinite(result.signals["q[5]"]))
 
@@ -222,5 +222,5 @@ def test_rvm1_run_paper_writes_figures_csvs_and_summaries_that_match_the_data(fm
         q_end = np.array([data[f"q_ref[{i}]"][-1] for i in range(1, 6)])
         np.testing.assert_allclose([data[f"p_ref[{k}]"][-1] for k in range(1, 4)],
                                    tool_pose(robot, q_end)[:3, 3], atol=1e-12)
-        # MODEL_CARD §6: the paper's low gains leave the tool short of the target at 1.5 s
+        # docs/scenario.md: the paper's low gains leave the tool short of the target at 1.5 s
         assert row["final_tool_error"] > 1e-3

@@ -465,7 +465,7 @@ def plant_fmu(tmp_path_factory):
 def fmu_sweep(folder: Path, fmu: Path, extra: str = "") -> Path:
     """20 runs of 20 ms: 5 perturbed cad plants x K_P factor {1, 2} x step {0.1, 1} ms.
 
-    The 1 ms step is too long for the paper's K_D (MODEL_CARD §6): refused, recorded.
+    The 1 ms step is too long for the paper's K_D (docs/scenario.md): refused, recorded.
     """
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "fmu_sweep.toml"

@@ -1,4 +1,4 @@
-"""Lagrange-Euler dynamics of the RV-M1 (paper §2.2-2.3, with the model card's errata).
+"""Lagrange-Euler dynamics of the RV-M1 (paper §2.2-2.3, with the errata of docs/model.md).
 
     tau = M(q) qdd + C(q, qd) qd + G(q) + tau_f(qd)            (eq. 37, plus friction)
 

@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 DEFAULT_H_MAX = 1e-4
-#: Reference scenario (MODEL_CARD §6): 1.5 s with a 0.1 ms communication step.
+#: Reference scenario (docs/scenario.md): 1.5 s with a 0.1 ms communication step.
 DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 1.5, "stepSize": 1e-4}
 
 #: Unit name -> (SI base-unit exponents, display units {name: (factor, offset)}).

@@ -74,7 +74,7 @@ class Link:
     mass : float
         Mass [kg].
     com : ndarray, shape (3,)
-        Centre of mass in the link's own frame [m] (MODEL_CARD §2).
+        Centre of mass in the link's own frame [m] (docs/model.md, centres of mass).
     inertia : ndarray, shape (3, 3)
         Inertia tensor about the CoM, in the link frame axes [kg·m²].
     provenance : mapping
@@ -460,8 +460,8 @@ def centroidal_inertia_from_cad(mass: float, inertia_at_point, point, com,
     origin : array_like, shape (3,)
         Origin of ``C`` in the link frame [m].
     products : {"tensor", "integral"}
-        ``"tensor"``: off-diagonal entries are tensor entries (``-∫xy dm``), as MODEL_CARD
-        §4a reads Table II; ``"integral"``: they are products of inertia ``∫xy dm``, as some
+        ``"tensor"``: off-diagonal entries are tensor entries (``-∫xy dm``), as docs/model.md
+        reads Table II; ``"integral"``: they are products of inertia ``∫xy dm``, as some
         CAD tools print them, and are negated.
 
     Returns
