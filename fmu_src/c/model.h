@@ -47,4 +47,16 @@ int model_outputs(const ModelData *m, double *values, char *msg, size_t len);
 /* Advance the state over one communication step h [s] with the inputs held. */
 int model_step(ModelData *m, const double *values, double h, char *msg, size_t len);
 
+/* Model terms of a parameter set, for controllers and the native API (control.h,
+ * native_api.c). model_params validates values (indexed by value reference; only the
+ * parameters are read) and builds p; returns MODEL_OK or MODEL_BAD_INPUT with msg. */
+int model_params(Rvm1Params *p, const double *values, char *msg, size_t len);
+/* G(q) [N.m]. */
+void model_gravity(const Rvm1Params *p, const double q[RVM1_NJ], double G[RVM1_NJ]);
+/* M(q) [kg.m2], row-major RVM1_NJ x RVM1_NJ. */
+void model_mass_matrix(const Rvm1Params *p, const double q[RVM1_NJ], double M[RVM1_NJ * RVM1_NJ]);
+/* tau = M(q) qdd + C(q, qd) qd + G(q) + friction(qd) [N.m]. */
+void model_inverse_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],
+                            const double qdd[RVM1_NJ], double tau[RVM1_NJ]);
+
 #endif

@@ -1,0 +1,103 @@
+/* Native twins of the rvm1 joint controllers (C99, libm only; no global state).
+ *
+ * Each controller is a plain struct the caller owns (stack, heap or an FMU instance);
+ * nothing here allocates. A controller is driven like rvm1.controllers.Sampled at the
+ * communication step h:
+ *     rvm1_ctrl_output(c, u, tau);   tau_k from the inputs u_k and the state x_k
+ *     rvm1_ctrl_update(c, u);        x_{k+1} with u_k held over [t_k, t_k + h]
+ * and evaluates the same float operations in the same order as the Python controllers
+ * (rvm1.controllers.library, rvm1.controllers.sampled), so the two agree to rounding.
+ *
+ * Inputs: one vector of RVM1_CTRL_NU doubles laid out as the runner's controller input
+ * rvm1.controllers.signals.INPUTS, the groups q_ref, qd_ref, q, qd, qdd_ref, G of
+ * RVM1_NJ entries each (SI: rad, rad/s, rad/s2, N.m). Outputs: tau[RVM1_NJ] [N.m].
+ */
+#ifndef RVM1_CONTROL_H
+#define RVM1_CONTROL_H
+
+#include "model.h"
+
+/* Offsets of the signal groups in the input vector (rvm1.controllers.signals.INPUTS). */
+enum {
+    RVM1_IN_Q_REF = 0 * RVM1_NJ,
+    RVM1_IN_QD_REF = 1 * RVM1_NJ,
+    RVM1_IN_Q = 2 * RVM1_NJ,
+    RVM1_IN_QD = 3 * RVM1_NJ,
+    RVM1_IN_QDD_REF = 4 * RVM1_NJ,
+    RVM1_IN_G = 5 * RVM1_NJ,
+    RVM1_CTRL_NU = 6 * RVM1_NJ
+};
+
+/* Where a controller's gravity term G(q) comes from (the factories' `gravity` keyword). */
+typedef enum {
+    RVM1_GRAVITY_NONE = 0,  /* not compensated */
+    RVM1_GRAVITY_INPUT = 1, /* the input group G (the plant's G output) */
+    RVM1_GRAVITY_MODEL = 2  /* model_gravity() of the controller's own parameter set */
+} Rvm1GravitySource;
+
+/* Discrete linear state space, python-control's `ss` after ZOH discretisation:
+ *     y = C x + D v,   x <- A x + B v,   v[i] = u[in_index[i]],   tau[i] = y[out_index[i]]
+ * Matrices row-major (A nx*nx, B nx*nv, C ny*nx, D ny*nv); every array caller-owned and
+ * alive as long as the struct. x (nx) is the state; work (nx) is scratch for the update.
+ * Sums run left to right over the column index. */
+typedef struct {
+    int nx, nv, ny;
+    const double *A, *B, *C, *D;
+    const int *in_index;  /* nv entries in 0 .. RVM1_CTRL_NU-1 */
+    const int *out_index; /* RVM1_NJ entries in 0 .. ny-1 */
+    double *x;
+    double *work;
+} Rvm1Lti;
+
+/* pd_gravity and pid_gravity (rvm1.controllers.library):
+ *     e = q_ref - q, edot = qd_ref - qd
+ *     PD:  tau = Kp e + Kd edot + G
+ *     PID: tau = Kp e + clip(Ki z, -limit, limit) + Kd edot + G
+ *          dz/dt = e, except 0 while |Ki z| >= limit and e z Ki > 0 (anti-windup),
+ *          integrated over h by one classical RK4 step with u held (as Sampled does).
+ * integral = 0 gives the PD law (Ki, limit and z unused). model is read only for
+ * gravity == RVM1_GRAVITY_MODEL and must then stay alive as long as the struct. */
+typedef struct {
+    double Kp[RVM1_NJ], Ki[RVM1_NJ], Kd[RVM1_NJ], limit[RVM1_NJ];
+    int integral;
+    Rvm1GravitySource gravity;
+    const Rvm1Params *model;
+    double h;           /* communication step [s] (PID state update) */
+    double z[RVM1_NJ];  /* integral of e [rad.s] */
+} Rvm1PidGravity;
+
+/* computed_torque (rvm1.controllers.library):
+ *     v = qdd_ref + Kp e + Kd edot,   tau = M(q) v + C(q, qd) qd + G(q) + friction(qd)
+ * of the controller's parameter set model (caller-owned). No state. */
+typedef struct {
+    double Kp[RVM1_NJ], Kd[RVM1_NJ];
+    const Rvm1Params *model;
+} Rvm1ComputedTorque;
+
+typedef enum { RVM1_CTRL_LTI = 0, RVM1_CTRL_PID_GRAVITY = 1, RVM1_CTRL_COMPUTED_TORQUE = 2 } Rvm1CtrlKind;
+
+/* Any of the above behind one interface (what a closed loop or a controller FMU holds). */
+typedef struct {
+    Rvm1CtrlKind kind;
+    union {
+        Rvm1Lti lti;
+        Rvm1PidGravity pid;
+        Rvm1ComputedTorque ct;
+    } c;
+} Rvm1Controller;
+
+/* The per-kind laws. u has RVM1_CTRL_NU entries, tau RVM1_NJ. */
+void rvm1_lti_output(const Rvm1Lti *c, const double *u, double *tau);
+void rvm1_lti_update(Rvm1Lti *c, const double *u);
+void rvm1_pid_output(const Rvm1PidGravity *c, const double *u, double *tau);
+void rvm1_pid_update(Rvm1PidGravity *c, const double *u);
+void rvm1_ct_output(const Rvm1ComputedTorque *c, const double *u, double *tau);
+
+/* Dispatch on c->kind. output never changes the state; update is a no-op for stateless
+ * controllers. */
+void rvm1_ctrl_output(const Rvm1Controller *c, const double *u, double *tau);
+void rvm1_ctrl_update(Rvm1Controller *c, const double *u);
+/* Zero the controller state (LTI x, PID z). */
+void rvm1_ctrl_reset(Rvm1Controller *c);
+
+#endif
