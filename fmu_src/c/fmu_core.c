@@ -212,25 +212,47 @@ FmuStatus fmu_reset(FmuInstance *inst, const char *fn)
     return FMU_OK;
 }
 
-/* Bring the outputs up to date with the state and inputs (lazily: only when read). */
-static FmuStatus update_outputs(FmuInstance *inst, const char *fn)
+/* Outputs cached for the current state and inputs (FmuData.outputs_valid). */
+enum { OUTPUTS_STALE = 0, OUTPUTS_NO_QDD = 1, OUTPUTS_ALL = 2 };
+
+/* Bring the outputs up to date with the state and inputs (lazily: only when read; qdd,
+ * a full forward dynamics, only when qdd itself is read). */
+static FmuStatus update_outputs(FmuInstance *inst, const char *fn, int want_qdd)
 {
     char msg[MESSAGE_SIZE];
-    if (inst->d.outputs_valid) return FMU_OK;
-    if (inst->d.mode == ST_INIT) {
-        /* parameters may still change: outputs follow the current q0, qd0, ... */
-        if (model_setup(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
-            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: cannot compute outputs: invalid parameter: %s",
-                    fn, msg);
+    int need = want_qdd ? OUTPUTS_ALL : OUTPUTS_NO_QDD;
+    if (inst->d.outputs_valid >= need) return FMU_OK;
+    if (inst->d.outputs_valid == OUTPUTS_STALE) {
+        if (inst->d.mode == ST_INIT) {
+            /* parameters may still change: outputs follow the current q0, qd0, ... */
+            if (model_setup(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
+                fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: cannot compute outputs: invalid parameter: %s",
+                        fn, msg);
+                return FMU_ERROR;
+            }
+        }
+        if (model_outputs(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: cannot compute outputs: %s", fn, msg);
             return FMU_ERROR;
         }
+        inst->d.outputs_valid = OUTPUTS_NO_QDD;
     }
-    if (model_outputs(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
-        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: cannot compute outputs: %s", fn, msg);
-        return FMU_ERROR;
+    if (want_qdd) {
+        if (model_qdd(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: cannot compute outputs: %s", fn, msg);
+            return FMU_ERROR;
+        }
+        inst->d.outputs_valid = OUTPUTS_ALL;
     }
-    inst->d.outputs_valid = 1;
     return FMU_OK;
+}
+
+static int is_qdd(unsigned int vr)
+{
+    int i;
+    for (i = 0; i < RVM1_NJ; i++)
+        if (vr == VR_qdd[i]) return 1;
+    return 0;
 }
 
 static FmuStatus check_refs(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr,
@@ -254,11 +276,15 @@ FmuStatus fmu_get_real(FmuInstance *inst, const char *fn, const unsigned int vr[
     size_t i;
     if (fmu_check(inst, fn, CALL_GET_REAL)) return FMU_ERROR;
     if (check_refs(inst, fn, vr, nvr, value)) return FMU_ERROR;
-    for (i = 0; i < nvr; i++)
-        if (vr[i] != RVM1_VR_TIME && RVM1_CAUSALITY[vr[i]] == RVM1_OUTPUT) {
-            if (update_outputs(inst, fn)) return FMU_ERROR;
-            break;
-        }
+    {
+        int want_outputs = 0, want_qdd = 0;
+        for (i = 0; i < nvr; i++)
+            if (vr[i] != RVM1_VR_TIME && RVM1_CAUSALITY[vr[i]] == RVM1_OUTPUT) {
+                want_outputs = 1;
+                want_qdd |= is_qdd(vr[i]);
+            }
+        if (want_outputs && update_outputs(inst, fn, want_qdd)) return FMU_ERROR;
+    }
     for (i = 0; i < nvr; i++) value[i] = vr[i] == RVM1_VR_TIME ? inst->d.time : inst->d.values[vr[i]];
     return FMU_OK;
 }

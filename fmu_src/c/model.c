@@ -239,6 +239,22 @@ static void terms(const Rvm1Params *p, const Frames *f, const double qd[RVM1_NJ]
     }
 }
 
+/* G_j = -sum_{i >= j} m_i (z_j x (c_i - o_j)) . g, summed as in terms() (same bits). */
+static void gravity_of_frames(const Rvm1Params *p, const Frames *f, double G[RVM1_NJ])
+{
+    int i, j, r;
+    for (j = 0; j < RVM1_NJ; j++) {
+        double z[3], lever[3], jv[3], g_acc = 0.0;
+        axis(f, j, z);
+        for (i = j; i < RVM1_NJ; i++) {
+            for (r = 0; r < 3; r++) lever[r] = f->c[i][r] - f->o[j][r];
+            cross(z, lever, jv);
+            g_acc -= p->mass[i] * dot(jv, p->g);
+        }
+        G[j] = g_acc;
+    }
+}
+
 /* qdd from M qdd = tau - h by Cholesky; returns 0, or -1 if M is not positive definite. */
 static int forward_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],
                             const double tau[RVM1_NJ], double qdd[RVM1_NJ], double G_out[RVM1_NJ])
@@ -477,15 +493,14 @@ static int read_inputs(const double *values, double tau[RVM1_NJ], char *msg, siz
 int model_outputs(const ModelData *m, double *values, char *msg, size_t len)
 {
     const Rvm1Params *p = &m->p;
-    double tau[RVM1_NJ], qdd[RVM1_NJ], G[RVM1_NJ], tool[3], rpy[3];
+    double G[RVM1_NJ], tool[3], rpy[3];
     const double (*R)[3];
     Frames f;
     int i;
-    if (read_inputs(values, tau, msg, len)) return -1;
-    if (forward_dynamics(p, m->q, m->qd, tau, qdd, G) || !all_finite(qdd, RVM1_NJ))
-        FAIL("qdd: forward dynamics failed at the current state (mass matrix not positive definite "
-             "or non-finite result)");
+    (void)msg;
+    (void)len;
     frames(p, m->q, &f);
+    gravity_of_frames(p, &f, G);
     R = (const double(*)[3])f.R[4];
     for (i = 0; i < 3; i++) tool[i] = f.o[4][i] + R[i][2] * p->p_z;
     rpy[0] = atan2(R[2][1], R[2][2]);
@@ -494,13 +509,24 @@ int model_outputs(const ModelData *m, double *values, char *msg, size_t len)
     for (i = 0; i < RVM1_NJ; i++) {
         values[VR_q[i]] = m->q[i];
         values[VR_qd[i]] = m->qd[i];
-        values[VR_qdd[i]] = qdd[i];
         values[VR_G[i]] = G[i];
     }
     for (i = 0; i < 3; i++) {
         values[VR_p[i]] = tool[i];
         values[VR_rpy[i]] = rpy[i];
     }
+    return 0;
+}
+
+int model_qdd(const ModelData *m, double *values, char *msg, size_t len)
+{
+    double tau[RVM1_NJ], qdd[RVM1_NJ];
+    int i;
+    if (read_inputs(values, tau, msg, len)) return -1;
+    if (forward_dynamics(&m->p, m->q, m->qd, tau, qdd, NULL) || !all_finite(qdd, RVM1_NJ))
+        FAIL("qdd: forward dynamics failed at the current state (mass matrix not positive definite "
+             "or non-finite result)");
+    for (i = 0; i < RVM1_NJ; i++) values[VR_qdd[i]] = qdd[i];
     return 0;
 }
 
@@ -535,6 +561,50 @@ int model_step(ModelData *m, const double *values, double h, char *msg, size_t l
         m->qd[i] = qd[i];
     }
     return 0;
+}
+
+/* ---------------------------------------------------- model terms of a parameter set */
+
+int model_params(Rvm1Params *p, const double *values, char *msg, size_t len)
+{
+    Rvm1Params next;
+    if (build_params(values, &next, msg, len)) return MODEL_BAD_INPUT;
+    *p = next;
+    return MODEL_OK;
+}
+
+void model_gravity(const Rvm1Params *p, const double q[RVM1_NJ], double G[RVM1_NJ])
+{
+    Frames f;
+    frames(p, q, &f);
+    gravity_of_frames(p, &f, G);
+}
+
+void model_mass_matrix(const Rvm1Params *p, const double q[RVM1_NJ], double M[RVM1_NJ * RVM1_NJ])
+{
+    const double zero[RVM1_NJ] = {0.0, 0.0, 0.0, 0.0, 0.0};
+    double Mm[RVM1_NJ][RVM1_NJ], Cqd[RVM1_NJ], G[RVM1_NJ];
+    Frames f;
+    frames(p, q, &f);
+    terms(p, &f, zero, Mm, Cqd, G);
+    memcpy(M, Mm, sizeof Mm);
+}
+
+void model_inverse_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],
+                            const double qdd[RVM1_NJ], double tau[RVM1_NJ])
+{
+    double M[RVM1_NJ][RVM1_NJ], Cqd[RVM1_NJ], G[RVM1_NJ];
+    Frames f;
+    int i, k;
+    frames(p, q, &f);
+    terms(p, &f, qd, M, Cqd, G);
+    for (i = 0; i < RVM1_NJ; i++) {
+        double acc = 0.0;
+        for (k = 0; k < RVM1_NJ; k++) acc += M[i][k] * qdd[k];
+        acc += Cqd[i] + G[i];
+        if (p->has_friction) acc += p->fv[i] * qd[i] + p->fc[i] * tanh(qd[i] / p->v_coulomb);
+        tau[i] = acc;
+    }
 }
 
 /* ------------------------------------------------------------- test entry point */
@@ -579,5 +649,6 @@ RVM1_TEST_EXPORT int rvm1_test_outputs(double *values, const double *q, const do
         m.q[i] = q[i];
         m.qd[i] = qd[i];
     }
-    return model_outputs(&m, values, msg, len);
+    if (model_outputs(&m, values, msg, len)) return -1;
+    return model_qdd(&m, values, msg, len);
 }

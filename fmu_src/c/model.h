@@ -41,8 +41,10 @@ typedef struct {
 /* Validate the parameter values, build the effective parameters, set q = q0, qd = qd0. */
 int model_setup(ModelData *m, const double *values, char *msg, size_t len);
 
-/* Write every output (q, qd, qdd, p, rpy, G) into values, from the state and the inputs. */
+/* Write the outputs q, qd, p, rpy, G into values, from the state. */
 int model_outputs(const ModelData *m, double *values, char *msg, size_t len);
+/* Write the output qdd into values, from the state and the inputs (a forward dynamics). */
+int model_qdd(const ModelData *m, double *values, char *msg, size_t len);
 
 /* Advance the state over one communication step h [s] with the inputs held. */
 int model_step(ModelData *m, const double *values, double h, char *msg, size_t len);

@@ -1,0 +1,254 @@
+"""Native model terms: G(q), M(q) and inverse dynamics of any parameter set, in C.
+
+The library is compiled from the FMU's own C sources (``model.c``, ``control.c`` and the
+exported API ``native_api.c``; see ``fmu_src/c/README.md``) by the system compiler into
+the build folder (:func:`rvm1.artifacts.build_dir`), once per version of the sources, and
+loaded with ctypes. The Python model (:mod:`rvm1.dynamics`) stays the reference; the tests
+compare the two.
+
+Without a C compiler (or if the build fails) :func:`library` returns None after one
+logged warning, and :func:`model_terms` falls back to the Python model.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import dynamics
+from .artifacts import build_dir
+from .fmu_interface import BY_NAME, VARIABLES, start_values
+from .native_build import CFLAGS, c_source_dir, generate_header
+from .parameters import Robot
+
+__all__ = ["NativeError", "NativeModel", "library", "library_path", "model_terms", "values_array"]
+
+log = logging.getLogger(__name__)
+
+#: C files of the native library (the closed loop and the model terms).
+LIB_SOURCES = ("model.c", "control.c", "native_api.c")
+_HEADERS = ("model.h", "control.h")
+_dp = ctypes.POINTER(ctypes.c_double)
+_MSG = 1024
+
+
+class NativeError(RuntimeError):
+    """The native library cannot be built or refused its input; the message says why."""
+
+
+def values_array(robot: Robot, **start) -> np.ndarray:
+    """The FMU variable table of ``robot`` as an array by value reference.
+
+    ``start`` goes to :func:`rvm1.fmu_interface.start_values` (``q0``, ``qd0``, ``h_max``);
+    inputs and outputs are zero.
+    """
+    values = np.zeros(len(VARIABLES))
+    for name, value in start_values(robot, **start).items():
+        values[BY_NAME[name].vr] = value
+    return values
+
+
+def _source_digest() -> str:
+    src = c_source_dir()
+    h = hashlib.sha256(repr(CFLAGS).encode())
+    for name in LIB_SOURCES + _HEADERS:
+        h.update((src / name).read_bytes())
+    h.update(repr([(v.name, v.vr, v.causality) for v in VARIABLES]).encode())
+    return h.hexdigest()[:16]
+
+
+def library_path(out_dir=None) -> Path:
+    """Where the library of the current sources is (or would be) built."""
+    out_dir = build_dir() if out_dir is None else Path(out_dir)
+    return out_dir / f"librvm1_native_{_source_digest()}.so"
+
+
+def build_library(out_dir=None) -> Path:
+    """Compile the native library (if not built yet) and return its path.
+
+    The header of value references is generated from :data:`VARIABLES` (the parameter
+    values come at run time, so one library serves every set). Written to a temporary
+    file and renamed, so concurrent builds (sweep workers) never see a partial file.
+
+    Raises
+    ------
+    NativeError
+        No C compiler, or compilation failed (with the compiler's output).
+    """
+    path = library_path(out_dir)
+    if path.is_file():
+        return path
+    compiler = os.environ.get("CC", "cc")
+    if shutil.which(compiler) is None:
+        raise NativeError(f"C compiler {compiler!r} not found (set CC)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    src = c_source_dir()
+    from .parameters import load
+    with tempfile.TemporaryDirectory(prefix="rvm1_lib_") as tmp:
+        tmp = Path(tmp)
+        for name in LIB_SOURCES + _HEADERS + ("fmu_core.h",):
+            (tmp / name).write_bytes((src / name).read_bytes())
+        (tmp / "rvm1_variables.h").write_text(
+            generate_header(start_values(load("cad")), "{native-library}", "any"))
+        binary = tmp / path.name
+        cmd = [compiler, *CFLAGS, f"-I{tmp}", *(str(tmp / f) for f in LIB_SOURCES),
+               "-o", str(binary), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise NativeError(f"compiling the native library failed ({' '.join(cmd)}):\n"
+                              f"{proc.stdout}{proc.stderr}")
+        fd, partial = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".part")
+        os.close(fd)
+        shutil.copyfile(binary, partial)
+        os.replace(partial, path)
+    return path
+
+
+def _declare(lib):
+    c_long, c_int, vp = ctypes.c_long, ctypes.c_int, ctypes.c_void_p
+    sigs = {
+        "rvm1_params_size": ([], ctypes.c_size_t),
+        "rvm1_n_variables": ([], c_int),
+        "rvm1_params_init": ([vp, vp, ctypes.c_char_p, ctypes.c_size_t], c_int),
+        "rvm1_gravity": ([vp, c_long, vp, vp], None),
+        "rvm1_mass_matrix": ([vp, c_long, vp, vp], None),
+        "rvm1_inverse_dynamics": ([vp, c_long, vp, vp, vp, vp], None),
+        "rvm1_loop_size": ([], ctypes.c_size_t),
+        "rvm1_loop_init": ([vp, vp, ctypes.c_char_p, ctypes.c_size_t], c_int),
+        "rvm1_loop_set_lti": ([vp, c_int, c_int, c_int] + [vp] * 8, None),
+        "rvm1_loop_set_pid": ([vp, vp, c_int, c_int, vp, ctypes.c_double], None),
+        "rvm1_loop_set_ct": ([vp, vp, vp], None),
+        "rvm1_loop_run": ([vp, vp, c_long, c_long, c_long, ctypes.c_double, ctypes.c_double,
+                           vp, c_int, vp, vp, vp, vp, vp, vp, ctypes.c_char_p, ctypes.c_size_t],
+                          c_int),
+    }
+    for name, (args, res) in sigs.items():
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = args, res
+    if lib.rvm1_n_variables() != len(VARIABLES):
+        raise NativeError(f"native library has {lib.rvm1_n_variables()} variables, the table "
+                          f"{len(VARIABLES)}")
+    return lib
+
+
+_LIBRARY: dict = {}
+
+
+def library(required: bool = False):
+    """The loaded native library (built on first use), or None if it cannot be built.
+
+    Parameters
+    ----------
+    required : bool
+        Raise :class:`NativeError` instead of returning None.
+    """
+    if "lib" not in _LIBRARY:
+        try:
+            _LIBRARY["lib"] = _declare(ctypes.CDLL(str(build_library())))
+            _LIBRARY["error"] = None
+        except (NativeError, OSError) as exc:
+            _LIBRARY["lib"], _LIBRARY["error"] = None, str(exc)
+            log.warning("native model library unavailable, using the Python model: %s", exc)
+    if required and _LIBRARY["lib"] is None:
+        raise NativeError(f"native library unavailable: {_LIBRARY['error']}")
+    return _LIBRARY["lib"]
+
+
+def _ptr(a: np.ndarray) -> int:
+    return a.ctypes.data
+
+
+def _samples(x, what) -> np.ndarray:
+    arr = np.ascontiguousarray(x, dtype=float)
+    if arr.shape[-1:] != (5,):
+        raise ValueError(f"{what}: expected shape (5,) or (n, 5), got {arr.shape}")
+    return arr
+
+
+class NativeModel:
+    """The C model terms of one parameter set.
+
+    Parameters
+    ----------
+    robot : Robot
+        The parameter set (payload and friction included).
+
+    Raises
+    ------
+    NativeError
+        The library is unavailable, or the C checks refuse the parameters.
+
+    Notes
+    -----
+    Every method takes one sample (shape (5,)) or many (shape (n, 5)) and returns the same
+    leading shape. One sample costs about a microsecond (a ctypes call on preallocated
+    buffers), against tens of microseconds for :mod:`rvm1.dynamics`.
+    """
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        self.lib = library(required=True)
+        self._params = ctypes.create_string_buffer(self.lib.rvm1_params_size())
+        msg = ctypes.create_string_buffer(_MSG)
+        if self.lib.rvm1_params_init(self._params, _ptr(values_array(robot)), msg, _MSG) != 0:
+            raise NativeError(f"parameter set {robot.name!r}: {msg.value.decode()}")
+        self.params_ptr = ctypes.addressof(self._params)
+        self._q1, self._out1 = np.zeros(5), np.zeros(5)
+        self._q1p, self._out1p = _ptr(self._q1), _ptr(self._out1)
+        self._grav = self.lib.rvm1_gravity
+
+    def gravity(self, q) -> np.ndarray:
+        """G(q) [N·m], shape (5,) or (n, 5)."""
+        if np.ndim(q) == 1 and len(q) == 5:
+            self._q1[:] = q
+            self._grav(self.params_ptr, 1, self._q1p, self._out1p)
+            return self._out1.copy()
+        q = _samples(q, "q")
+        out = np.empty_like(q)
+        self._grav(self.params_ptr, q.size // 5, _ptr(q), _ptr(out))
+        return out
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """M(q) [kg·m²], shape (5, 5) or (n, 5, 5)."""
+        q = _samples(q, "q")
+        out = np.empty(q.shape + (5,))
+        self.lib.rvm1_mass_matrix(self.params_ptr, q.size // 5, _ptr(q), _ptr(out))
+        return out
+
+    def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
+        """tau = M qdd + C qd + G + friction [N·m], shape (5,) or (n, 5)."""
+        q, qd, qdd = _samples(q, "q"), _samples(qd, "qd"), _samples(qdd, "qdd")
+        if not q.shape == qd.shape == qdd.shape:
+            raise ValueError(f"q, qd, qdd: shapes differ ({q.shape}, {qd.shape}, {qdd.shape})")
+        out = np.empty_like(q)
+        self.lib.rvm1_inverse_dynamics(self.params_ptr, q.size // 5, _ptr(q), _ptr(qd),
+                                       _ptr(qdd), _ptr(out))
+        return out
+
+
+class _PythonTerms:
+    """:mod:`rvm1.dynamics` behind the :class:`NativeModel` methods (one sample)."""
+
+    def __init__(self, robot):
+        self.robot = robot
+
+    def gravity(self, q):
+        return dynamics.gravity(self.robot, q)
+
+    def inverse_dynamics(self, q, qd, qdd):
+        return dynamics.inverse_dynamics(self.robot, q, qd, qdd)
+
+
+def model_terms(robot: Robot):
+    """A :class:`NativeModel` of ``robot``, or the Python model if the library is unavailable."""
+    if library() is None:
+        return _PythonTerms(robot)
+    return NativeModel(robot)
