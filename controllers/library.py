@@ -23,6 +23,7 @@ import control as ct
 import numpy as np
 
 from rvm1 import dynamics
+from rvm1.native import model_terms
 from rvm1.parameters import Robot
 
 from .signals import (N, REQUIRED_INPUTS, SIGNALS, TAU, Layout, controller_inputs,
@@ -83,6 +84,17 @@ def _model(model):
     return model
 
 
+def _with_twin(system, kind: str, model: Robot, gravity: str):
+    """Mark ``system`` as having a native twin in ``fmu_src/c/control.c``.
+
+    The runner's native closed loop (:mod:`rvm1.scenarios.native_loop`) reads
+    ``system.native_twin`` (kind, the model set, the gravity source) and the gains from
+    ``system.params``; a system without the mark keeps the Python loop.
+    """
+    system.native_twin = {"kind": kind, "model": model, "gravity": gravity}
+    return system
+
+
 def _inputs(gravity, extra=()) -> Layout:
     """The controller's input layout: the common groups, ``extra``, ``G`` if read."""
     if gravity not in _GRAVITY_MODES:
@@ -93,10 +105,12 @@ def _inputs(gravity, extra=()) -> Layout:
 
 
 def _gravity_term(model, gravity, inputs: Layout):
-    """A function ``u -> G`` for the chosen gravity source."""
+    """A function ``u -> G`` for the chosen gravity source (``model``: the native model
+    terms, :func:`rvm1.native.model_terms`, so another set's G costs about what the plant's
+    G output does)."""
     if gravity == "model":
-        q = inputs.find("q")
-        return lambda u: dynamics.gravity(model, u[q])
+        q, terms = inputs.find("q"), model_terms(model)
+        return lambda u: terms.gravity(u[q])
     if gravity == "input":
         g = inputs.find("G")
         return lambda u: u[g]
@@ -147,7 +161,8 @@ def pd_gravity(model: Robot, Kp=PAPER_KP, Kd=PAPER_KD, gravity: str = "model",
     def out(t, x, u, p):
         return p["Kp"] * (u[q_ref] - u[q]) + p["Kd"] * (u[qd_ref] - u[qd]) + g(u)
 
-    return ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params, name=name)
+    return _with_twin(ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params,
+                               name=name), "pd_gravity", model, gravity)
 
 
 def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
@@ -187,8 +202,9 @@ def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
         return (p["Kp"] * (u[q_ref] - u[q]) + integral + p["Kd"] * (u[qd_ref] - u[qd])
                 + g(u))
 
-    return ct.nlsys(upd, out, inputs=list(inputs.names), outputs=TAU, states=signal_names("z"),
-                    params=params, name=name)
+    return _with_twin(ct.nlsys(upd, out, inputs=list(inputs.names), outputs=TAU,
+                               states=signal_names("z"), params=params, name=name),
+                      "pid_gravity", model, gravity)
 
 
 def computed_torque(model: Robot, Kp=(400.0,) * N, Kd=(40.0,) * N,
@@ -196,7 +212,7 @@ def computed_torque(model: Robot, Kp=(400.0,) * N, Kd=(40.0,) * N,
     """Computed-torque (inverse-dynamics) control with a PD outer loop.
 
     ``tau = M(q) v + C(q, qd) qd + G(q) + friction(qd)``, ``v = qdd_ref + Kp e + Kd edot``
-    (``rvm1.dynamics.inverse_dynamics(model, q, qd, v)``). With the exact model the error
+    (the model's inverse dynamics, native: :func:`rvm1.native.model_terms`). With the exact model the error
     obeys ``e'' + Kd e' + Kp e = 0`` per joint.
 
     Parameters
@@ -211,12 +227,14 @@ def computed_torque(model: Robot, Kp=(400.0,) * N, Kd=(40.0,) * N,
     inputs = _inputs("none", extra=("qdd_ref",))
     q_ref, qd_ref, q, qd = (inputs.find(k) for k in REQUIRED_INPUTS)
     qdd_ref = inputs.find("qdd_ref")
+    terms = model_terms(model)
 
     def out(t, x, u, p):
         v = u[qdd_ref] + p["Kp"] * (u[q_ref] - u[q]) + p["Kd"] * (u[qd_ref] - u[qd])
-        return dynamics.inverse_dynamics(model, u[q], u[qd], v)
+        return terms.inverse_dynamics(u[q], u[qd], v)
 
-    return ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params, name=name)
+    return _with_twin(ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params,
+                               name=name), "computed_torque", model, "none")
 
 
 def lqr(model: Robot, q_op=(0.0,) * N, q_weight=(1e3,) * N, qd_weight=(1e-3,) * N,

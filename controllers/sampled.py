@@ -52,6 +52,8 @@ class Sampled:
         self.system = system
         self.h = float(h)
         perm, out = _order(system)
+        #: position of each controller input in the layout, of each tau in the outputs
+        self.input_index, self.output_index = perm, out
         n_in = len(perm)
         # A prefix of the layout is a view; anything else needs a gather per step.
         self._take = (slice(0, n_in) if np.array_equal(perm, np.arange(n_in)) else perm)
@@ -67,6 +69,8 @@ class Sampled:
             lin = system if (discrete or system.nstates == 0) else ct.c2d(system, h, "zoh")
             self._A, self._B, self._C, self._D = (np.asarray(m, dtype=float)
                                                   for m in (lin.A, lin.B, lin.C, lin.D))
+            #: the discrete matrices (A, B, C, D) the loop evaluates
+            self.matrices = (self._A, self._B, self._C, self._D)
             self._x0 = np.zeros(system.nstates)
             self.output, self.update = self._ss_output, self._ss_update
         else:

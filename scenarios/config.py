@@ -22,6 +22,7 @@ run (``controller_params``, ``initial`` and ``final`` are merged key by key). Wi
 ``settle_floor_deg``   smallest settling band [deg]
 ``divergence_limit_deg``  joint error that stops a run as diverged [deg]
 ``check_step``         false: run a step that fails the sampled-loop check anyway
+``loop``               ``"auto"`` (default), ``"native"`` (closed loop in C) or ``"python"``
 =====================  ==========================================================
 
 Relative paths are relative to the scenario file. Errors name the file, the run and the
@@ -43,7 +44,8 @@ from .spec import RunSpec, ScenarioError, check_spec
 
 __all__ = ["load_scenario", "loads_scenario", "Scenario", "RUN_KEYS"]
 
-_STR = ("name", "fmu", "plant_params", "controller", "controller_model", "reference", "elbow")
+_STR = ("name", "fmu", "plant_params", "controller", "controller_model", "reference", "elbow",
+        "loop")
 _NUM = ("move_time", "start", "duration", "step", "h_max", "settle_fraction")
 _DEG = {"settle_floor_deg": "settle_floor", "divergence_limit_deg": "divergence_limit"}
 _TABLES = ("controller_params", "initial", "final")

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -27,10 +28,12 @@ from rvm1.controllers import ControllerError, Sampled, make_controller, velocity
 from rvm1.controllers.signals import INPUTS, PLANT_OUTPUTS, N
 from rvm1.fmu_interface import start_values
 from rvm1.kinematics import UnreachableError
+from rvm1.native import NativeError, library
 from rvm1.parameters import ParameterError, Robot, load
 
 from .metrics import RunResult, empty_metrics, metrics
-from .plants import FMUPlant, ModelPlant, fmu_path, same_parameters
+from .native_loop import CHUNK, NativeLoop, native_twin, plant_values
+from .plants import FMU_KINDS, FMUPlant, ModelPlant, fmu_path, same_parameters
 from .references import reference
 from .spec import JOINT_NAMES, RunSpec, SampledLoopError, ScenarioError, check_spec
 
@@ -171,7 +174,8 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
         u0[INPUTS.find("G")] = dynamics.gravity(plant_robot, q0)
         result.sampled_loop = check_sampled_loop(plant_robot, system, u0, spec.step, q0,
                                                  strict=spec.check_step)
-        own = plant is None
+        result.loop = _loop_kind(spec, sampled, plant)
+        own = plant is None and result.loop == "python"
         if own:
             plant = FMUPlant(fmu_path(spec.fmu))
     except (ScenarioError, ParameterError, ControllerError) as exc:
@@ -179,8 +183,11 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
         result.timing = {"total": time.perf_counter() - t_start}
         return result
     try:
-        plant.reset(start_values(plant_robot, q0=q0, qd0=np.zeros(N), h_max=spec.h_max))
-        _loop(spec, plant, sampled, t, ref, result, progress, t_start)
+        if result.loop == "native":
+            _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start)
+        else:
+            plant.reset(start_values(plant_robot, q0=q0, qd0=np.zeros(N), h_max=spec.h_max))
+            _loop(spec, plant, sampled, t, ref, result, progress, t_start)
     except Exception as exc:  # noqa: BLE001 - a user's controller may raise anything
         result.status, result.message = "error", f"{type(exc).__name__}: {exc}"
     finally:
@@ -192,6 +199,46 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
         result.timing["metrics"] = time.perf_counter() - t_m
     result.timing["total"] = time.perf_counter() - t_start
     return result
+
+
+_NATIVE_FMU: dict = {}
+
+
+def _native_plant(spec, plant) -> bool:
+    """Whether the run's plant is the native C FMU (whose model core the native loop runs)."""
+    if plant is not None:
+        host = getattr(plant, "host", None)
+        return host is not None and host.md.generationTool == "rvm1.native_build"
+    if spec.fmu == "native":
+        return True
+    if spec.fmu in FMU_KINDS:
+        return False
+    path = Path(spec.fmu)
+    key = (str(path.resolve()), path.stat().st_mtime_ns if path.is_file() else None)
+    if key not in _NATIVE_FMU:
+        from fmpy import read_model_description
+        try:
+            _NATIVE_FMU[key] = read_model_description(str(path)).generationTool == "rvm1.native_build"
+        except Exception:  # noqa: BLE001 - not an FMU: the Python loop reports it
+            _NATIVE_FMU[key] = False
+    return _NATIVE_FMU[key]
+
+
+def _loop_kind(spec, sampled, plant) -> str:
+    """``"native"`` or ``"python"`` for the spec's ``loop`` (auto: native when the
+    controller has a native form and the plant is the native FMU)."""
+    if spec.loop == "python":
+        return "python"
+    why = native_twin(sampled)
+    if spec.loop == "native":
+        if why:
+            raise ScenarioError(f"loop: 'native' asked for, but {why}; use loop = 'python' or 'auto'")
+        try:
+            library(required=True)
+        except NativeError as exc:
+            raise ScenarioError(f"loop: 'native' asked for, but {exc}") from None
+        return "native"
+    return "native" if not why and _native_plant(spec, plant) and library() is not None else "python"
 
 
 def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
@@ -265,11 +312,39 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     bar.done()
     loop_time = clock() - loop_start
     result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl)
-    end = n + 1
+    _finish(result, t, Y, TAU, ref, stop, spec, failure)
+
+
+def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
+    """:func:`_loop` in C (:class:`~rvm1.scenarios.native_loop.NativeLoop`), CHUNK samples a call."""
+    native = NativeLoop(plant_values(plant_robot, q0, spec.h_max), sampled, ref, spec.step)
+    n = len(t) - 1
+    bar = _Progress(spec.name, n, progress)
+    loop_start = time.perf_counter()
+    result.timing["setup"] = loop_start - t_start
+    stop, failure = None, ""
+    for k0 in range(0, n + 1, CHUNK):
+        code, stop, message = native.run(k0, min(k0 + CHUNK, n + 1), spec.divergence_limit)
+        if code == -1:
+            raise RuntimeError(f"the plant step failed: {message}")
+        if code == 2:
+            failure = f" (then the plant step failed: {message})"
+        if stop is not None:
+            break
+        bar.update(min(k0 + CHUNK, n))
+    bar.done()
+    result.timing["native_loop"] = time.perf_counter() - loop_start
+    _finish(result, t, native.Y, native.TAU, ref, stop, spec, failure)
+
+
+def _finish(result, t, Y, TAU, ref, stop, spec, failure):
+    """Status, message, times and signals of a loop that ended (``stop``: its divergence)."""
+    end = len(t)
     if stop is not None:
         end = stop[0]
         result.status = "diverged"
-        result.message = _divergence_message(stop, t, h, limit, result.sampled_loop) + failure
+        result.message = _divergence_message(stop, t, spec.step, spec.divergence_limit,
+                                             result.sampled_loop) + failure
     else:
         result.status, result.message = "ok", ""
     result.time = t[:end].copy()

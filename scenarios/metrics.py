@@ -57,6 +57,8 @@ class RunResult:
         (the rest of the loop), ``metrics``, ``total``.
     sampled_loop : dict
         The step check: ``h``, ``limit`` (per joint, s), ``M_diag``, ``velocity_gain``.
+    loop : str
+        ``"native"`` (closed loop in C, timing ``native_loop``) or ``"python"``.
     """
 
     name: str
@@ -68,6 +70,7 @@ class RunResult:
     spec: RunSpec | None = None
     timing: dict = field(default_factory=dict)
     sampled_loop: dict = field(default_factory=dict)
+    loop: str = "python"
 
 
 def empty_metrics() -> dict:

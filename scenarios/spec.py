@@ -18,7 +18,10 @@ from rvm1.fmu_interface import DEFAULT_H_MAX
 
 from .references import REFERENCE_KINDS, Pose
 
-__all__ = ["ScenarioError", "SampledLoopError", "RunSpec", "check_spec", "JOINT_NAMES"]
+#: Values of the field ``loop``.
+LOOP_KINDS = ("auto", "native", "python")
+
+__all__ = ["LOOP_KINDS", "ScenarioError", "SampledLoopError", "RunSpec", "check_spec", "JOINT_NAMES"]
 
 #: Joint labels for messages.
 JOINT_NAMES = ("phi1 (waist)", "theta2 (shoulder)", "theta3 (elbow)", "theta4 (wrist pitch)",
@@ -82,6 +85,10 @@ class RunSpec:
     check_step : bool
         Refuse a step that fails the sampled-loop estimate (False: run anyway, e.g. to
         watch the divergence; the run still stops when it diverges).
+    loop : str
+        ``"auto"`` (native closed loop when the controller has a native form and the
+        plant is the native FMU), ``"native"`` (required: an error otherwise) or
+        ``"python"`` (the Python loop over the FMU).
     source : str
         Where the spec came from (scenario file and run), for messages.
     """
@@ -106,6 +113,7 @@ class RunSpec:
     settle_floor: float = 1e-3
     divergence_limit: float = math.pi
     check_step: bool = True
+    loop: str = "auto"
     source: str = ""
 
     def replace(self, **changes) -> "RunSpec":
@@ -152,5 +160,8 @@ def check_spec(spec: RunSpec) -> None:
         q0 = np.asarray(spec.q0, dtype=float)
         if q0.shape != (N,) or not np.all(np.isfinite(q0)):
             raise ScenarioError(f"q0: expected 5 finite numbers [rad], got {spec.q0!r}")
+    if spec.loop not in LOOP_KINDS:
+        raise ScenarioError(f"loop: expected one of {', '.join(map(repr, LOOP_KINDS))}, "
+                            f"got {spec.loop!r}")
     if not isinstance(spec.controller_params, dict):
         raise ScenarioError(f"controller_params: expected a table, got {spec.controller_params!r}")
