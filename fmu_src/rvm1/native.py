@@ -180,6 +180,9 @@ class NativeModel:
     ----------
     robot : Robot
         The parameter set (payload and friction included).
+    values : ndarray, optional
+        The FMU variable table to take the parameters from instead
+        (:func:`values_array` of ``robot`` by default); the C checks validate it.
 
     Raises
     ------
@@ -193,12 +196,16 @@ class NativeModel:
     buffers), against tens of microseconds for :mod:`rvm1.dynamics`.
     """
 
-    def __init__(self, robot: Robot):
+    def __init__(self, robot: Robot, values=None):
         self.robot = robot
         self.lib = library(required=True)
         self._params = ctypes.create_string_buffer(self.lib.rvm1_params_size())
         msg = ctypes.create_string_buffer(_MSG)
-        if self.lib.rvm1_params_init(self._params, _ptr(values_array(robot)), msg, _MSG) != 0:
+        values = values_array(robot) if values is None else np.ascontiguousarray(values, dtype=float)
+        if values.shape != (len(VARIABLES),):
+            raise ValueError(f"values: expected {len(VARIABLES)} numbers (the FMU variable "
+                             f"table), got shape {values.shape}")
+        if self.lib.rvm1_params_init(self._params, _ptr(values), msg, _MSG) != 0:
             raise NativeError(f"parameter set {robot.name!r}: {msg.value.decode()}")
         self.params_ptr = ctypes.addressof(self._params)
         self._q1, self._out1 = np.zeros(5), np.zeros(5)

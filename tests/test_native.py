@@ -1,0 +1,216 @@
+"""The native library: C model terms against the Python model, the native closed loop
+against the Python loop over the native FMU, loop selection, and the fallback without cc."""
+
+import logging
+import textwrap
+
+import numpy as np
+import pytest
+
+import rvm1
+from rvm1 import dynamics, native
+from rvm1.fmu_interface import BY_NAME, start_values, vrs
+from rvm1.native_build import build_native_fmu
+from rvm1.scenarios import RunSpec, ScenarioError, run
+from rvm1.scenarios.config import loads_scenario
+from rvm1.scenarios.host import FMUHost
+from rvm1.scenarios.plants import fmu_path
+
+from conftest import SETS
+
+
+def _variants(name):
+    base = rvm1.load(name)
+    rich = base.replace(payload=0.3, viscous=np.array([0.3, 0.2, 0.1, 0.05, 0.01]),
+                        coulomb=np.array([0.2, 0.3, 0.1, 0.05, 0.02]), coulomb_velocity=0.05)
+    return base, rich
+
+
+def _close(got, ref):
+    scale = max(1.0, np.abs(ref).max())
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * scale)
+
+
+# ------------------------------------------------------------------- model terms
+
+@pytest.mark.parametrize("name", SETS)
+def test_native_model_terms_equal_the_python_model_at_random_states(name, rng):
+    for robot in _variants(name):
+        model = native.NativeModel(robot)
+        q = rng.uniform(-np.pi, np.pi, (200, 5))
+        qd = rng.uniform(-3, 3, (200, 5))
+        qdd = rng.uniform(-20, 20, (200, 5))
+        G, M, tau = model.gravity(q), model.mass_matrix(q), model.inverse_dynamics(q, qd, qdd)
+        for k in range(200):
+            _close(G[k], dynamics.gravity(robot, q[k]))
+            _close(M[k], dynamics.mass_matrix(robot, q[k]))
+            _close(tau[k], dynamics.inverse_dynamics(robot, q[k], qd[k], qdd[k]))
+        # one sample in, one sample out, the same numbers as the batch
+        assert model.gravity(q[3]).shape == (5,)
+        np.testing.assert_array_equal(model.gravity(q[3]), G[3])
+        np.testing.assert_array_equal(model.inverse_dynamics(q[3], qd[3], qdd[3]), tau[3])
+
+
+def test_native_inverse_dynamics_satisfies_the_lagrange_identity(rng):
+    """tau(q, qd, qdd) - tau(q, qd, 0) = M(q) qdd: an identity the C code must keep."""
+    model = native.NativeModel(_variants("cad")[1])
+    q, qd, qdd = (rng.uniform(-2, 2, (50, 5)) for _ in range(3))
+    lhs = model.inverse_dynamics(q, qd, qdd) - model.inverse_dynamics(q, qd, np.zeros_like(q))
+    np.testing.assert_allclose(lhs, np.einsum("kij,kj->ki", model.mass_matrix(q), qdd),
+                               rtol=0, atol=1e-12)
+
+
+def test_native_model_refuses_invalid_parameters_naming_the_variable():
+    robot = rvm1.load("cad")
+    values = native.values_array(robot)
+    values[BY_NAME["m[3]"].vr] = -1.0
+    with pytest.raises(native.NativeError, match=r"m\[3\] = -1: mass of link 3"):
+        native.NativeModel(robot, values)
+    with pytest.raises(ValueError, match=r"q: expected shape \(5,\) or \(n, 5\)"):
+        native.NativeModel(robot).mass_matrix(np.zeros(4))
+
+
+def test_without_a_compiler_the_python_model_is_used_with_a_warning(monkeypatch, tmp_path, caplog):
+    fmu_path("native")                       # the plant FMU itself is built beforehand
+    monkeypatch.setattr(native, "build_dir", lambda: tmp_path)
+    monkeypatch.setenv("CC", "no-such-compiler-rvm1")
+    monkeypatch.setattr(native, "_LIBRARY", {})
+    robot = rvm1.load("cad")
+    with caplog.at_level(logging.WARNING, logger="rvm1.native"):
+        terms = native.model_terms(robot)
+    assert "no-such-compiler-rvm1" in caplog.text and "Python model" in caplog.text
+    q = np.array([0.1, 0.2, -0.3, 0.4, 0.5])
+    np.testing.assert_array_equal(terms.gravity(q), dynamics.gravity(robot, q))
+    with pytest.raises(native.NativeError, match="not found"):
+        native.library(required=True)
+    # a run still works: auto falls back to the Python loop, native is refused by name
+    spec = RunSpec(duration=0.002)
+    assert run(spec).loop == "python"
+    forced = run(spec.replace(loop="native"))
+    assert forced.status == "error" and "loop: 'native'" in forced.message
+
+
+# ------------------------------------------------------------------ closed loop
+
+def _both(spec):
+    py, nat = run(spec.replace(loop="python")), run(spec.replace(loop="native"))
+    assert (py.loop, nat.loop) == ("python", "native")
+    return py, nat
+
+
+def _max_diff(a, b):
+    assert a.signals.keys() == b.signals.keys()
+    return max(float(np.max(np.abs(a.signals[k] - b.signals[k]), initial=0.0)) for k in a.signals)
+
+
+CASES = [
+    dict(plant_params="cad"),
+    dict(plant_params="solid"),
+    dict(plant_params="cad", controller_model="solid"),
+    dict(plant_params="solid", controller="pid_gravity",
+         controller_params={"integral_limit": 0.05}),
+    dict(plant_params="cad", controller="pid_gravity", controller_model="solid"),
+    dict(plant_params="cad", controller="computed_torque"),
+    dict(plant_params="solid", controller="computed_torque", controller_model="cad"),
+    dict(plant_params="cad", controller_params={"gravity": "none"}, h_max=4e-5),
+]
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: "-".join(
+    str(v) for v in (c.get("controller", "pd_gravity"), c["plant_params"],
+                     c.get("controller_model", ""), c.get("h_max", ""))))
+def test_native_loop_equals_the_python_loop_over_the_native_fmu(case):
+    spec = RunSpec(duration=0.3, move_time=0.25, **case)
+    py, nat = _both(spec)
+    assert py.status == nat.status == "ok", (py.message, nat.message)
+    np.testing.assert_array_equal(py.time, nat.time)
+    assert np.ptp(nat.signals["q[2]"]) > 1e-3                    # the arm moved
+    assert _max_diff(py, nat) <= 1e-12
+    for key, value in py.metrics.items():
+        if isinstance(value, float):
+            assert nat.metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-12, nan_ok=True), key
+        else:
+            assert nat.metrics[key] == value, key
+
+
+def test_pid_anti_windup_clamp_engages_in_the_native_loop():
+    """With a tight clamp the integral torque saturates; both loops still agree."""
+    spec = RunSpec(duration=0.4, controller="pid_gravity", plant_params="cad",
+                   controller_model="solid", controller_params={"integral_limit": 0.002,
+                                                                "Ki": [400.0] * 5})
+    py, nat = _both(spec)
+    assert py.status == nat.status == "ok"
+    assert _max_diff(py, nat) <= 1e-12
+
+
+def _user_module(tmp_path, monkeypatch):
+    (tmp_path / "lti_ctrl.py").write_text(textwrap.dedent("""
+        import control as ct
+        import numpy as np
+        def lag_pd(model, Kp, Kd, a=80.0):
+            # tau = Kp e + Kd edot + G + x, x' = -a x + a (Kp e): a lagged extra P term,
+            # continuous (ZOH-discretised by the runner), inputs in a scrambled order
+            names = [f"{g}[{i}]" for g in ("qd", "G", "q_ref", "qd_ref", "q") for i in range(1, 6)]
+            col = {n: k for k, n in enumerate(names)}
+            D = np.zeros((5, 25)); B = np.zeros((5, 25))
+            for j in range(5):
+                i = j + 1
+                D[j, col[f"q_ref[{i}]"]], D[j, col[f"q[{i}]"]] = Kp[j], -Kp[j]
+                D[j, col[f"qd_ref[{i}]"]], D[j, col[f"qd[{i}]"]] = Kd[j], -Kd[j]
+                D[j, col[f"G[{i}]"]] = 1.0
+                B[j, col[f"q_ref[{i}]"]], B[j, col[f"q[{i}]"]] = a * Kp[j], -a * Kp[j]
+            return ct.ss(-a * np.eye(5), B, np.eye(5), D, inputs=names,
+                         outputs=[f"tau[{i}]" for i in range(1, 6)])
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+
+
+@pytest.mark.parametrize("name", SETS)
+def test_state_space_controller_runs_natively_as_in_python(name, tmp_path, monkeypatch):
+    _user_module(tmp_path, monkeypatch)
+    spec = RunSpec(duration=0.3, plant_params=name, controller="lti_ctrl:lag_pd",
+                   controller_params={"Kp": [9.0, 28.0, 10.0, 20.0, 3.0],
+                                      "Kd": [2.0, 8.0, 5.0, 2.0, 1.0]})
+    py, nat = _both(spec)
+    assert py.status == nat.status == "ok", (py.message, nat.message)
+    assert run(spec).loop == "native"                           # auto picks it
+    assert _max_diff(py, nat) <= 1e-12
+
+
+def test_diverging_run_stops_at_the_same_sample_with_the_same_message():
+    spec = RunSpec(duration=0.2, step=2e-3, h_max=2e-3, check_step=False,
+                   controller_params={"Kd": [20.0] * 5}, divergence_limit=0.5)
+    py, nat = _both(spec)
+    assert py.status == nat.status == "diverged"
+    # the same verdict; what the failing plant step said afterwards is worded per loop
+    assert py.message.split(" (then")[0] == nat.message.split(" (then")[0]
+    assert "diverged at t =" in nat.message
+    assert len(py.time) == len(nat.time) < 101
+    assert _max_diff(py, nat) <= 1e-12
+
+
+def test_loop_key_is_validated_and_a_forced_native_loop_says_why_not():
+    with pytest.raises(ScenarioError, match=r"loop: expected one of 'auto', 'native', 'python'"):
+        loads_scenario('loop = "fast"\n', source="s.toml")
+    spec = RunSpec(duration=0.002, controller="lqr")
+    assert run(spec).loop == "python"                          # no native twin: auto -> Python
+    forced = run(spec.replace(loop="native"))
+    assert forced.status == "error"
+    assert "loop: 'native'" in forced.message and "native twin" in forced.message
+
+
+# ------------------------------------------------------------ lazy qdd in the FMU
+
+def test_fmu_qdd_is_computed_when_read_and_follows_the_torque(tmp_path):
+    robot = rvm1.load("solid")
+    fmu = build_native_fmu("solid", out_dir=tmp_path)
+    q0 = np.array([0.3, 0.5, -0.9, 0.4, 0.2])
+    with FMUHost(fmu, "lazy") as host:
+        host.initialize({**start_values(robot, q0=q0)})
+        for tau in (np.zeros(5), np.array([1.0, -2.0, 0.5, 0.3, 0.1])):
+            host.set_real(vrs("tau"), tau)
+            np.testing.assert_array_equal(host.get_real(vrs("q")), q0)
+            _close(host.get_real(vrs("qdd")), dynamics.forward_dynamics(robot, q0, np.zeros(5), tau))
+        host.do_step(0.0, 1e-3)
+        q, qd = host.get_real(vrs("q")), host.get_real(vrs("qd"))
+        _close(host.get_real(vrs("qdd")), dynamics.forward_dynamics(robot, q, qd, tau))
