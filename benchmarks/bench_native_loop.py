@@ -1,0 +1,74 @@
+"""Cost per communication step of the native closed loop against the Python loop.
+
+Same scenario in both (RunSpec defaults: the paper's PD + G move, 1.5 s at h = 0.1 ms,
+one RK4 substep), one run of each per case, over the native FMU: ``loop = "native"``
+(plant, controller and reference stepped in C) and ``loop = "python"`` (fmpy-free ctypes
+FMI calls and a python-control controller per step). Cases: both parameter sets, a cross
+case (the controller's G from the other set, native model terms in the Python loop),
+pid_gravity and computed_torque. CPU time of the loop: the run's CPU time scaled by the loop's share of its wall time
+(setup and metrics excluded).
+Target (issue 12): native <= 5 us per step.
+
+Usage: python benchmarks/bench_native_loop.py [--duration S] [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from rvm1.scenarios import RunSpec, run
+from rvm1.scenarios.plants import fmu_path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine import describe  # noqa: E402
+
+CASES = {
+    "pd_gravity cad": {},
+    "pd_gravity solid": dict(plant_params="solid"),
+    "pd_gravity cad, G of solid": dict(controller_model="solid"),
+    "pid_gravity cad": dict(controller="pid_gravity"),
+    "computed_torque solid, model cad": dict(plant_params="solid", controller="computed_torque",
+                                             controller_model="cad"),
+}
+
+
+def loop_seconds(spec: RunSpec, repeat: int) -> float:
+    """Best of ``repeat`` runs: CPU seconds [s] spent in the loop of one run."""
+    best = float("inf")
+    for _ in range(repeat):
+        c0 = time.process_time()
+        result = run(spec)
+        cpu = time.process_time() - c0
+        if result.status != "ok" or result.loop != spec.loop:
+            raise SystemExit(f"{spec.name}: {result.loop} loop {result.status}: {result.message}")
+        # the loop's share of the run's wall time, applied to its CPU time
+        wall = result.timing["total"]
+        loop_wall = result.timing.get("native_loop") or sum(result.timing[k] for k in
+                                                            ("fmu", "controller", "runner"))
+        best = min(best, cpu * loop_wall / wall)
+    return best
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=1.5, help="simulated time [s] (default 1.5)")
+    parser.add_argument("--repeat", type=int, default=1, help="runs per case, best taken (default 1)")
+    args = parser.parse_args(argv)
+    print(describe())
+    fmu_path("native")
+    steps = int(round(args.duration / 1e-4))
+    print(f"{'case':34s} {'native us/step':>15s} {'python us/step':>15s} {'python/native':>14s}")
+    for name, kw in CASES.items():
+        spec = RunSpec(name=name, duration=args.duration, **kw)
+        native = loop_seconds(spec.replace(loop="native"), args.repeat) / steps * 1e6
+        python = loop_seconds(spec.replace(loop="python"), args.repeat) / steps * 1e6
+        print(f"{name:34s} {native:15.2f} {python:15.2f} {python / native:13.1f}x")
+    print("target: native <= 5 us/step")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
