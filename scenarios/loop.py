@@ -29,7 +29,7 @@ from rvm1.controllers.signals import INPUTS, PLANT_OUTPUTS, N
 from rvm1.fmu_interface import start_values
 from rvm1.kinematics import UnreachableError
 from rvm1.native import NativeError, library
-from rvm1.parameters import ParameterError, Robot, load
+from rvm1.parameters import SHIPPED_SETS, ParameterError, Robot, load
 
 from .metrics import RunResult, empty_metrics, metrics
 from .native_loop import CHUNK, NativeLoop, native_twin, plant_values
@@ -114,9 +114,17 @@ class _Progress:
             sys.stderr.flush()
 
 
+_SHIPPED: dict = {}
+
+
 def _load(name, what):
     if isinstance(name, Robot):
         return name
+    if name in SHIPPED_SETS:
+        # package data never changes: parse it once per process, not once per sweep run
+        if name not in _SHIPPED:
+            _SHIPPED[name] = load(name)
+        return _SHIPPED[name]
     try:
         return load(name)
     except ParameterError as exc:

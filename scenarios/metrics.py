@@ -80,14 +80,7 @@ def empty_metrics() -> dict:
 
 def tool_reference(robot: Robot, q_ref) -> np.ndarray:
     """Tool point at each reference sample (eq. 5-7), shape (K, 3) [m]."""
-    cache = {}
-    out = np.empty((len(q_ref), 3))
-    for k, q in enumerate(q_ref):
-        key = q.tobytes()
-        if key not in cache:
-            cache[key] = tool_position_closed_form(robot, q)
-        out[k] = cache[key]
-    return out
+    return tool_position_closed_form(robot, np.asarray(q_ref, dtype=float).reshape(-1, N))
 
 
 def metrics(result: RunResult, robot: Robot, ref, spec: RunSpec) -> dict:

@@ -139,13 +139,15 @@ def tool_position(robot: Robot, q) -> np.ndarray:
 def tool_position_closed_form(robot: Robot, q) -> np.ndarray:
     """Closed form of the tool point, eq. 5-7 with the sign of eq. 6 corrected (erratum 1).
 
-    Kept separate from :func:`frames` so that the two can check each other.
+    Kept separate from :func:`frames` so that the two can check each other. ``q`` of
+    shape (5,) gives shape (3,); shape (K, 5) gives (K, 3) (one numpy pass, no loop).
     """
-    phi, t2, t3, t4 = q[0], q[1], q[2], q[3]
+    q = np.asarray(q, dtype=float)
+    phi, t2, t3, t4 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     lz = robot.S5 + robot.p_z
-    reach = robot.a23 * math.cos(t2) + robot.a34 * math.cos(t2 + t3) + lz * math.sin(t2 + t3 + t4)
-    z = robot.a23 * math.sin(t2) + robot.a34 * math.sin(t2 + t3) - lz * math.cos(t2 + t3 + t4)
-    return np.array([math.cos(phi) * reach, math.sin(phi) * reach, z])
+    reach = robot.a23 * np.cos(t2) + robot.a34 * np.cos(t2 + t3) + lz * np.sin(t2 + t3 + t4)
+    z = robot.a23 * np.sin(t2) + robot.a34 * np.sin(t2 + t3) - lz * np.cos(t2 + t3 + t4)
+    return np.stack([np.cos(phi) * reach, np.sin(phi) * reach, z], axis=-1)
 
 
 def rpy_from_rotation(R) -> np.ndarray:
