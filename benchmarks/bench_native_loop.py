@@ -5,8 +5,8 @@ one RK4 substep), one run of each per case, over the native FMU: ``loop = "nativ
 (plant, controller and reference stepped in C) and ``loop = "python"`` (fmpy-free ctypes
 FMI calls and a python-control controller per step). Cases: both parameter sets, a cross
 case (the controller's G from the other set, native model terms in the Python loop),
-pid_gravity and computed_torque. CPU time of the loop: the run's CPU time scaled by the loop's share of its wall time
-(setup and metrics excluded).
+pid_gravity and computed_torque. CPU time of the loop: the run's CPU time scaled by the
+loop's share of its wall time (setup and metrics excluded).
 Target (issue 12): native <= 5 us per step.
 
 Usage: python benchmarks/bench_native_loop.py [--duration S] [--repeat N]

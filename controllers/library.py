@@ -212,8 +212,8 @@ def computed_torque(model: Robot, Kp=(400.0,) * N, Kd=(40.0,) * N,
     """Computed-torque (inverse-dynamics) control with a PD outer loop.
 
     ``tau = M(q) v + C(q, qd) qd + G(q) + friction(qd)``, ``v = qdd_ref + Kp e + Kd edot``
-    (the model's inverse dynamics, native: :func:`rvm1.native.model_terms`). With the exact model the error
-    obeys ``e'' + Kd e' + Kp e = 0`` per joint.
+    (the model's inverse dynamics, native: :func:`rvm1.native.model_terms`). With the
+    exact model the error obeys ``e'' + Kd e' + Kp e = 0`` per joint.
 
     Parameters
     ----------

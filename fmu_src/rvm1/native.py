@@ -27,7 +27,7 @@ from . import dynamics
 from .artifacts import build_dir
 from .fmu_interface import BY_NAME, VARIABLES, start_values
 from .native_build import CFLAGS, c_source_dir, generate_header
-from .parameters import Robot
+from .parameters import Robot, load
 
 __all__ = ["NativeError", "NativeModel", "library", "library_path", "model_terms", "values_array"]
 
@@ -91,10 +91,9 @@ def build_library(out_dir=None) -> Path:
         raise NativeError(f"C compiler {compiler!r} not found (set CC)")
     path.parent.mkdir(parents=True, exist_ok=True)
     src = c_source_dir()
-    from .parameters import load
     with tempfile.TemporaryDirectory(prefix="rvm1_lib_") as tmp:
         tmp = Path(tmp)
-        for name in LIB_SOURCES + _HEADERS + ("fmu_core.h",):
+        for name in LIB_SOURCES + _HEADERS:
             (tmp / name).write_bytes((src / name).read_bytes())
         (tmp / "rvm1_variables.h").write_text(
             generate_header(start_values(load("cad")), "{native-library}", "any"))
