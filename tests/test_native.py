@@ -214,3 +214,15 @@ def test_fmu_qdd_is_computed_when_read_and_follows_the_torque(tmp_path):
         host.do_step(0.0, 1e-3)
         q, qd = host.get_real(vrs("q")), host.get_real(vrs("qd"))
         _close(host.get_real(vrs("qdd")), dynamics.forward_dynamics(robot, q, qd, tau))
+
+
+def test_a_run_on_a_reused_native_fmu_plant_takes_the_native_loop():
+    """The sweeps hand run() an open FMUPlant: the native FMU's runs go native there too."""
+    from rvm1.scenarios import FMUPlant
+    spec = RunSpec(duration=0.05, plant_params="solid", controller_model="cad")
+    with FMUPlant(fmu_path("native")) as plant:
+        reused = run(spec, plant)
+        python = run(spec.replace(loop="python"), plant)
+    assert (reused.loop, python.loop) == ("native", "python")
+    assert reused.status == python.status == "ok"
+    assert _max_diff(reused, python) <= 1e-12
