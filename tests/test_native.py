@@ -159,18 +159,21 @@ def _user_module(tmp_path, monkeypatch):
                 D[j, col[f"qd_ref[{i}]"]], D[j, col[f"qd[{i}]"]] = Kd[j], -Kd[j]
                 D[j, col[f"G[{i}]"]] = 1.0
                 B[j, col[f"q_ref[{i}]"]], B[j, col[f"q[{i}]"]] = a * Kp[j], -a * Kp[j]
+            if a == 0:      # static: D only
+                return ct.ss(np.zeros((0, 0)), np.zeros((0, 25)), np.zeros((5, 0)), D,
+                             inputs=names, outputs=[f"tau[{i}]" for i in range(1, 6)])
             return ct.ss(-a * np.eye(5), B, np.eye(5), D, inputs=names,
                          outputs=[f"tau[{i}]" for i in range(1, 6)])
     """))
     monkeypatch.syspath_prepend(str(tmp_path))
 
 
-@pytest.mark.parametrize("name", SETS)
-def test_state_space_controller_runs_natively_as_in_python(name, tmp_path, monkeypatch):
+@pytest.mark.parametrize("name, a", [("cad", 80.0), ("solid", 80.0), ("cad", 0.0)])
+def test_state_space_controller_runs_natively_as_in_python(name, a, tmp_path, monkeypatch):
     _user_module(tmp_path, monkeypatch)
     spec = RunSpec(duration=0.3, plant_params=name, controller="lti_ctrl:lag_pd",
                    controller_params={"Kp": [9.0, 28.0, 10.0, 20.0, 3.0],
-                                      "Kd": [2.0, 8.0, 5.0, 2.0, 1.0]})
+                                      "Kd": [2.0, 8.0, 5.0, 2.0, 1.0], "a": a})
     py, nat = _both(spec)
     assert py.status == nat.status == "ok", (py.message, nat.message)
     assert run(spec).loop == "native"                           # auto picks it

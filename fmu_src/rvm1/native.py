@@ -191,8 +191,9 @@ class NativeModel:
     Notes
     -----
     Every method takes one sample (shape (5,)) or many (shape (n, 5)) and returns the same
-    leading shape. One sample costs about a microsecond (a ctypes call on preallocated
-    buffers), against tens of microseconds for :mod:`rvm1.dynamics`.
+    leading shape. One sample of G costs a few microseconds (a ctypes call on
+    preallocated buffers), against tens for :mod:`rvm1.dynamics`; those buffers make an
+    instance unsafe to share between threads (make one per thread).
     """
 
     def __init__(self, robot: Robot, values=None):
@@ -248,6 +249,9 @@ class _PythonTerms:
 
     def gravity(self, q):
         return dynamics.gravity(self.robot, q)
+
+    def mass_matrix(self, q):
+        return dynamics.mass_matrix(self.robot, q)
 
     def inverse_dynamics(self, q, qd, qdd):
         return dynamics.inverse_dynamics(self.robot, q, qd, qdd)
