@@ -5,8 +5,8 @@ one RK4 substep), one run of each per case, over the native FMU: ``loop = "nativ
 (plant, controller and reference stepped in C) and ``loop = "python"`` (fmpy-free ctypes
 FMI calls and a python-control controller per step). Cases: both parameter sets, a cross
 case (the controller's G from the other set, native model terms in the Python loop),
-pid_gravity and computed_torque. CPU time of the loop: the run's CPU time scaled by the
-loop's share of its wall time (setup and metrics excluded).
+pid_gravity and computed_torque. CPU (process) time of the loop only, setup and metrics
+excluded, so that other load on the machine does not count.
 Target (issue 12): native <= 5 us per step.
 
 Usage: python benchmarks/bench_native_loop.py [--duration S] [--repeat N]
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 from rvm1.scenarios import RunSpec, run
@@ -36,19 +35,13 @@ CASES = {
 
 
 def loop_seconds(spec: RunSpec, repeat: int) -> float:
-    """Best of ``repeat`` runs: CPU seconds [s] spent in the loop of one run."""
+    """Best of ``repeat`` runs: CPU seconds [s] of one run's loop (``timing["loop_cpu"]``)."""
     best = float("inf")
     for _ in range(repeat):
-        c0 = time.process_time()
         result = run(spec)
-        cpu = time.process_time() - c0
         if result.status != "ok" or result.loop != spec.loop:
             raise SystemExit(f"{spec.name}: {result.loop} loop {result.status}: {result.message}")
-        # the loop's share of the run's wall time, applied to its CPU time
-        wall = result.timing["total"]
-        loop_wall = result.timing.get("native_loop") or sum(result.timing[k] for k in
-                                                            ("fmu", "controller", "runner"))
-        best = min(best, cpu * loop_wall / wall)
+        best = min(best, result.timing["loop_cpu"])
     return best
 
 

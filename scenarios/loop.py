@@ -273,7 +273,7 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     block = 64
     stop = None
     failure = ""
-    loop_start = clock()
+    loop_start, cpu_start = clock(), time.process_time()
     result.timing["setup"] = loop_start - t_start
     for k in range(n + 1):
         tk = t[k]
@@ -319,7 +319,8 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
         stop = _divergence(Y, TAU, ref.q, (n // block) * block, min(k + 1, n + 1), limit)
     bar.done()
     loop_time = clock() - loop_start
-    result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl)
+    result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl,
+                         loop_cpu=time.process_time() - cpu_start)
     _finish(result, t, Y, TAU, ref, stop, spec, failure)
 
 
@@ -328,7 +329,7 @@ def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
     native = NativeLoop(plant_values(plant_robot, q0, spec.h_max), sampled, ref, spec.step)
     n = len(t) - 1
     bar = _Progress(spec.name, n, progress)
-    loop_start = time.perf_counter()
+    loop_start, cpu_start = time.perf_counter(), time.process_time()
     result.timing["setup"] = loop_start - t_start
     stop, failure = None, ""
     for k0 in range(0, n + 1, CHUNK):
@@ -341,7 +342,8 @@ def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
             break
         bar.update(min(k0 + CHUNK, n))
     bar.done()
-    result.timing["native_loop"] = time.perf_counter() - loop_start
+    result.timing.update(native_loop=time.perf_counter() - loop_start,
+                         loop_cpu=time.process_time() - cpu_start)
     _finish(result, t, native.Y, native.TAU, ref, stop, spec, failure)
 
 

@@ -54,7 +54,8 @@ class RunResult:
     spec : RunSpec
     timing : dict[str, float]
         Wall time [s]: ``setup``, ``fmu`` (set/step/get), ``controller``, ``runner``
-        (the rest of the loop), ``metrics``, ``total``.
+        (the rest of the loop) or ``native_loop`` (the loop in C), ``metrics``,
+        ``total``; ``loop_cpu``: CPU time of the loop [s] (process time).
     sampled_loop : dict
         The step check: ``h``, ``limit`` (per joint, s), ``M_diag``, ``velocity_gain``.
     loop : str
