@@ -241,6 +241,10 @@ def _loop_kind(spec, sampled, plant) -> str:
     if spec.loop == "native":
         if why:
             raise ScenarioError(f"loop: 'native' asked for, but {why}; use loop = 'python' or 'auto'")
+        if not _native_plant(spec, plant):
+            raise ScenarioError(f"loop: 'native' steps the native FMU's model core, but the plant "
+                                f"is another FMU (fmu = {str(spec.fmu)!r}); use fmu = 'native' or "
+                                "loop = 'python'")
         try:
             library(required=True)
         except NativeError as exc:

@@ -200,6 +200,8 @@ def test_loop_key_is_validated_and_a_forced_native_loop_says_why_not():
     forced = run(spec.replace(loop="native"))
     assert forced.status == "error"
     assert "loop: 'native'" in forced.message and "native twin" in forced.message
+    other = run(RunSpec(duration=0.002, fmu="python", loop="native"))
+    assert other.status == "error" and "fmu = 'python'" in other.message
 
 
 # ------------------------------------------------------------ lazy qdd in the FMU
