@@ -9,6 +9,7 @@ import pytest
 
 import rvm1
 from rvm1 import dynamics, native
+from rvm1.controllers import PAPER_KD, PAPER_KP
 from rvm1.fmu_interface import BY_NAME, start_values, vrs
 from rvm1.native_build import build_native_fmu
 from rvm1.scenarios import RunSpec, ScenarioError, run
@@ -134,13 +135,18 @@ def test_native_loop_equals_the_python_loop_over_the_native_fmu(case):
 
 
 def test_pid_anti_windup_clamp_engages_in_the_native_loop():
-    """With a tight clamp the integral torque saturates; both loops still agree."""
+    """With a tight clamp the integral torque saturates at the limit; both loops agree."""
+    limit, kp, kd = 0.002, np.array(PAPER_KP), np.array(PAPER_KD)
     spec = RunSpec(duration=0.4, controller="pid_gravity", plant_params="cad",
-                   controller_model="solid", controller_params={"integral_limit": 0.002,
-                                                                "Ki": [400.0] * 5})
+                   controller_params={"integral_limit": limit, "Ki": [400.0] * 5})
     py, nat = _both(spec)
     assert py.status == nat.status == "ok"
     assert _max_diff(py, nat) <= 1e-12
+    col = lambda key: np.column_stack([nat.signals[f"{key}[{i}]"] for i in range(1, 6)])  # noqa: E731
+    # the controller reads the plant's G: what is left of tau is the integral torque
+    integral = col("tau") - kp * col("e") - kd * (col("qd_ref") - col("qd")) - col("G")
+    assert np.abs(integral).max() <= limit + 1e-12
+    assert np.all(np.abs(integral).max(axis=0) >= limit - 1e-12)     # every joint clamped
 
 
 def _user_module(tmp_path, monkeypatch):
