@@ -277,7 +277,8 @@ def lqr(model: Robot, q_op=(0.0,) * N, q_weight=(1e3,) * N, qd_weight=(1e-3,) * 
         K_ = p["K"]
         return K_[:, :N] @ (u[q_ref] - u[q]) + K_[:, N:] @ (u[qd_ref] - u[qd]) + g(u)
 
-    return ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params, name=name)
+    return _with_twin(ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params,
+                               name=name), "lqr", model, gravity)
 
 
 #: Shipped factories by scenario name.

@@ -2,7 +2,7 @@
 
 For a controller that is a python-control ``ss`` (discretised as
 :class:`~rvm1.controllers.Sampled` does) or a shipped controller with a native twin in
-``fmu_src/c/control.c`` (``pd_gravity``, ``pid_gravity``, ``computed_torque``, marked
+``fmu_src/c/control.c`` (``pd_gravity``, ``pid_gravity``, ``computed_torque``, ``lqr``; marked
 ``system.native_twin`` by their factories), the loop of :mod:`rvm1.scenarios.loop` runs
 in ``rvm1_loop_run`` (``fmu_src/c/native_api.c``): the plant is the native FMU's model
 core (``model_outputs`` / ``model_step``, the same RK4 substeps), the reference comes
@@ -40,7 +40,7 @@ def native_twin(sampled) -> str:
     twin = getattr(system, "native_twin", None)
     if twin is None:
         return (f"controller {system.name!r} is neither a python-control ss nor a shipped "
-                "controller with a native twin (pd_gravity, pid_gravity, computed_torque)")
+                "controller with a native twin (pd_gravity, pid_gravity, computed_torque, lqr)")
     if twin["kind"] == "pid_gravity" and sampled.discrete:
         return f"controller {system.name!r}: a discrete-time pid_gravity has no native twin"
     return ""
@@ -116,10 +116,17 @@ class NativeLoop:
             lib.rvm1_loop_set_ct(self._loop, self._hold(_gains(p, ("Kp", "Kd"))),
                                  self._model_ptr(twin["model"]))
             return
+        model = self._model_ptr(twin["model"]) if twin["gravity"] == "model" else None
+        if twin["kind"] == "lqr":
+            K = np.asarray(p["K"], dtype=float)
+            if K.shape != (N, 2 * N):
+                raise NativeError(f"controller {system.name!r}: gain K has shape {K.shape}, "
+                                  f"expected ({N}, {2 * N})")
+            lib.rvm1_loop_set_sf(self._loop, self._hold(K), _GRAVITY[twin["gravity"]], model)
+            return
         integral = twin["kind"] == "pid_gravity"
         gains = (_gains(p, ("Kp", "Ki", "Kd", "limit")) if integral else
                  _gains({**p, "Ki": np.zeros(N), "limit": np.zeros(N)}, ("Kp", "Ki", "Kd", "limit")))
-        model = self._model_ptr(twin["model"]) if twin["gravity"] == "model" else None
         lib.rvm1_loop_set_pid(self._loop, self._hold(gains), int(integral),
                               _GRAVITY[twin["gravity"]], model, self.h)
 

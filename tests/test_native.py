@@ -114,6 +114,8 @@ CASES = [
     dict(plant_params="cad", controller="computed_torque"),
     dict(plant_params="solid", controller="computed_torque", controller_model="cad"),
     dict(plant_params="cad", controller_params={"gravity": "none"}, h_max=4e-5),
+    dict(plant_params="solid", controller="lqr"),
+    dict(plant_params="cad", controller="lqr", controller_model="solid"),
 ]
 
 
@@ -198,10 +200,20 @@ def test_diverging_run_stops_at_the_same_sample_with_the_same_message():
     assert _max_diff(py, nat) <= 1e-12
 
 
-def test_loop_key_is_validated_and_a_forced_native_loop_says_why_not():
+def test_loop_key_is_validated_and_a_forced_native_loop_says_why_not(tmp_path, monkeypatch):
     with pytest.raises(ScenarioError, match=r"loop: expected one of 'auto', 'native', 'python'"):
         loads_scenario('loop = "fast"\n', source="s.toml")
-    spec = RunSpec(duration=0.002, controller="lqr")
+    (tmp_path / "nl_ctrl.py").write_text(textwrap.dedent("""
+        import control as ct
+        from rvm1.controllers import pd_gravity
+        def plain_pd(model):
+            # the shipped law as a user's own nlsys: no native twin
+            pd = pd_gravity(model, gravity="none")
+            return ct.nlsys(None, pd.outfcn, inputs=pd.input_labels, outputs=pd.output_labels,
+                            params=pd.params)
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = RunSpec(duration=0.002, controller="nl_ctrl:plain_pd")
     assert run(spec).loop == "python"                          # no native twin: auto -> Python
     forced = run(spec.replace(loop="native"))
     assert forced.status == "error"

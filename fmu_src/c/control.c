@@ -116,6 +116,27 @@ void rvm1_ct_output(const Rvm1ComputedTorque *c, const double *u, double *tau)
     model_inverse_dynamics(c->model, u + RVM1_IN_Q, u + RVM1_IN_QD, v, tau);
 }
 
+/* ------------------------------------------------------------- state feedback */
+
+void rvm1_sf_output(const Rvm1StateFeedback *c, const double *u, double *tau)
+{
+    double G[RVM1_NJ], e[RVM1_NJ], edot[RVM1_NJ];
+    int i, k;
+    gravity_term(c->gravity, c->model, u, G);
+    for (k = 0; k < RVM1_NJ; k++) {
+        e[k] = u[RVM1_IN_Q_REF + k] - u[RVM1_IN_Q + k];
+        edot[k] = u[RVM1_IN_QD_REF + k] - u[RVM1_IN_QD + k];
+    }
+    for (i = 0; i < RVM1_NJ; i++) {
+        double ke = 0.0, kedot = 0.0;
+        for (k = 0; k < RVM1_NJ; k++) {
+            ke += c->K[i][k] * e[k];
+            kedot += c->K[i][RVM1_NJ + k] * edot[k];
+        }
+        tau[i] = ke + kedot + G[i];
+    }
+}
+
 /* -------------------------------------------------------------------- dispatch */
 
 void rvm1_ctrl_output(const Rvm1Controller *c, const double *u, double *tau)
@@ -124,6 +145,7 @@ void rvm1_ctrl_output(const Rvm1Controller *c, const double *u, double *tau)
     case RVM1_CTRL_LTI: rvm1_lti_output(&c->c.lti, u, tau); break;
     case RVM1_CTRL_PID_GRAVITY: rvm1_pid_output(&c->c.pid, u, tau); break;
     case RVM1_CTRL_COMPUTED_TORQUE: rvm1_ct_output(&c->c.ct, u, tau); break;
+    case RVM1_CTRL_STATE_FEEDBACK: rvm1_sf_output(&c->c.sf, u, tau); break;
     }
 }
 
@@ -132,7 +154,8 @@ void rvm1_ctrl_update(Rvm1Controller *c, const double *u)
     switch (c->kind) {
     case RVM1_CTRL_LTI: rvm1_lti_update(&c->c.lti, u); break;
     case RVM1_CTRL_PID_GRAVITY: rvm1_pid_update(&c->c.pid, u); break;
-    case RVM1_CTRL_COMPUTED_TORQUE: break;
+    case RVM1_CTRL_COMPUTED_TORQUE:
+    case RVM1_CTRL_STATE_FEEDBACK: break;
     }
 }
 
@@ -143,6 +166,7 @@ void rvm1_ctrl_reset(Rvm1Controller *c)
         if (c->c.lti.nx) memset(c->c.lti.x, 0, (size_t)c->c.lti.nx * sizeof *c->c.lti.x);
         break;
     case RVM1_CTRL_PID_GRAVITY: memset(c->c.pid.z, 0, sizeof c->c.pid.z); break;
-    case RVM1_CTRL_COMPUTED_TORQUE: break;
+    case RVM1_CTRL_COMPUTED_TORQUE:
+    case RVM1_CTRL_STATE_FEEDBACK: break;
     }
 }

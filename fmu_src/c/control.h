@@ -74,7 +74,21 @@ typedef struct {
     const Rvm1Params *model;
 } Rvm1ComputedTorque;
 
-typedef enum { RVM1_CTRL_LTI = 0, RVM1_CTRL_PID_GRAVITY = 1, RVM1_CTRL_COMPUTED_TORQUE = 2 } Rvm1CtrlKind;
+/* lqr (rvm1.controllers.library): state feedback on the tracking error plus G,
+ *     tau_i = sum_k K[i][k] e_k + sum_k K[i][5+k] edot_k + G_i
+ * K is the 5 x 10 gain of x = (q, qd); gravity and model as for Rvm1PidGravity. No state. */
+typedef struct {
+    double K[RVM1_NJ][2 * RVM1_NJ];
+    Rvm1GravitySource gravity;
+    const Rvm1Params *model;
+} Rvm1StateFeedback;
+
+typedef enum {
+    RVM1_CTRL_LTI = 0,
+    RVM1_CTRL_PID_GRAVITY = 1,
+    RVM1_CTRL_COMPUTED_TORQUE = 2,
+    RVM1_CTRL_STATE_FEEDBACK = 3
+} Rvm1CtrlKind;
 
 /* Any of the above behind one interface (what a closed loop or a controller FMU holds). */
 typedef struct {
@@ -83,6 +97,7 @@ typedef struct {
         Rvm1Lti lti;
         Rvm1PidGravity pid;
         Rvm1ComputedTorque ct;
+        Rvm1StateFeedback sf;
     } c;
 } Rvm1Controller;
 
@@ -92,6 +107,7 @@ void rvm1_lti_update(Rvm1Lti *c, const double *u);
 void rvm1_pid_output(const Rvm1PidGravity *c, const double *u, double *tau);
 void rvm1_pid_update(Rvm1PidGravity *c, const double *u);
 void rvm1_ct_output(const Rvm1ComputedTorque *c, const double *u, double *tau);
+void rvm1_sf_output(const Rvm1StateFeedback *c, const double *u, double *tau);
 
 /* Dispatch on c->kind. output never changes the state; update is a no-op for stateless
  * controllers. */

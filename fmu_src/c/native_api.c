@@ -133,6 +133,16 @@ RVM1_API void rvm1_loop_set_ct(Rvm1Loop *L, const double *gains, const Rvm1Param
     c->model = model;
 }
 
+/* K: 5 x 10 row-major. */
+RVM1_API void rvm1_loop_set_sf(Rvm1Loop *L, const double *K, int gravity, const Rvm1Params *model)
+{
+    Rvm1StateFeedback *c = &L->ctrl.c.sf;
+    L->ctrl.kind = RVM1_CTRL_STATE_FEEDBACK;
+    memcpy(c->K, K, sizeof c->K);
+    c->gravity = (Rvm1GravitySource)gravity;
+    c->model = model;
+}
+
 /* First (sample, joint) in samples [lo, hi) whose error |q_ref - q| is not <= limit, or
  * whose tau or qd is non-finite (rvm1.scenarios.loop._divergence); 1 if found. */
 static int divergence(const double *ref, const double *Y, const double *TAU, int n_out,

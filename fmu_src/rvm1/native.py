@@ -125,6 +125,7 @@ def _declare(lib):
         "rvm1_loop_set_lti": ([vp, c_int, c_int, c_int] + [vp] * 8, None),
         "rvm1_loop_set_pid": ([vp, vp, c_int, c_int, vp, ctypes.c_double], None),
         "rvm1_loop_set_ct": ([vp, vp, vp], None),
+        "rvm1_loop_set_sf": ([vp, vp, c_int, vp], None),
         "rvm1_loop_run": ([vp, vp, c_long, c_long, c_long, ctypes.c_double, ctypes.c_double,
                            vp, c_int, vp, vp, vp, vp, vp, vp, ctypes.c_char_p, ctypes.c_size_t],
                           c_int),
