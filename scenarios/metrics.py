@@ -54,9 +54,12 @@ class RunResult:
     spec : RunSpec
     timing : dict[str, float]
         Wall time [s]: ``setup``, ``fmu`` (set/step/get), ``controller``, ``runner``
-        (the rest of the loop), ``metrics``, ``total``.
+        (the rest of the loop) or ``native_loop`` (the loop in C), ``metrics``,
+        ``total``; ``loop_cpu``: CPU time of the loop [s] (process time).
     sampled_loop : dict
         The step check: ``h``, ``limit`` (per joint, s), ``M_diag``, ``velocity_gain``.
+    loop : str
+        ``"native"`` (closed loop in C, timing ``native_loop``) or ``"python"``.
     """
 
     name: str
@@ -68,6 +71,7 @@ class RunResult:
     spec: RunSpec | None = None
     timing: dict = field(default_factory=dict)
     sampled_loop: dict = field(default_factory=dict)
+    loop: str = "python"
 
 
 def empty_metrics() -> dict:
@@ -77,14 +81,7 @@ def empty_metrics() -> dict:
 
 def tool_reference(robot: Robot, q_ref) -> np.ndarray:
     """Tool point at each reference sample (eq. 5-7), shape (K, 3) [m]."""
-    cache = {}
-    out = np.empty((len(q_ref), 3))
-    for k, q in enumerate(q_ref):
-        key = q.tobytes()
-        if key not in cache:
-            cache[key] = tool_position_closed_form(robot, q)
-        out[k] = cache[key]
-    return out
+    return tool_position_closed_form(robot, np.asarray(q_ref, dtype=float).reshape(-1, N))
 
 
 def metrics(result: RunResult, robot: Robot, ref, spec: RunSpec) -> dict:
