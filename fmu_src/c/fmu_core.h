@@ -9,8 +9,10 @@
 
 #include <stddef.h>
 
-#include "model.h"
-#include "rvm1_variables.h"
+/* Generated per FMU: the variable table and the model hooks. For the plant it includes
+ * model.h and rvm1_variables.h; a component FMU (reference, controller, model, closed
+ * loop; component.h) maps ModelData and the model_* hooks onto its own. */
+#include "fmu_variables.h"
 
 /* Same numbers as fmi2Status and fmi3Status (OK, Warning, Discard, Error, Fatal). */
 typedef enum { FMU_OK = 0, FMU_WARNING = 1, FMU_DISCARD = 2, FMU_ERROR = 3, FMU_FATAL = 4 } FmuStatus;

@@ -1,7 +1,8 @@
-"""The one modelDescription.xml writer of the plant FMUs (FMI 2.0 and 3.0, pythonfmu and native).
+"""The one modelDescription.xml writer of every FMU (FMI 2.0 and 3.0, pythonfmu and native).
 
-Everything an importer learns about the variables comes from
-:data:`rvm1.fmu_interface.VARIABLES`: units, variables with their start values, the
+Everything an importer learns about the variables comes from one variable table, the
+plant's :data:`rvm1.fmu_interface.VARIABLES` or a component's (reference, controller,
+model, closed loop; :mod:`rvm1.component_build`): units, variables with their start values, the
 default experiment, and the model structure (an output marked ``feedthrough`` depends on
 every input, the others on none). What differs per FMU - the root attributes (GUID or
 instantiation token, description, generating tool), the CoSimulation capabilities and
@@ -12,14 +13,12 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from .fmu_interface import DEFAULT_EXPERIMENT, TIME_VR, UNITS, VARIABLES
+from .fmu_interface import DEFAULT_EXPERIMENT, UNITS, VARIABLES
 
 __all__ = ["model_description", "unit_definitions", "model_structure"]
 
 # SI base units in the order of the FMI BaseUnit attributes.
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-_INPUTS = [v for v in VARIABLES if v.causality == "input"]
-_OUTPUTS = [v for v in VARIABLES if v.causality == "output"]
 
 
 def _format(x: float) -> str:
@@ -27,10 +26,10 @@ def _format(x: float) -> str:
     return repr(float(x))
 
 
-def unit_definitions() -> ET.Element:
+def unit_definitions(variables=VARIABLES) -> ET.Element:
     """``UnitDefinitions`` for every unit of the variable table (with DisplayUnits)."""
     root = ET.Element("UnitDefinitions")
-    used = {v.unit for v in VARIABLES}
+    used = {v.unit for v in variables}
     for name, (exponents, displays) in UNITS.items():
         if name not in used:
             continue
@@ -42,34 +41,36 @@ def unit_definitions() -> ET.Element:
     return root
 
 
-def _dependencies(var, ref) -> dict:
+def _dependencies(var, ref, inputs) -> dict:
     """``dependencies`` (and their kind) of an output, the inputs named by ``ref``."""
-    if not var.feedthrough:
+    if not var.feedthrough or not inputs:
         return {"dependencies": ""}
-    return {"dependencies": " ".join(ref(i) for i in _INPUTS),
-            "dependenciesKind": " ".join(["dependent"] * len(_INPUTS))}
+    return {"dependencies": " ".join(ref(i) for i in inputs),
+            "dependenciesKind": " ".join(["dependent"] * len(inputs))}
 
 
-def model_structure(fmi_version: int) -> ET.Element:
+def model_structure(fmi_version: int, variables=VARIABLES) -> ET.Element:
     """``ModelStructure``: every output and its direct dependencies on the inputs.
 
     The outputs are also the initial unknowns (initial="calculated"), listed without a
     dependency list, i.e. each may depend on every input and exact parameter.
     """
     root = ET.Element("ModelStructure")
+    inputs = [v for v in variables if v.causality == "input"]
+    outs = [v for v in variables if v.causality == "output"]
     if fmi_version == 2:
-        index = {v.name: k + 1 for k, v in enumerate(VARIABLES)}   # 1-based ScalarVariable
+        index = {v.name: k + 1 for k, v in enumerate(variables)}   # 1-based ScalarVariable
         outputs = ET.SubElement(root, "Outputs")
         initial = ET.SubElement(root, "InitialUnknowns")
-        for v in _OUTPUTS:
+        for v in outs:
             ET.SubElement(outputs, "Unknown", index=str(index[v.name]),
-                          **_dependencies(v, lambda i: str(index[i.name])))
+                          **_dependencies(v, lambda i: str(index[i.name]), inputs))
             ET.SubElement(initial, "Unknown", index=str(index[v.name]))
     else:
-        for v in _OUTPUTS:
+        for v in outs:
             ET.SubElement(root, "Output", valueReference=str(v.vr),
-                          **_dependencies(v, lambda i: str(i.vr)))
-        for v in _OUTPUTS:
+                          **_dependencies(v, lambda i: str(i.vr), inputs))
+        for v in outs:
             ET.SubElement(root, "InitialUnknown", valueReference=str(v.vr))
     return root
 
@@ -91,26 +92,31 @@ def _type_attributes(var, values: dict) -> dict:
     return attrs
 
 
-def model_variables(fmi_version: int, values: dict) -> ET.Element:
-    """``ModelVariables``: the table with the start values ``values`` ({name: float})."""
+def model_variables(fmi_version: int, values: dict, variables=VARIABLES) -> ET.Element:
+    """``ModelVariables``: the table with the start values ``values`` ({name: float}).
+
+    FMI 3.0 lists the independent variable ``time`` with value reference
+    ``len(variables)`` (:data:`rvm1.fmu_interface.TIME_VR` for the plant).
+    """
     root = ET.Element("ModelVariables")
     if fmi_version == 2:
-        for var in VARIABLES:
+        for var in variables:
             sv = ET.SubElement(root, "ScalarVariable", _variable_attributes(var))
             ET.SubElement(sv, "Real", _type_attributes(var, values))
     else:
-        ET.SubElement(root, "Float64", name="time", valueReference=str(TIME_VR),
+        ET.SubElement(root, "Float64", name="time", valueReference=str(len(variables)),
                       causality="independent", variability="continuous", unit="s",
                       description="Simulation time")
-        for var in VARIABLES:
+        for var in variables:
             ET.SubElement(root, "Float64", {**_variable_attributes(var),
                                             **_type_attributes(var, values)})
     return root
 
 
 def model_description(fmi_version: int, values: dict, attributes: dict, cosimulation: dict,
-                      log_categories, source_files=()) -> bytes:
-    """modelDescription.xml of a plant FMU.
+                      log_categories, source_files=(), variables=VARIABLES,
+                      default_experiment=None) -> bytes:
+    """modelDescription.xml of an FMU (the plant's by default).
 
     Parameters
     ----------
@@ -127,6 +133,11 @@ def model_description(fmi_version: int, values: dict, attributes: dict, cosimula
         ``(name, description)`` of each log category.
     source_files : iterable of str
         FMI 2.0 only: the C files listed under ``CoSimulation/SourceFiles``.
+    variables : sequence of rvm1.fmu_interface.Variable
+        The variable table, value reference = index (default the plant's).
+    default_experiment : dict, optional
+        ``startTime``, ``stopTime``, ``stepSize`` [s]; default the plant's
+        :data:`rvm1.fmu_interface.DEFAULT_EXPERIMENT`.
 
     Returns
     -------
@@ -144,13 +155,14 @@ def model_description(fmi_version: int, values: dict, attributes: dict, cosimula
         listing = ET.SubElement(cs, "SourceFiles")
         for name in files:
             ET.SubElement(listing, "File", name=name)
-    root.append(unit_definitions())
+    root.append(unit_definitions(variables))
     categories = ET.SubElement(root, "LogCategories")
     for name, description in log_categories:
         ET.SubElement(categories, "Category", name=name, description=description)
+    experiment = DEFAULT_EXPERIMENT if default_experiment is None else default_experiment
     ET.SubElement(root, "DefaultExperiment",
-                  {k: _format(DEFAULT_EXPERIMENT[k]) for k in ("startTime", "stopTime", "stepSize")})
-    root.append(model_variables(fmi_version, values))
-    root.append(model_structure(fmi_version))
+                  {k: _format(experiment[k]) for k in ("startTime", "stopTime", "stepSize")})
+    root.append(model_variables(fmi_version, values, variables))
+    root.append(model_structure(fmi_version, variables))
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)

@@ -1,0 +1,221 @@
+/* Component FMUs of the controlled arm (see component.h): the model hooks of fmu_core.c
+ * for a reference table, a controller of control.h, the arm and/or a model's dynamics.
+ *
+ * Sample k at t_k: the controller input u_k is the reference row k, the arm's q, qd and
+ * G(q) at t_k (closed loop) or the FMU's inputs (controller FMU); tau_k = output(u_k);
+ * the arm is stepped over [t_k, t_k + CMP_STEP] with tau_k held; the controller state is
+ * updated with u_k. This is rvm1.scenarios.loop's order, so the closed-loop FMU
+ * reproduces `rvm1 run`.
+ */
+#define RVM1_COMPONENT_IMPL /* fmu_variables.h: no renaming of ModelData and the hooks here */
+#include "fmu_variables.h"
+#include "component_config.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#define FAIL(...) do { snprintf(msg, len, __VA_ARGS__); return MODEL_BAD_INPUT; } while (0)
+
+/* The controller with its pointers into d (a copied FMU state must not point elsewhere). */
+static Rvm1Controller bound(const ComponentData *d)
+{
+    Rvm1Controller c = d->ctrl;
+    ComponentData *w = (ComponentData *)d; /* x and work are written by update only */
+    if (c.kind == RVM1_CTRL_LTI) {
+        c.c.lti.A = d->A;
+        c.c.lti.B = d->B;
+        c.c.lti.C = d->C;
+        c.c.lti.D = d->D;
+        c.c.lti.in_index = CMP_LTI_IN;
+        c.c.lti.out_index = CMP_LTI_OUT;
+        c.c.lti.x = w->x;
+        c.c.lti.work = w->work;
+    } else if (c.kind == RVM1_CTRL_PID_GRAVITY) {
+        c.c.pid.model = &d->model;
+    } else {
+        c.c.ct.model = &d->model;
+    }
+    return c;
+}
+
+static void read_vector(const double *values, const int *vr, int n, double *out)
+{
+    int i;
+    for (i = 0; i < n; i++) out[i] = vr[i] >= 0 ? values[vr[i]] : 0.0;
+}
+
+/* A parameter set in the plant table's layout from the variables map[] points to. */
+static int params_from(Rvm1Params *p, const double *values, const int *map, char *msg, size_t len)
+{
+    double pv[CMP_PLANT_N];
+    int j;
+    for (j = 0; j < CMP_PLANT_N; j++) pv[j] = map[j] >= 0 ? values[map[j]] : CMP_PLANT_START[j];
+    return model_params(p, pv, msg, len);
+}
+
+static int setup_controller(ComponentData *d, const double *values, char *msg, size_t len)
+{
+    Rvm1Controller *c = &d->ctrl;
+    char inner[512];
+    int i;
+    memset(c, 0, sizeof *c);
+    c->kind = (Rvm1CtrlKind)CMP_CONTROLLER;
+    if (CMP_CTRL_MODEL && params_from(&d->model, values, CMP_MODEL_VR, inner, sizeof inner))
+        FAIL("controller model parameters (model.*): %s", inner);
+    if (c->kind == RVM1_CTRL_LTI) {
+        c->c.lti.nx = CMP_LTI_NX;
+        c->c.lti.nv = CMP_LTI_NV;
+        c->c.lti.ny = CMP_LTI_NY;
+        read_vector(values, CMP_LTI_A_VR, CMP_LTI_NX * CMP_LTI_NX, d->A);
+        read_vector(values, CMP_LTI_B_VR, CMP_LTI_NX * CMP_LTI_NV, d->B);
+        read_vector(values, CMP_LTI_C_VR, CMP_LTI_NY * CMP_LTI_NX, d->C);
+        read_vector(values, CMP_LTI_D_VR, CMP_LTI_NY * CMP_LTI_NV, d->D);
+        for (i = 0; i < CMP_LTI_NX * CMP_LTI_NX; i++)
+            if (!isfinite(d->A[i])) FAIL("%s = %.17g: must be finite", RVM1_NAMES[CMP_LTI_A_VR[i]], d->A[i]);
+        memset(d->x, 0, sizeof d->x);
+    } else if (c->kind == RVM1_CTRL_PID_GRAVITY) {
+        Rvm1PidGravity *p = &c->c.pid;
+        read_vector(values, CMP_KP_VR, RVM1_NJ, p->Kp);
+        read_vector(values, CMP_KI_VR, RVM1_NJ, p->Ki);
+        read_vector(values, CMP_KD_VR, RVM1_NJ, p->Kd);
+        read_vector(values, CMP_LIMIT_VR, RVM1_NJ, p->limit);
+        for (i = 0; i < RVM1_NJ; i++)
+            if (CMP_LIMIT_VR[i] >= 0 && !(p->limit[i] >= 0.0))
+                FAIL("%s = %.17g: must be a number >= 0 N.m", RVM1_NAMES[CMP_LIMIT_VR[i]], p->limit[i]);
+        p->integral = CMP_INTEGRAL;
+        p->gravity = (Rvm1GravitySource)CMP_GRAVITY;
+        p->h = CMP_STEP;
+    } else {
+        read_vector(values, CMP_KP_VR, RVM1_NJ, c->c.ct.Kp);
+        read_vector(values, CMP_KD_VR, RVM1_NJ, c->c.ct.Kd);
+    }
+    return MODEL_OK;
+}
+
+int component_setup(ComponentData *d, const double *values, char *msg, size_t len)
+{
+    ComponentData next;
+    char inner[512];
+    int j;
+    memset(&next, 0, sizeof next);
+    for (j = 0; j < CMP_PLANT_N; j++) {
+        int vr = CMP_PLANT_VR[j];
+        next.pv[j] = (vr >= 0 && RVM1_CAUSALITY[vr] == RVM1_PARAMETER) ? values[vr] : CMP_PLANT_START[j];
+    }
+    if (CMP_PLANT && model_setup(&next.plant, next.pv, msg, len)) return MODEL_BAD_INPUT;
+    if (CMP_DYNAMICS && model_params(&next.model, next.pv, inner, sizeof inner))
+        FAIL("model parameters: %s", inner);
+    if (CMP_CONTROLLER >= 0 && setup_controller(&next, values, msg, len)) return MODEL_BAD_INPUT;
+    *d = next;
+    return MODEL_OK;
+}
+
+/* Reference row of sample k (held after the last one): q_ref, qd_ref, qdd_ref. */
+static const double *reference_row(long k)
+{
+    return CMP_REF[k < CMP_REF_ROWS ? k : CMP_REF_ROWS - 1];
+}
+
+/* The controller input u_k (rvm1.controllers.signals.INPUTS layout) of sample k. */
+static void controller_input(const ComponentData *d, const double *values, double u[RVM1_CTRL_NU])
+{
+    int i;
+    if (!CMP_PLANT) {
+        read_vector(values, CMP_CTRL_IN_VR, RVM1_CTRL_NU, u);
+        return;
+    }
+    memset(u, 0, RVM1_CTRL_NU * sizeof u[0]);
+    memcpy(u + RVM1_IN_Q_REF, reference_row(d->k), 2 * RVM1_NJ * sizeof u[0]);
+    memcpy(u + RVM1_IN_QDD_REF, reference_row(d->k) + 2 * RVM1_NJ, RVM1_NJ * sizeof u[0]);
+    for (i = 0; i < RVM1_NJ; i++) {
+        u[RVM1_IN_Q + i] = d->plant.q[i];
+        u[RVM1_IN_QD + i] = d->plant.qd[i];
+    }
+    if (CMP_READS_G) model_gravity(&d->plant.p, d->plant.q, u + RVM1_IN_G);
+}
+
+static int finite(const double *x, int n)
+{
+    int i;
+    for (i = 0; i < n; i++)
+        if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+int component_outputs(const ComponentData *d, double *values, char *msg, size_t len)
+{
+    double u[RVM1_CTRL_NU], tau[RVM1_NJ] = {0.0};
+    int i, j;
+    if (CMP_REFERENCE) {
+        const double *row = reference_row(d->k);
+        for (i = 0; i < 3 * RVM1_NJ; i++)
+            if (CMP_REF_OUT_VR[i] >= 0) values[CMP_REF_OUT_VR[i]] = row[i];
+    }
+    if (CMP_CONTROLLER >= 0) {
+        Rvm1Controller c = bound(d);
+        controller_input(d, values, u);
+        if (!CMP_PLANT && !finite(u, RVM1_CTRL_NU))
+            FAIL("an input of the controller is not finite");
+        rvm1_ctrl_output(&c, u, tau);
+        for (i = 0; i < RVM1_NJ; i++) values[CMP_TAU_VR[i]] = tau[i];
+    }
+    if (CMP_PLANT) {
+        double pv[CMP_PLANT_N];
+        memcpy(pv, d->pv, sizeof pv);
+        for (i = 0; i < RVM1_NJ; i++) pv[CMP_PLANT_TAU[i]] = tau[i];
+        if (model_outputs(&d->plant, pv, msg, len)) return MODEL_BAD_INPUT;
+        for (j = 0; j < CMP_PLANT_N; j++) {
+            int vr = CMP_PLANT_VR[j];
+            if (vr >= 0 && RVM1_CAUSALITY[vr] == RVM1_OUTPUT) values[vr] = pv[j];
+        }
+        for (i = 0; i < RVM1_NJ; i++) values[CMP_E_VR[i]] = reference_row(d->k)[i] - d->plant.q[i];
+    }
+    if (CMP_DYNAMICS) {
+        double in[3 * RVM1_NJ], G[RVM1_NJ], tid[RVM1_NJ];
+        read_vector(values, CMP_DYN_IN_VR, 3 * RVM1_NJ, in);
+        if (!finite(in, 3 * RVM1_NJ)) FAIL("an input q, qd or qdd is not finite");
+        model_gravity(&d->model, in, G);
+        model_inverse_dynamics(&d->model, in, in + RVM1_NJ, in + 2 * RVM1_NJ, tid);
+        for (i = 0; i < RVM1_NJ; i++) {
+            values[CMP_DYN_G_VR[i]] = G[i];
+            values[CMP_DYN_TAU_VR[i]] = tid[i];
+        }
+    }
+    return MODEL_OK;
+}
+
+int component_step(ComponentData *d, const double *values, double h, char *msg, size_t len)
+{
+    ComponentData next = *d; /* all or nothing: a failed sample leaves d as it was */
+    double m = h / CMP_STEP, u[RVM1_CTRL_NU], tau[RVM1_NJ];
+    long s, samples;
+    int i, rc;
+    if (!isfinite(h) || !(h > 0.0) || fabs(m - floor(m + 0.5)) > 1e-6 || m < 0.5)
+        FAIL("communication step size %.17g s must be a whole multiple of the sample period %.17g s",
+             h, (double)CMP_STEP);
+    samples = (long)floor(m + 0.5);
+    for (s = 0; s < samples; s++) {
+        if (CMP_CONTROLLER >= 0) {
+            Rvm1Controller c = bound(&next);
+            controller_input(&next, values, u);
+            if (!finite(u, RVM1_CTRL_NU)) FAIL("an input of the controller is not finite");
+            rvm1_ctrl_output(&c, u, tau);
+            if (CMP_PLANT) {
+                for (i = 0; i < RVM1_NJ; i++) next.pv[CMP_PLANT_TAU[i]] = tau[i];
+                rc = model_step(&next.plant, next.pv, CMP_STEP, msg, len);
+                if (rc != MODEL_OK) {
+                    char inner[512];
+                    snprintf(inner, sizeof inner, "%s", msg);
+                    snprintf(msg, len, "sample %ld (t = %.17g s): %s", next.k, next.k * CMP_STEP, inner);
+                    return rc;
+                }
+            }
+            rvm1_ctrl_update(&c, u);
+            next.ctrl = c;
+        }
+        next.k++;
+    }
+    *d = next;
+    return MODEL_OK;
+}
