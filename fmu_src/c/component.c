@@ -164,7 +164,8 @@ int component_outputs(const ComponentData *d, double *values, char *msg, size_t 
         double pv[CMP_PLANT_N];
         memcpy(pv, d->pv, sizeof pv);
         for (i = 0; i < RVM1_NJ; i++) pv[CMP_PLANT_TAU[i]] = tau[i];
-        if (model_outputs(&d->plant, pv, msg, len)) return MODEL_BAD_INPUT;
+        if (model_outputs(&d->plant, pv, msg, len) || model_qdd(&d->plant, pv, msg, len))
+            return MODEL_BAD_INPUT;
         for (j = 0; j < CMP_PLANT_N; j++) {
             int vr = CMP_PLANT_VR[j];
             if (vr >= 0 && RVM1_CAUSALITY[vr] == RVM1_OUTPUT) values[vr] = pv[j];
@@ -182,6 +183,12 @@ int component_outputs(const ComponentData *d, double *values, char *msg, size_t 
             values[CMP_DYN_TAU_VR[i]] = tid[i];
         }
     }
+    return MODEL_OK;
+}
+
+int component_qdd(const ComponentData *d, double *values, char *msg, size_t len)
+{
+    (void)d, (void)values, (void)msg, (void)len;
     return MODEL_OK;
 }
 

@@ -33,6 +33,8 @@ typedef struct {
 
 int component_setup(ComponentData *d, const double *values, char *msg, size_t len);
 int component_outputs(const ComponentData *d, double *values, char *msg, size_t len);
+/* Every output is written by component_outputs: nothing is left for a lazy qdd. */
+int component_qdd(const ComponentData *d, double *values, char *msg, size_t len);
 int component_step(ComponentData *d, const double *values, double h, char *msg, size_t len);
 
 #endif

@@ -84,7 +84,7 @@ def _variable_attributes(var) -> dict:
 
 
 def _type_attributes(var, values: dict) -> dict:
-    attrs = {"unit": var.unit}
+    attrs = {"unit": var.unit} if var.unit else {}   # no unit: e.g. a state-space matrix entry
     if var.display_unit:
         attrs["displayUnit"] = var.display_unit
     if var.causality != "output":
