@@ -1,0 +1,162 @@
+"""``rvm1 export``: every run of a scenario as standard FMI / SSP artifacts (docs/export.md).
+
+Per run, in ``<out>/<run name>/``:
+
+* ``RVM1Loop_<run>_fmi2.fmu``, ``RVM1Loop_<run>_fmi3.fmu`` - the closed loop (reference,
+  controller, plant) as one native FMU without inputs, for any single-FMU tool;
+* ``<run>.ssp`` - SSP 1.0: the reference, controller (and, for a controller compensating
+  another parameter set's G, a model FMU) and the native plant FMU, FMI 2.0, with the
+  plant's parameter values in ``resources/parameters.ssv``;
+* ``components/`` - the SSP's component FMUs, also usable one by one.
+
+A controller that cannot be exported stops that run's export with :class:`ExportError`
+naming it and saying what can be exported.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from rvm1.component_build import build_component_fmu
+from rvm1.controllers.signals import SIGNALS, TAU, N
+from rvm1.fmu_interface import BY_NAME, start_values
+
+from .export_components import (ExportError, closed_loop_component, controller_component,
+                                controller_law, model_component, reference_component)
+from .plants import fmu_path
+from .ssp import write_ssp
+
+__all__ = ["ExportError", "export_run", "export_scenario", "run_stem"]
+
+
+def run_stem(name: str) -> str:
+    """A run name as a C identifier part (the FMUs' modelIdentifiers): non-word chars -> ``_``."""
+    return re.sub(r"\W", "_", name)
+
+
+def _prepare(spec):
+    from .loop import _prepare as prepare   # the runner's own setup: same reference and controller
+    return prepare(spec)
+
+
+def _ssp_layout(law, has_model: bool):
+    """Components' connectors and the ordered connections of the SSP."""
+    ref_out = [s for s in law.inputs if s.split("[")[0] in ("q_ref", "qd_ref", "qdd_ref")]
+    plant_out = SIGNALS["q"] + SIGNALS["qd"] + SIGNALS["G"] + [f"p[{k}]" for k in (1, 2, 3)] \
+        + [f"rpy[{k}]" for k in (1, 2, 3)]
+    links = [("reference", s, "controller", s) for s in ref_out]
+    links += [("plant", s, "controller", s) for s in law.inputs if s.split("[")[0] in ("q", "qd")]
+    if has_model:
+        links += [("plant", s, "model", s) for s in SIGNALS["q"] + SIGNALS["qd"]]
+        links += [("model", s, "controller", s) for s in SIGNALS["G"] if s in law.inputs]
+    else:
+        links += [("plant", s, "controller", s) for s in SIGNALS["G"] if s in law.inputs]
+    links += [("controller", t, "plant", t) for t in TAU]
+    unit = lambda s: BY_NAME[s].unit if s in BY_NAME else ""   # noqa: E731
+    connectors = {
+        "reference": {s: ("output", unit(s.replace("_ref", ""))) for s in ref_out},
+        "controller": {**{s: ("input", unit(s.replace("_ref", ""))) for s in law.inputs},
+                       **{t: ("output", "N.m") for t in TAU}},
+        "plant": {**{t: ("input", "N.m") for t in TAU}, **{s: ("output", unit(s)) for s in plant_out}},
+    }
+    if has_model:
+        connectors["model"] = {**{s: ("input", unit(s)) for s in SIGNALS["q"] + SIGNALS["qd"]},
+                               **{s: ("output", "N.m") for s in SIGNALS["G"]}}
+    return connectors, links
+
+
+def export_run(spec, out_dir, fmi_versions=(2, 3)) -> dict:
+    """Export one run (see the module docstring).
+
+    Returns
+    -------
+    dict
+        ``closed_loop`` ({FMI version: path}), ``ssp`` (path), ``components`` ({name: path}).
+
+    Raises
+    ------
+    ExportError
+        The run's controller (or reference) cannot be exported.
+    rvm1.scenarios.spec.ScenarioError
+        The run itself is invalid (as ``rvm1 run`` would say).
+    """
+    plant_robot, _, _, sampled, t, ref, q0 = _prepare(spec)
+    stem = run_stem(spec.name)
+    out_dir = Path(out_dir)
+    comp_dir = out_dir / "components"
+    comp_dir.mkdir(parents=True, exist_ok=True)
+    law = controller_law(sampled)
+    closed = {}
+    for version in fmi_versions:
+        c = closed_loop_component(f"RVM1Loop_{stem}_fmi{version}", law, ref, plant_robot, q0,
+                                  spec.h_max, spec.step, spec.duration)
+        closed[version] = build_component_fmu(c, out_dir, version)
+
+    ssp_law = controller_law(sampled, g_port=True)
+    has_model = ssp_law.kind == 0 and ssp_law.model is not None
+    set_name = plant_robot.name
+    components = {
+        "reference": build_component_fmu(
+            reference_component(f"RVM1Reference_{stem}", ref, spec.step, spec.duration, set_name),
+            comp_dir, 2),
+        "controller": build_component_fmu(
+            controller_component(f"RVM1Controller_{stem}", ssp_law, spec.step, spec.duration,
+                                 set_name), comp_dir, 2),
+    }
+    if has_model:
+        components["model"] = build_component_fmu(
+            model_component(f"RVM1Model_{run_stem(ssp_law.model.name)}", ssp_law.model, spec.step,
+                            spec.duration), comp_dir, 2)
+    plant_fmu = comp_dir / "RVM1Plant_native_fmi2.fmu"
+    shutil.copyfile(fmu_path("native"), plant_fmu)
+    components["plant"] = plant_fmu
+    connectors, links = _ssp_layout(ssp_law, has_model)
+    plant_values = start_values(plant_robot, q0=q0, qd0=np.zeros(N), h_max=spec.h_max)
+    parameters = {}
+    for name, value in plant_values.items():
+        if BY_NAME[name].causality == "parameter":
+            parameters[f"plant.{name}"] = value
+            connectors["plant"][name] = ("parameter", BY_NAME[name].unit)
+    ssp = write_ssp(out_dir / f"{stem}.ssp", stem,
+                    {k: (components[k], connectors[k]) for k in connectors}, links, parameters,
+                    0.0, spec.duration)
+    return {"closed_loop": closed, "ssp": ssp, "components": components, "step": spec.step,
+            "duration": spec.duration}
+
+
+def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
+    """Export every run of a scenario file into ``out_dir/<run>/``; writes ``manifest.json``.
+
+    Returns
+    -------
+    dict
+        ``{run name: export_run(...) or {"error": message}}``.
+    """
+    from .config import load_scenario
+    scenario = load_scenario(path)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    done = {}
+    for spec in scenario.runs:
+        try:
+            done[spec.name] = export_run(spec, out_dir / run_stem(spec.name), fmi_versions)
+        except ExportError as exc:
+            done[spec.name] = {"error": str(exc)}
+        if progress is not None:
+            progress(spec.name, done[spec.name])
+        manifest = {name: ({"error": r["error"]} if "error" in r else
+                           {"closed_loop": {f"fmi{v}": str(p.relative_to(out_dir)) for v, p in
+                                            r["closed_loop"].items()},
+                            "ssp": str(r["ssp"].relative_to(out_dir)), "step": r["step"],
+                            "duration": r["duration"]})
+                    for name, r in done.items()}
+        part = out_dir / "manifest.json.part"
+        part.write_text(json.dumps({"scenario": str(path), "runs": manifest}, indent=2))
+        os.replace(part, out_dir / "manifest.json")
+    return done
