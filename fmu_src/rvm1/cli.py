@@ -15,7 +15,8 @@ import numpy as np
 from . import __version__
 
 #: Modules that add subcommands (each has ``register(subparsers)``).
-_COMMAND_MODULES = ["rvm1.cli", "rvm1.fmu_build", "rvm1.scenarios.cli", "rvm1.scenarios.sweep"]
+_COMMAND_MODULES = ["rvm1.cli", "rvm1.fmu_build", "rvm1.scenarios.cli", "rvm1.scenarios.sweep",
+                    "rvm1.scenarios.export_cli"]
 
 
 def _deg_vector(values, name):

@@ -29,7 +29,7 @@ def _format(x: float) -> str:
 def unit_definitions(variables=VARIABLES) -> ET.Element:
     """``UnitDefinitions`` for every unit of the variable table (with DisplayUnits)."""
     root = ET.Element("UnitDefinitions")
-    used = {v.unit for v in variables}
+    used = {v.unit for v in variables} | {"s"}   # "s": FMI 3.0's independent variable time
     for name, (exponents, displays) in UNITS.items():
         if name not in used:
             continue

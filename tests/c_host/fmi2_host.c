@@ -1,6 +1,8 @@
 /* Plain C importer of the native RV-M1 FMU (FMI 2.0 co-simulation), no Python involved.
  *
  *   fmi2_host BINARY GUID run T_END H TAU1..TAU5   simulate, print the final q and qd
+ *   fmi2_host BINARY GUID loop T_END H             the same without inputs (a closed-loop
+ *                                                  FMU of rvm1 export: tau is its output)
  *   fmi2_host BINARY GUID cycles N                 N instantiate/initialize/step/free cycles,
  *                                                  print the resident set size before and after
  *   fmi2_host BINARY GUID faults VR_MASS           exercise refused calls, print each status
@@ -109,7 +111,8 @@ static int run(const Api *api, const char *guid, double t_end, double h, const d
     if (c == NULL) return 1;
     for (k = 0; k < n; k++) {
         t = k * h;
-        if (api->set_real(c, VR_TAU, 5, tau) != fmi2OK || api->do_step(c, t, h, fmi2True) != fmi2OK
+        if ((tau != NULL && api->set_real(c, VR_TAU, 5, tau) != fmi2OK)
+            || api->do_step(c, t, h, fmi2True) != fmi2OK
             || api->get_real(c, VR_STATE, 10, x) != fmi2OK) {
             fprintf(stderr, "step %ld failed\n", k);
             api->free_instance(c);
@@ -228,7 +231,7 @@ int main(int argc, char **argv)
     Api api;
     int rc = 2;
     if (argc < 4) {
-        fprintf(stderr, "usage: %s BINARY GUID run T_END H TAU1..TAU5 | cycles N | faults VR_MASS\n", argv[0]);
+        fprintf(stderr, "usage: %s BINARY GUID run T_END H TAU1..TAU5 | loop T_END H | cycles N | faults VR_MASS\n", argv[0]);
         return 2;
     }
     lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
@@ -245,6 +248,8 @@ int main(int argc, char **argv)
         int i;
         for (i = 0; i < 5; i++) tau[i] = atof(argv[6 + i]);
         rc = run(&api, argv[2], atof(argv[4]), atof(argv[5]), tau);
+    } else if (strcmp(argv[3], "loop") == 0 && argc == 6) {
+        rc = run(&api, argv[2], atof(argv[4]), atof(argv[5]), NULL);
     } else if (strcmp(argv[3], "cycles") == 0 && argc == 5) {
         rc = cycles(&api, argv[2], atol(argv[4]));
     } else if (strcmp(argv[3], "faults") == 0 && argc == 5) {

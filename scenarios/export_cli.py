@@ -1,0 +1,40 @@
+"""``rvm1 export SCENARIO --out DIR``: each run as a closed-loop FMU and an SSP (docs/export.md)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+__all__ = ["register", "main_export"]
+
+
+def main_export(args) -> int:
+    """Export every run; exit 0 if all were exported, 1 if some were refused, 2 on a bad file."""
+    from .export import export_scenario
+    from .spec import ScenarioError
+
+    out = Path(args.out) if args.out else Path("build") / Path(args.scenario).stem
+
+    def report(name, result):
+        if "error" in result:
+            print(f"{name}: not exported: {result['error']}")
+        else:
+            files = [p.name for p in result["closed_loop"].values()] + [result["ssp"].name]
+            print(f"{name}: {', '.join(files)}")
+
+    try:
+        done = export_scenario(args.scenario, out, progress=report)
+    except ScenarioError as exc:
+        print(f"rvm1 export: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out} ({out / 'manifest.json'})")
+    return 0 if all("error" not in r for r in done.values()) else 1
+
+
+def register(sub):
+    """The ``export`` subcommand."""
+    p = sub.add_parser("export", help="export each run as a closed-loop FMU (FMI 2.0, 3.0) and an "
+                                      "SSP 1.0 archive")
+    p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
+    p.add_argument("--out", help="output folder (default build/<scenario name>)")
+    p.set_defaults(func=main_export)

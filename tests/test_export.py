@@ -1,0 +1,248 @@
+"""rvm1 export: component FMUs, the closed-loop FMU and the SSP reproduce `rvm1 run`.
+
+The oracle everywhere is the runner (rvm1.scenarios.loop.run) and the Python model
+(rvm1.dynamics, rvm1.controllers.Sampled), never the exported code's own output.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import zipfile
+from pathlib import Path
+
+import control as ct
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.validation import validate_fmu
+
+from rvm1 import dynamics
+from rvm1.component_build import build_component_fmu
+from rvm1.controllers import Sampled, make_controller
+from rvm1.controllers.signals import INPUTS, SIGNALS, TAU
+from rvm1.parameters import load
+from rvm1.scenarios.config import load_scenario
+from rvm1.scenarios.export import export_run
+from rvm1.scenarios.export_components import (ExportError, controller_component, controller_law,
+                                              model_component, reference_component)
+from rvm1.scenarios.host import FMUError, FMUHost
+from rvm1.scenarios.loop import _prepare, run
+from rvm1.scenarios.ssp import simulate_ssp, validate_ssp
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper.toml"
+CROSS = ROOT / "scenarios" / "cross.toml"
+Q = [f"q[{i}]" for i in range(1, 6)]
+STEP = 1e-4
+
+
+def _spec(path, name, **changes):
+    spec = next(r for r in load_scenario(path).runs if r.name == name)
+    return spec.replace(**changes)
+
+
+def _q(result):
+    return np.stack([result.signals[n] for n in Q], axis=1)
+
+
+@pytest.fixture(scope="module")
+def short_export(tmp_path_factory):
+    """The paper's cad run over 20 ms, exported (fast enough for the quick tier)."""
+    spec = _spec(PAPER, "cad", duration=0.02)
+    return spec, export_run(spec, tmp_path_factory.mktemp("short"))
+
+
+def test_user_nlsys_is_refused_naming_it_and_saying_what_can_be_exported():
+    names = list(SIGNALS["q_ref"] + SIGNALS["q"])
+    system = ct.nlsys(None, lambda t, x, u, p: np.tanh(u[:5] - u[5:]), inputs=names, outputs=TAU,
+                      name="my_saturating_law")
+    with pytest.raises(ExportError) as exc:
+        controller_law(Sampled(system, STEP))
+    assert "my_saturating_law" in str(exc.value)
+    assert "python-control ss" in str(exc.value) and "computed_torque" in str(exc.value)
+
+
+def test_pd_gravity_as_lti_gives_the_python_law_torque():
+    robot = load("cad")
+    system = make_controller("pd_gravity", robot, {"Kp": [18, 56, 20, 40, 6], "Kd": [2, 8, 5, 2, 1]},
+                             gravity_input=True)
+    sampled = Sampled(system, STEP)
+    law = controller_law(sampled)
+    A, B, C, D, in_index, out_index = law.lti
+    assert law.kind == 0 and A.shape == (0, 0)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        u = rng.normal(size=len(INPUTS))
+        assert np.allclose((D @ u[in_index])[out_index], sampled.output(0.0, u), rtol=0, atol=1e-12)
+
+
+def test_controller_fmu_of_a_continuous_ss_follows_the_zoh_discretisation(tmp_path):
+    # a PD law with a first-order filtered derivative: 5 states, inputs e-like signals
+    labels = SIGNALS["q_ref"] + SIGNALS["q"]
+    a, kp, kd = 200.0, np.array([18, 56, 20, 40, 6.0]), np.array([2, 8, 5, 2, 1.0])
+    A = -a * np.eye(5)
+    B = np.hstack([a * np.eye(5), -a * np.eye(5)])
+    C = -np.diag(kd) * a
+    D = np.hstack([np.diag(kp + kd * a), -np.diag(kp + kd * a)])
+    system = ct.ss(A, B, C, D, inputs=labels, outputs=TAU, name="filtered_pd")
+    sampled = Sampled(system, STEP)
+    law = controller_law(sampled)
+    fmu = build_component_fmu(controller_component("RVM1Controller_test", law, STEP, 0.01, "cad"),
+                              tmp_path, 2)
+    assert validate_fmu(str(fmu)) == []
+    rng = np.random.default_rng(2)
+    with FMUHost(fmu, "ctrl") as host:
+        assert {"A[1,1]", "D[5,10]", "q_ref[1]", "tau[5]"} <= set(host.vr)
+        host.initialize({}, 0.0)
+        for k in range(40):
+            u = np.zeros(len(INPUTS))
+            u[:5], u[10:15] = rng.normal(size=5), rng.normal(size=5)
+            host.set_real(labels, u[[INPUTS.index(s) for s in labels]])
+            expected = sampled.output(k * STEP, u)
+            assert np.allclose(host.get_real(TAU), expected, rtol=1e-12, atol=1e-12)
+            sampled.update(k * STEP, u)
+            host.do_step(k * STEP, STEP)
+
+
+def test_model_fmu_gives_gravity_and_inverse_dynamics_of_its_set(tmp_path):
+    robot = load("solid")
+    fmu = build_component_fmu(model_component("RVM1Model_test", robot, STEP, 0.01), tmp_path, 3)
+    assert validate_fmu(str(fmu)) == []
+    rng = np.random.default_rng(3)
+    with FMUHost(fmu, "model") as host:
+        host.initialize({}, 0.0)
+        for _ in range(5):
+            q, qd, qdd = rng.uniform(-1, 1, 5), rng.uniform(-2, 2, 5), rng.uniform(-5, 5, 5)
+            host.set_real(SIGNALS["q"] + SIGNALS["qd"] + [f"qdd[{i}]" for i in range(1, 6)],
+                          np.concatenate([q, qd, qdd]))
+            assert np.allclose(host.get_real(SIGNALS["G"]), dynamics.gravity(robot, q), atol=1e-10)
+            assert np.allclose(host.get_real(TAU), dynamics.inverse_dynamics(robot, q, qd, qdd),
+                               atol=1e-10)
+
+
+def test_reference_fmu_holds_the_runners_samples_bit_for_bit(tmp_path):
+    spec = _spec(PAPER, "solid", duration=0.05, move_time=0.04)
+    *_, t, ref, _ = _prepare(spec)
+    fmu = build_component_fmu(reference_component("RVM1Reference_test", ref, STEP, spec.duration, "solid"),
+                              tmp_path, 2)
+    names = SIGNALS["q_ref"] + SIGNALS["qd_ref"] + SIGNALS["qdd_ref"]
+    expected = np.hstack([ref.q, ref.qd, ref.qdd])
+    with FMUHost(fmu, "ref") as host:
+        host.initialize({}, 0.0)
+        for k in range(len(t)):
+            assert np.array_equal(host.get_real(names), expected[k])
+            if k < len(t) - 1:
+                host.do_step(k * STEP, STEP)
+        with pytest.raises(FMUError, match="whole multiple"):
+            host.do_step((len(t) - 1) * STEP, 1.5 * STEP)
+
+
+def test_short_export_validates_and_its_fmus_pass_fmpy_validation(short_export):
+    _, files = short_export
+    for fmu in [*files["closed_loop"].values(), *files["components"].values()]:
+        assert validate_fmu(str(fmu)) == [], fmu.name
+    assert validate_ssp(files["ssp"]) == []
+    with zipfile.ZipFile(files["ssp"]) as z:
+        names = set(z.namelist())
+    assert {"SystemStructure.ssd", "resources/parameters.ssv", "resources/RVM1Plant_native_fmi2.fmu",
+            "resources/RVM1Reference_cad.fmu", "resources/RVM1Controller_cad.fmu"} <= names
+
+
+def test_an_invalid_ssd_is_reported(short_export, tmp_path):
+    _, files = short_export
+    broken = tmp_path / "broken.ssp"
+    with zipfile.ZipFile(files["ssp"]) as src, zipfile.ZipFile(broken, "w") as dst:
+        for item in src.namelist():
+            data = src.read(item)
+            if item == "SystemStructure.ssd":
+                data = data.replace(b'kind="input"', b'kind="sideways"', 1)
+            dst.writestr(item, data)
+    problems = validate_ssp(broken)
+    assert problems and "sideways" in " ".join(problems)
+
+
+def _closed_loop_q(fmu, spec):
+    res = simulate_fmu(str(fmu), step_size=spec.step, stop_time=spec.duration,
+                       output_interval=spec.step, output=Q)
+    return res["time"], np.stack([res[n] for n in Q], axis=1)
+
+
+def test_short_closed_loop_and_ssp_reproduce_the_run(short_export):
+    spec, files = short_export
+    expected = _q(run(spec))
+    for fmu in files["closed_loop"].values():
+        t, q = _closed_loop_q(fmu, spec)
+        assert np.allclose(t, spec.step * np.arange(len(expected)), rtol=0, atol=1e-12)
+        assert np.abs(q - expected).max() <= 1e-9
+    out = simulate_ssp(files["ssp"], spec.step, record=[f"plant.{n}" for n in Q])
+    assert np.abs(np.stack([out[f"plant.{n}"] for n in Q], 1) - expected).max() <= 1e-9
+
+
+def test_closed_loop_step_must_cover_whole_samples_and_failure_does_not_abort(short_export):
+    _, files = short_export
+    with FMUHost(files["closed_loop"][3], "loop") as host:
+        host.initialize({}, 0.0)
+        with pytest.raises(FMUError, match="whole multiple"):
+            host.do_step(0.0, 0.5 * STEP)
+        q_before = host.get_real(Q)
+        host.do_step(0.0, 10 * STEP)    # ten samples in one call
+        assert not np.array_equal(host.get_real(Q), q_before)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path, name", [(PAPER, "cad"), (PAPER, "solid"),
+                                        (CROSS, "pd plant=cad model=solid"),
+                                        (CROSS, "ct plant=solid model=cad")])
+def test_exported_run_reproduces_rvm1_run_at_every_communication_point(tmp_path, path, name):
+    spec = _spec(path, name)
+    files = export_run(spec, tmp_path)
+    expected = _q(run(spec))
+    for fmu in [*files["closed_loop"].values(), *files["components"].values()]:
+        assert validate_fmu(str(fmu)) == [], fmu.name
+    assert validate_ssp(files["ssp"]) == []
+    for version, fmu in files["closed_loop"].items():
+        _, q = _closed_loop_q(fmu, spec)
+        assert q.shape == expected.shape
+        assert np.abs(q - expected).max() <= 1e-9, f"closed loop FMI {version}"
+    out = simulate_ssp(files["ssp"], spec.step, record=[f"plant.{n}" for n in Q])
+    assert np.abs(np.stack([out[f"plant.{n}"] for n in Q], 1) - expected).max() <= 1e-9
+    if "model=solid" in name and name.startswith("pd"):
+        assert "model" in files["components"]      # G of the controller's own set, natively
+
+
+@pytest.mark.slow
+def test_cli_export_writes_a_manifest_and_every_run(tmp_path):
+    scenario = tmp_path / "tiny.toml"
+    scenario.write_text((PAPER.read_text() + "\n").replace("duration = 1.5", "duration = 0.01"))
+    out = tmp_path / "out"
+    proc = subprocess.run([str(ROOT / ".venv" / "bin" / "rvm1"), "export", str(scenario), "--out",
+                           str(out)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert set(manifest["runs"]) == {"cad", "solid"}
+    for entry in manifest["runs"].values():
+        assert (out / entry["ssp"]).is_file() and (out / entry["closed_loop"]["fmi2"]).is_file()
+
+
+@pytest.mark.slow
+def test_plain_c_host_runs_the_closed_loop_fmu_like_rvm1_run(short_export, tmp_path):
+    from fmpy import extract
+    from fmpy.model_description import read_model_description
+    import fmpy
+    spec, files = short_export
+    host = tmp_path / "fmi2_host"
+    subprocess.run(["cc", "-std=c99", "-O2", "-I", str(Path(fmpy.__file__).parent / "c-code"),
+                    str(ROOT / "tests" / "c_host" / "fmi2_host.c"), "-o", str(host), "-ldl", "-lm"],
+                   check=True)
+    fmu = files["closed_loop"][2]
+    folder = Path(extract(str(fmu), str(tmp_path / "unzipped")))
+    md = read_model_description(str(fmu))
+    binary = folder / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+    proc = subprocess.run([str(host), str(binary), md.guid, "loop", repr(spec.duration), repr(spec.step)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    values = dict(line.split() for line in proc.stdout.splitlines())
+    q_host = np.array([float(v) for k, v in [l.split() for l in proc.stdout.splitlines()] if k == "q"])
+    assert float(values["t"]) == pytest.approx(spec.duration)
+    assert np.abs(q_host - _q(run(spec))[-1]).max() <= 1e-9
