@@ -30,6 +30,7 @@ from rvm1.fmu_interface import BY_NAME, start_values
 from .export_components import (ExportError, closed_loop_component, controller_component,
                                 controller_law, model_component, reference_component)
 from .plants import fmu_path
+from .spec import ScenarioError
 from .ssp import write_ssp
 
 __all__ = ["ExportError", "export_run", "export_scenario", "run_stem"]
@@ -136,7 +137,8 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
     Returns
     -------
     dict
-        ``{run name: export_run(...) or {"error": message}}``.
+        ``{run name: export_run(...) or {"error": message}}`` (a run that cannot be set up
+        or exported is recorded with its message; the others are still exported).
     """
     from .config import load_scenario
     scenario = load_scenario(path)
@@ -146,7 +148,7 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
     for spec in scenario.runs:
         try:
             done[spec.name] = export_run(spec, out_dir / run_stem(spec.name), fmi_versions)
-        except ExportError as exc:
+        except ScenarioError as exc:     # ExportError, or a run rvm1 run would refuse too
             done[spec.name] = {"error": str(exc)}
         if progress is not None:
             progress(spec.name, done[spec.name])

@@ -10,6 +10,8 @@ __all__ = ["register", "main_export"]
 
 def main_export(args) -> int:
     """Export every run; exit 0 if all were exported, 1 if some were refused, 2 on a bad file."""
+    from rvm1.native_build import NativeBuildError
+
     from .export import export_scenario
     from .spec import ScenarioError
 
@@ -24,7 +26,7 @@ def main_export(args) -> int:
 
     try:
         done = export_scenario(args.scenario, out, progress=report)
-    except ScenarioError as exc:
+    except (ScenarioError, NativeBuildError, OSError) as exc:
         print(f"rvm1 export: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {out} ({out / 'manifest.json'})")

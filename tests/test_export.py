@@ -246,3 +246,23 @@ def test_plain_c_host_runs_the_closed_loop_fmu_like_rvm1_run(short_export, tmp_p
     q_host = np.array([float(v) for k, v in [l.split() for l in proc.stdout.splitlines()] if k == "q"])
     assert float(values["t"]) == pytest.approx(spec.duration)
     assert np.abs(q_host - _q(run(spec))[-1]).max() <= 1e-9
+
+
+@pytest.mark.slow
+def test_a_run_that_cannot_be_exported_is_recorded_and_the_others_are_written(tmp_path, monkeypatch):
+    (tmp_path / "userlaw.py").write_text(
+        "import control as ct, numpy as np\n"
+        "def factory(model, name='my_tanh_law'):\n"
+        "    names = [f'q_ref[{i}]' for i in range(1, 6)] + [f'q[{i}]' for i in range(1, 6)]\n"
+        "    return ct.nlsys(None, lambda t, x, u, p: np.tanh(u[:5] - u[5:]), inputs=names,\n"
+        "                    outputs=[f'tau[{i}]' for i in range(1, 6)], name=name)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    scenario = tmp_path / "mixed.toml"
+    scenario.write_text('duration = 0.005\nstep = 1e-4\n[[run]]\nname = "pd"\ncontroller = "pd_gravity"\n'
+                        '[[run]]\nname = "user"\ncontroller = "userlaw:factory"\ncheck_step = false\n')
+    from rvm1.scenarios.export import export_scenario
+    done = export_scenario(scenario, tmp_path / "out", fmi_versions=(2,))
+    assert "error" not in done["pd"] and done["pd"]["ssp"].is_file()
+    assert "my_tanh_law" in done["user"]["error"] and "python-control ss" in done["user"]["error"]
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert manifest["runs"]["user"] == {"error": done["user"]["error"]}

@@ -22,7 +22,6 @@ import hashlib
 import html
 import os
 import shutil
-import subprocess
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
@@ -31,9 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from .fmu_interface import VARIABLES, Variable
-from .native_build import (CFLAGS, NativeBuildError, _CAPABILITIES, _LOG_CATEGORIES, _PLATFORM_DIR,
-                           _c_double, _identifier, _token, c_source_dir, fmi_header_dir,
-                           generate_header)
+from .native_build import (NativeBuildError, _CAPABILITIES, _LOG_CATEGORIES, _PLATFORM_DIR,
+                           _build_description, _c_double, _identifier, _token, c_source_dir,
+                           compile_binary, generate_header)
 from .model_description import model_description
 
 __all__ = ["Component", "COMPONENT_SOURCES", "build_component_fmu", "plant_map", "table"]
@@ -155,18 +154,6 @@ def _digest(c: Component) -> str:
     return h.hexdigest()
 
 
-def _build_description(model_identifier: str, fmi_version: int) -> bytes:
-    import xml.etree.ElementTree as ET
-    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
-    config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model_identifier)
-    files = ET.SubElement(config, "SourceFileSet", language="C99")
-    for name in COMPONENT_SOURCES[fmi_version]:
-        ET.SubElement(files, "SourceFile", name=name)
-    ET.SubElement(config, "Library", name="m")
-    ET.indent(root)
-    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-
-
 def build_component_fmu(c: Component, out_dir, fmi_version: int = 2) -> Path:
     """Compile a component FMU into ``out_dir`` (``<name>.fmu``, written atomically).
 
@@ -198,14 +185,10 @@ def build_component_fmu(c: Component, out_dir, fmi_version: int = 2) -> Path:
         (sources / "fmu_variables.h").write_text(_fmu_variables(c, token))
         (sources / "component_config.h").write_text(_config_header(c))
         if fmi_version == 3:
-            (sources / "buildDescription.xml").write_bytes(_build_description(model_identifier, 3))
-        binary = tmp / f"{model_identifier}.so"
-        cmd = [compiler, *CFLAGS, f"-I{sources}", f"-I{fmi_header_dir()}",
-               *(str(sources / f) for f in sources_list), "-o", str(binary), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise NativeBuildError(f"compiling the component FMU {c.name} failed ({' '.join(cmd)}):\n"
-                                   f"{proc.stdout}{proc.stderr}")
+            (sources / "buildDescription.xml").write_bytes(_build_description(model_identifier,
+                                                                              sources_list))
+        binary = compile_binary(compiler, sources, sources_list, tmp / f"{model_identifier}.so",
+                                f"the component FMU {c.name}")
         attributes = {"modelName": c.model_name,
                       ("guid" if fmi_version == 2 else "instantiationToken"): token,
                       "description": c.description, "generationTool": "rvm1.component_build",

@@ -223,16 +223,32 @@ def native_model_description(fmi_version: int, values: dict, token: str, model_i
                              _LOG_CATEGORIES, C_SOURCES[2] if fmi_version == 2 else ())
 
 
-def _build_description(model_identifier: str) -> bytes:
+def _build_description(model_identifier: str, sources=C_SOURCES[3]) -> bytes:
     """FMI 3.0 ``sources/buildDescription.xml``: the C files and libm."""
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
     config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model_identifier)
     files = ET.SubElement(config, "SourceFileSet", language="C99")
-    for name in C_SOURCES[3]:
+    for name in sources:
         ET.SubElement(files, "SourceFile", name=name)
     ET.SubElement(config, "Library", name="m")
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def compile_binary(compiler: str, sources: Path, files, binary: Path, what: str) -> Path:
+    """Compile ``files`` of the folder ``sources`` into the shared library ``binary``.
+
+    Raises
+    ------
+    NativeBuildError
+        Naming ``what`` and quoting the compiler's command and messages.
+    """
+    cmd = [compiler, *CFLAGS, f"-I{sources}", f"-I{fmi_header_dir()}",
+           *(str(sources / f) for f in files), "-o", str(binary), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise NativeBuildError(f"compiling {what} failed ({' '.join(cmd)}):\n{proc.stdout}{proc.stderr}")
+    return binary
 
 
 def reference_run(robot, duration: float = REFERENCE_DURATION, every: int = 10):
@@ -354,13 +370,8 @@ def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str
         (sources / "fmu_variables.h").write_text(PLANT_FMU_VARIABLES_H)
         if fmi_version == 3:
             (sources / "buildDescription.xml").write_bytes(_build_description(model_identifier))
-        binary = tmp / f"{model_identifier}.so"
-        cmd = [compiler, *CFLAGS, f"-I{sources}", f"-I{fmi_header_dir()}",
-               *(str(sources / f) for f in C_SOURCES[fmi_version]), "-o", str(binary), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise NativeBuildError(f"compiling the native FMU failed ({' '.join(cmd)}):\n"
-                                   f"{proc.stdout}{proc.stderr}")
+        binary = compile_binary(compiler, sources, C_SOURCES[fmi_version],
+                                tmp / f"{model_identifier}.so", "the native FMU")
         doc = _DOC_HTML.format(name=html.escape(name), version=f"{fmi_version}.0",
                                set=html.escape(set_name), h_max=DEFAULT_H_MAX,
                                step=DEFAULT_EXPERIMENT["stepSize"], duration=REFERENCE_DURATION,
