@@ -8,6 +8,8 @@ both runs together, the stepping in three importers' ways:
 * one call: a single doStep over the whole 1.5 s (the FMU takes the 15 000 samples inside);
 * fmpy.simulate_fmu with output_interval = h, recording q at every point (total time);
 
+with, as a baseline of the call overhead, the plant FMU alone driven per step the same way;
+
 and, in the same run, `rvm1 run`'s loop time for the same two runs. The largest
 difference of q from `rvm1 run` over every communication point is printed too.
 
@@ -18,6 +20,7 @@ both runs < 0.2 s on this machine)
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -32,6 +35,7 @@ from rvm1.scenarios.export import run_stem
 from rvm1.scenarios.export_components import closed_loop_component, controller_law
 from rvm1.scenarios.host import FMUHost
 from rvm1.scenarios.loop import _prepare, run
+from rvm1.scenarios.plants import fmu_path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -62,6 +66,21 @@ def _per_sample(fmu, spec):
         return time.perf_counter() - t0, rows[:, :5]
 
 
+def _plant_alone(spec):
+    """Baseline of the same calls: the plant FMU with a constant torque, per step."""
+    n = int(round(spec.duration / spec.step))
+    with FMUHost(fmu_path("native"), "plant") as host:
+        host.initialize({}, 0.0)
+        io = host.real_io(host.refs(Q + QD), host.refs([f"tau[{i}]" for i in range(1, 6)]))
+        row, tau = np.empty(10), np.zeros(5)
+        t0 = time.perf_counter()
+        io.read(row)
+        for k in range(n):
+            io.step(k * spec.step, spec.step, tau)
+            io.read(row)
+        return time.perf_counter() - t0
+
+
 def _one_call(fmu, spec):
     with FMUHost(fmu, "bench") as host:
         host.initialize({}, 0.0)
@@ -80,7 +99,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         out = args.build or Path(tmp)
         fmus = {s.name: _build(s, out) for s in specs}
-        totals = {"per_sample": 0.0, "one_call": 0.0, "fmpy": 0.0, "rvm1_run": 0.0}
+        totals = {"per_sample": 0.0, "one_call": 0.0, "fmpy": 0.0, "rvm1_run": 0.0, "plant": 0.0}
         worst = 0.0
         for spec in specs:
             result = run(spec)
@@ -88,6 +107,7 @@ def main(argv=None) -> int:
             totals["rvm1_run"] += result.timing["total"]
             dt, q = _per_sample(fmus[spec.name], spec)
             totals["per_sample"] += dt
+            totals["plant"] += _plant_alone(spec)
             worst = max(worst, float(np.abs(q - expected).max()))
             dt, q_end = _one_call(fmus[spec.name], spec)
             totals["one_call"] += dt
@@ -102,10 +122,12 @@ def main(argv=None) -> int:
           "through the closed-loop FMUs (FMI 2.0):")
     print(f"  per-sample doStep + read q, qd (ctypes): {totals['per_sample']:.3f} s "
           f"({totals['per_sample'] / n * 1e6:.2f} us/sample; target < 0.2 s)")
+    print(f"  the plant FMU alone, same calls (+ set tau): {totals['plant']:.3f} s")
     print(f"  one doStep over each run:                {totals['one_call']:.3f} s")
     print(f"  fmpy.simulate_fmu, q at every point:     {totals['fmpy']:.3f} s")
     print(f"  rvm1 run (total of both runs):           {totals['rvm1_run']:.3f} s")
     print(f"  max |q_FMU - q_rvm1 run| over every communication point: {worst:.3g} rad")
+    print(f"  load average during the run: {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)")
     return 0
 
 

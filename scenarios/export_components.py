@@ -177,6 +177,8 @@ def _defaults(variables, step: float, rows: int = 1) -> tuple:
               "CMP_PLANT_VR": ("int", -np.ones(len(VARIABLES), dtype=int)),
               "CMP_MODEL_VR": ("int", plant_map(variables, "model.")),
               "CMP_PLANT_TAU": ("int", np.array(vrs("tau"))),
+              "CMP_PLANT_QDD": ("int", np.array(vrs("qdd"))),
+              "CMP_QDD_VR": ("int", _vr_of(variables, [f"qdd[{i + 1}]" for i in range(N)])),
               "CMP_CTRL_IN_VR": ("int", -np.ones(len(INPUTS), dtype=int)),
               "CMP_LTI_IN": ("int", np.zeros(1, dtype=int)),
               "CMP_LTI_OUT": ("int", np.arange(N)),

@@ -164,8 +164,7 @@ int component_outputs(const ComponentData *d, double *values, char *msg, size_t 
         double pv[CMP_PLANT_N];
         memcpy(pv, d->pv, sizeof pv);
         for (i = 0; i < RVM1_NJ; i++) pv[CMP_PLANT_TAU[i]] = tau[i];
-        if (model_outputs(&d->plant, pv, msg, len) || model_qdd(&d->plant, pv, msg, len))
-            return MODEL_BAD_INPUT;
+        if (model_outputs(&d->plant, pv, msg, len)) return MODEL_BAD_INPUT;
         for (j = 0; j < CMP_PLANT_N; j++) {
             int vr = CMP_PLANT_VR[j];
             if (vr >= 0 && RVM1_CAUSALITY[vr] == RVM1_OUTPUT) values[vr] = pv[j];
@@ -186,9 +185,17 @@ int component_outputs(const ComponentData *d, double *values, char *msg, size_t 
     return MODEL_OK;
 }
 
+/* The arm's qdd (a forward dynamics) only when it is read, as in the plant FMU; called
+ * after component_outputs, so values holds this sample's tau. */
 int component_qdd(const ComponentData *d, double *values, char *msg, size_t len)
 {
-    (void)d, (void)values, (void)msg, (void)len;
+    double pv[CMP_PLANT_N];
+    int i;
+    if (!CMP_PLANT) return MODEL_OK;
+    memcpy(pv, d->pv, sizeof pv);
+    for (i = 0; i < RVM1_NJ; i++) pv[CMP_PLANT_TAU[i]] = values[CMP_TAU_VR[i]];
+    if (model_qdd(&d->plant, pv, msg, len)) return MODEL_BAD_INPUT;
+    for (i = 0; i < RVM1_NJ; i++) values[CMP_QDD_VR[i]] = pv[CMP_PLANT_QDD[i]];
     return MODEL_OK;
 }
 

@@ -33,7 +33,7 @@ typedef struct {
 
 int component_setup(ComponentData *d, const double *values, char *msg, size_t len);
 int component_outputs(const ComponentData *d, double *values, char *msg, size_t len);
-/* Every output is written by component_outputs: nothing is left for a lazy qdd. */
+/* The closed loop's qdd, computed only when read (fmu_core.c's lazy qdd). */
 int component_qdd(const ComponentData *d, double *values, char *msg, size_t len);
 int component_step(ComponentData *d, const double *values, double h, char *msg, size_t len);
 
