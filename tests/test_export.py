@@ -143,6 +143,9 @@ def test_short_export_validates_and_its_fmus_pass_fmpy_validation(short_export):
     for fmu in [*files["closed_loop"].values(), *files["components"].values()]:
         assert validate_fmu(str(fmu)) == [], fmu.name
     assert validate_ssp(files["ssp"]) == []
+    from fmpy.ssp.ssd import read_ssd
+    system = read_ssd(str(files["ssp"]), validate=True).system    # fmpy's own SSD reader accepts it
+    assert {c.name for c in system.elements} == {"reference", "controller", "plant"}
     with zipfile.ZipFile(files["ssp"]) as z:
         names = set(z.namelist())
     assert {"SystemStructure.ssd", "resources/parameters.ssv", "resources/RVM1Plant_native_fmi2.fmu",
