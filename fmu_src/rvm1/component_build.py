@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fmu_interface import VARIABLES, Variable
+from .fmu_interface import UNITS, VARIABLES, Variable
 from .native_build import (NativeBuildError, _CAPABILITIES, _LOG_CATEGORIES, _PLATFORM_DIR,
                            _build_description, _c_double, _identifier, _token, c_source_dir,
                            compile_binary, generate_header)
@@ -41,6 +41,14 @@ _COMMON = ("model.c", "control.c", "component.c", "fmu_core.c")
 #: C files compiled per FMI version.
 COMPONENT_SOURCES = {2: _COMMON + ("fmi2_glue.c",), 3: _COMMON + ("fmi3_glue.c",)}
 _HEADERS = ("model.h", "control.h", "component.h", "fmu_core.h")
+#: The plant's units and those of controller gains.
+COMPONENT_UNITS = {
+    **UNITS,
+    "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, {}),
+    "N.m/(rad.s)": ({"kg": 1, "m": 2, "s": -3, "rad": -1}, {}),
+    "1/s": ({"s": -1}, {}),
+    "1/s2": ({"s": -2}, {}),
+}
 _HOOKS = """
 /* component.c's hooks behind fmu_core's names (not inside component.c itself) */
 #include "component.h"
@@ -198,7 +206,8 @@ def build_component_fmu(c: Component, out_dir, fmi_version: int = 2) -> Path:
         md = model_description(fmi_version, c.values, attributes,
                                {"modelIdentifier": model_identifier, **_CAPABILITIES[fmi_version]},
                                _LOG_CATEGORIES, sources_list if fmi_version == 2 else (),
-                               variables=c.variables, default_experiment=c.default_experiment)
+                               variables=c.variables, default_experiment=c.default_experiment,
+                               units=COMPONENT_UNITS)
         doc = (f'<!DOCTYPE html>\n<html><head><meta charset="utf-8"><title>{html.escape(c.name)}'
                f"</title></head><body>\n<h1>{html.escape(c.name)}: {html.escape(c.description)}</h1>\n"
                f"{c.documentation}\n<p>Building from <code>sources/</code>: compile "

@@ -52,11 +52,6 @@ UNITS = {
     "N.m": ({"kg": 1, "m": 2, "s": -2}, {}),
     "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, {}),
     "s": ({"s": 1}, {}),
-    # controller gains (component FMUs, rvm1.scenarios.export_components)
-    "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, {}),
-    "N.m/(rad.s)": ({"kg": 1, "m": 2, "s": -3, "rad": -1}, {}),
-    "1/s": ({"s": -1}, {}),
-    "1/s2": ({"s": -2}, {}),
 }
 _DISPLAY = {"rad": "deg", "rad/s": "deg/s", "rad/s2": "deg/s2"}
 

@@ -26,11 +26,14 @@ def _format(x: float) -> str:
     return repr(float(x))
 
 
-def unit_definitions(variables=VARIABLES) -> ET.Element:
-    """``UnitDefinitions`` for every unit of the variable table (with DisplayUnits)."""
+def unit_definitions(variables=VARIABLES, units=None) -> ET.Element:
+    """``UnitDefinitions`` for every unit of the variable table (with DisplayUnits).
+
+    ``units`` (default :data:`rvm1.fmu_interface.UNITS`) defines them, in the same form.
+    """
     root = ET.Element("UnitDefinitions")
     used = {v.unit for v in variables} | {"s"}   # "s": FMI 3.0's independent variable time
-    for name, (exponents, displays) in UNITS.items():
+    for name, (exponents, displays) in (UNITS if units is None else units).items():
         if name not in used:
             continue
         unit = ET.SubElement(root, "Unit", name=name)
@@ -115,7 +118,7 @@ def model_variables(fmi_version: int, values: dict, variables=VARIABLES) -> ET.E
 
 def model_description(fmi_version: int, values: dict, attributes: dict, cosimulation: dict,
                       log_categories, source_files=(), variables=VARIABLES,
-                      default_experiment=None) -> bytes:
+                      default_experiment=None, units=None) -> bytes:
     """modelDescription.xml of an FMU (the plant's by default).
 
     Parameters
@@ -138,6 +141,8 @@ def model_description(fmi_version: int, values: dict, attributes: dict, cosimula
     default_experiment : dict, optional
         ``startTime``, ``stopTime``, ``stepSize`` [s]; default the plant's
         :data:`rvm1.fmu_interface.DEFAULT_EXPERIMENT`.
+    units : dict, optional
+        Unit definitions (default :data:`rvm1.fmu_interface.UNITS`).
 
     Returns
     -------
@@ -155,7 +160,7 @@ def model_description(fmi_version: int, values: dict, attributes: dict, cosimula
         listing = ET.SubElement(cs, "SourceFiles")
         for name in files:
             ET.SubElement(listing, "File", name=name)
-    root.append(unit_definitions(variables))
+    root.append(unit_definitions(variables, units))
     categories = ET.SubElement(root, "LogCategories")
     for name, description in log_categories:
         ET.SubElement(categories, "Category", name=name, description=description)
