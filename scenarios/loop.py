@@ -29,7 +29,7 @@ from rvm1.controllers.signals import INPUTS, PLANT_OUTPUTS, N
 from rvm1.fmu_interface import start_values
 from rvm1.kinematics import UnreachableError
 from rvm1.native import NativeError, library
-from rvm1.parameters import ParameterError, Robot, load
+from rvm1.parameters import SHIPPED_SETS, ParameterError, Robot, load
 
 from .metrics import RunResult, empty_metrics, metrics
 from .native_loop import CHUNK, NativeLoop, native_twin, plant_values
@@ -114,9 +114,17 @@ class _Progress:
             sys.stderr.flush()
 
 
+_SHIPPED: dict = {}
+
+
 def _load(name, what):
     if isinstance(name, Robot):
         return name
+    if name in SHIPPED_SETS:
+        # package data never changes: parse it once per process, not once per sweep run
+        if name not in _SHIPPED:
+            _SHIPPED[name] = load(name)
+        return _SHIPPED[name]
     try:
         return load(name)
     except ParameterError as exc:
@@ -233,6 +241,10 @@ def _loop_kind(spec, sampled, plant) -> str:
     if spec.loop == "native":
         if why:
             raise ScenarioError(f"loop: 'native' asked for, but {why}; use loop = 'python' or 'auto'")
+        if not _native_plant(spec, plant):
+            raise ScenarioError(f"loop: 'native' steps the native FMU's model core, but the plant "
+                                f"is another FMU (fmu = {str(spec.fmu)!r}); use fmu = 'native' or "
+                                "loop = 'python'")
         try:
             library(required=True)
         except NativeError as exc:
@@ -265,7 +277,7 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     block = 64
     stop = None
     failure = ""
-    loop_start = clock()
+    loop_start, cpu_start = clock(), time.process_time()
     result.timing["setup"] = loop_start - t_start
     for k in range(n + 1):
         tk = t[k]
@@ -311,7 +323,8 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
         stop = _divergence(Y, TAU, ref.q, (n // block) * block, min(k + 1, n + 1), limit)
     bar.done()
     loop_time = clock() - loop_start
-    result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl)
+    result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl,
+                         loop_cpu=time.process_time() - cpu_start)
     _finish(result, t, Y, TAU, ref, stop, spec, failure)
 
 
@@ -320,7 +333,7 @@ def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
     native = NativeLoop(plant_values(plant_robot, q0, spec.h_max), sampled, ref, spec.step)
     n = len(t) - 1
     bar = _Progress(spec.name, n, progress)
-    loop_start = time.perf_counter()
+    loop_start, cpu_start = time.perf_counter(), time.process_time()
     result.timing["setup"] = loop_start - t_start
     stop, failure = None, ""
     for k0 in range(0, n + 1, CHUNK):
@@ -333,7 +346,8 @@ def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
             break
         bar.update(min(k0 + CHUNK, n))
     bar.done()
-    result.timing["native_loop"] = time.perf_counter() - loop_start
+    result.timing.update(native_loop=time.perf_counter() - loop_start,
+                         loop_cpu=time.process_time() - cpu_start)
     _finish(result, t, native.Y, native.TAU, ref, stop, spec, failure)
 
 

@@ -159,18 +159,21 @@ def _user_module(tmp_path, monkeypatch):
                 D[j, col[f"qd_ref[{i}]"]], D[j, col[f"qd[{i}]"]] = Kd[j], -Kd[j]
                 D[j, col[f"G[{i}]"]] = 1.0
                 B[j, col[f"q_ref[{i}]"]], B[j, col[f"q[{i}]"]] = a * Kp[j], -a * Kp[j]
+            if a == 0:      # static: D only
+                return ct.ss(np.zeros((0, 0)), np.zeros((0, 25)), np.zeros((5, 0)), D,
+                             inputs=names, outputs=[f"tau[{i}]" for i in range(1, 6)])
             return ct.ss(-a * np.eye(5), B, np.eye(5), D, inputs=names,
                          outputs=[f"tau[{i}]" for i in range(1, 6)])
     """))
     monkeypatch.syspath_prepend(str(tmp_path))
 
 
-@pytest.mark.parametrize("name", SETS)
-def test_state_space_controller_runs_natively_as_in_python(name, tmp_path, monkeypatch):
+@pytest.mark.parametrize("name, a", [("cad", 80.0), ("solid", 80.0), ("cad", 0.0)])
+def test_state_space_controller_runs_natively_as_in_python(name, a, tmp_path, monkeypatch):
     _user_module(tmp_path, monkeypatch)
     spec = RunSpec(duration=0.3, plant_params=name, controller="lti_ctrl:lag_pd",
                    controller_params={"Kp": [9.0, 28.0, 10.0, 20.0, 3.0],
-                                      "Kd": [2.0, 8.0, 5.0, 2.0, 1.0]})
+                                      "Kd": [2.0, 8.0, 5.0, 2.0, 1.0], "a": a})
     py, nat = _both(spec)
     assert py.status == nat.status == "ok", (py.message, nat.message)
     assert run(spec).loop == "native"                           # auto picks it
@@ -197,6 +200,8 @@ def test_loop_key_is_validated_and_a_forced_native_loop_says_why_not():
     forced = run(spec.replace(loop="native"))
     assert forced.status == "error"
     assert "loop: 'native'" in forced.message and "native twin" in forced.message
+    other = run(RunSpec(duration=0.002, fmu="python", loop="native"))
+    assert other.status == "error" and "fmu = 'python'" in other.message
 
 
 # ------------------------------------------------------------ lazy qdd in the FMU
@@ -214,3 +219,15 @@ def test_fmu_qdd_is_computed_when_read_and_follows_the_torque(tmp_path):
         host.do_step(0.0, 1e-3)
         q, qd = host.get_real(vrs("q")), host.get_real(vrs("qd"))
         _close(host.get_real(vrs("qdd")), dynamics.forward_dynamics(robot, q, qd, tau))
+
+
+def test_a_run_on_a_reused_native_fmu_plant_takes_the_native_loop():
+    """The sweeps hand run() an open FMUPlant: the native FMU's runs go native there too."""
+    from rvm1.scenarios import FMUPlant
+    spec = RunSpec(duration=0.05, plant_params="solid", controller_model="cad")
+    with FMUPlant(fmu_path("native")) as plant:
+        reused = run(spec, plant)
+        python = run(spec.replace(loop="python"), plant)
+    assert (reused.loop, python.loop) == ("native", "python")
+    assert reused.status == python.status == "ok"
+    assert _max_diff(reused, python) <= 1e-12
