@@ -121,8 +121,9 @@ def test_model_fmu_gives_gravity_and_inverse_dynamics_of_its_set(tmp_path):
                                atol=1e-10)
 
 
-def test_reference_fmu_holds_the_runners_samples_bit_for_bit(tmp_path):
-    spec = _spec(PAPER, "solid", duration=0.05, move_time=0.04)
+@pytest.mark.parametrize("kind", ["quintic", "cartesian", "step"])
+def test_reference_fmu_holds_the_runners_samples_bit_for_bit(tmp_path, kind):
+    spec = _spec(PAPER, "solid", duration=0.05, move_time=0.04, reference=kind, start=0.005)
     *_, t, ref, _ = _prepare(spec)
     fmu = build_component_fmu(reference_component("RVM1Reference_test", ref, STEP, spec.duration, "solid"),
                               tmp_path, 2)
