@@ -42,8 +42,18 @@ def run_stem(name: str) -> str:
 
 
 def _prepare(spec):
-    from .loop import _prepare as prepare   # the runner's own setup: same reference and controller
-    return prepare(spec)
+    """The runner's own setup (same reference and controller) and its sampled-loop check."""
+    from rvm1 import dynamics
+    from rvm1.controllers.signals import INPUTS
+
+    from .loop import _prepare as prepare, check_sampled_loop
+    prepared = plant_robot, _, system, _, _, _, q0 = prepare(spec)
+    if spec.check_step:
+        u0 = np.zeros(len(INPUTS))
+        u0[INPUTS.find("q_ref")] = u0[INPUTS.find("q")] = q0
+        u0[INPUTS.find("G")] = dynamics.gravity(plant_robot, q0)
+        check_sampled_loop(plant_robot, system, u0, spec.step, q0)
+    return prepared
 
 
 def _ssp_layout(law, has_model: bool):

@@ -103,6 +103,11 @@ def test_controller_fmu_of_a_continuous_ss_follows_the_zoh_discretisation(tmp_pa
             assert np.allclose(host.get_real(TAU), expected, rtol=1e-12, atol=1e-12)
             sampled.update(k * STEP, u)
             host.do_step(k * STEP, STEP)
+    with FMUHost(fmu, "bad") as host:      # a non-finite matrix entry is refused, named
+        host.set_real(["C[2,3]"], [float("nan")])
+        host.enter_initialization(0.0)
+        with pytest.raises(FMUError, match=r"C\[2,3\] = nan: must be finite"):
+            host.exit_initialization()
 
 
 def test_model_fmu_gives_gravity_and_inverse_dynamics_of_its_set(tmp_path):
@@ -270,3 +275,11 @@ def test_a_run_that_cannot_be_exported_is_recorded_and_the_others_are_written(tm
     assert "my_tanh_law" in done["user"]["error"] and "python-control ss" in done["user"]["error"]
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert manifest["runs"]["user"] == {"error": done["user"]["error"]}
+
+
+def test_a_step_rvm1_run_refuses_is_not_exported(tmp_path):
+    from rvm1.scenarios.spec import SampledLoopError
+    spec = _spec(PAPER, "cad", duration=0.01, step=5e-3)
+    with pytest.raises(SampledLoopError, match="too long"):
+        export_run(spec, tmp_path)
+    assert not list(tmp_path.rglob("*.fmu"))

@@ -54,6 +54,18 @@ static int params_from(Rvm1Params *p, const double *values, const int *map, char
     return model_params(p, pv, msg, len);
 }
 
+/* 1 if every matrix entry is finite, else 0 with a message naming the first bad parameter. */
+static int finite_params(const double *x, const int *vr, int n, char *msg, size_t len)
+{
+    int i;
+    for (i = 0; i < n; i++)
+        if (!isfinite(x[i])) {
+            snprintf(msg, len, "%s = %.17g: must be finite", RVM1_NAMES[vr[i]], x[i]);
+            return 0;
+        }
+    return 1;
+}
+
 static int setup_controller(ComponentData *d, const double *values, char *msg, size_t len)
 {
     Rvm1Controller *c = &d->ctrl;
@@ -71,8 +83,11 @@ static int setup_controller(ComponentData *d, const double *values, char *msg, s
         read_vector(values, CMP_LTI_B_VR, CMP_LTI_NX * CMP_LTI_NV, d->B);
         read_vector(values, CMP_LTI_C_VR, CMP_LTI_NY * CMP_LTI_NX, d->C);
         read_vector(values, CMP_LTI_D_VR, CMP_LTI_NY * CMP_LTI_NV, d->D);
-        for (i = 0; i < CMP_LTI_NX * CMP_LTI_NX; i++)
-            if (!isfinite(d->A[i])) FAIL("%s = %.17g: must be finite", RVM1_NAMES[CMP_LTI_A_VR[i]], d->A[i]);
+        if (!finite_params(d->A, CMP_LTI_A_VR, CMP_LTI_NX * CMP_LTI_NX, msg, len)
+            || !finite_params(d->B, CMP_LTI_B_VR, CMP_LTI_NX * CMP_LTI_NV, msg, len)
+            || !finite_params(d->C, CMP_LTI_C_VR, CMP_LTI_NY * CMP_LTI_NX, msg, len)
+            || !finite_params(d->D, CMP_LTI_D_VR, CMP_LTI_NY * CMP_LTI_NV, msg, len))
+            return MODEL_BAD_INPUT;
         memset(d->x, 0, sizeof d->x);
     } else if (c->kind == RVM1_CTRL_PID_GRAVITY) {
         Rvm1PidGravity *p = &c->c.pid;
