@@ -245,11 +245,11 @@ def reference_component(name: str, ref, step: float, duration: float, set_name: 
     tables["CMP_REF"] = ("double", _reference_table(ref))
     tables["CMP_REF_OUT_VR"] = ("int", _vr_of(variables, _REF_NAMES))
     return Component(name, "RVM1Reference", "RV-M1 joint reference sampled on the communication grid",
-                     variables, {}, config, tables, start_values_plant(), _experiment(step, duration),
+                     variables, {}, config, tables, _plant_start_values(), _experiment(step, duration),
                      _SAMPLE_DOC.format(step=step), set_name)
 
 
-def start_values_plant(robot=None) -> dict:
+def _plant_start_values(robot=None) -> dict:
     """Plant-table start values (defaults for the entries a component does not set)."""
     from rvm1.parameters import load
     return start_values(load("cad") if robot is None else robot)
@@ -269,7 +269,7 @@ def controller_component(name: str, law: ControllerLaw, step: float, duration: f
     values = {s: 0.0 for s in law.inputs}
     values.update(_law_values(law))
     return Component(name, "RVM1Controller", "RV-M1 joint controller, sampled at the step",
-                     variables, values, config, tables, start_values_plant(law.model),
+                     variables, values, config, tables, _plant_start_values(law.model),
                      _experiment(step, duration), _SAMPLE_DOC.format(step=step), set_name)
 
 
