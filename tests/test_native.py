@@ -9,6 +9,7 @@ import pytest
 
 import rvm1
 from rvm1 import dynamics, native
+from rvm1.controllers import PAPER_KD, PAPER_KP
 from rvm1.fmu_interface import BY_NAME, start_values, vrs
 from rvm1.native_build import build_native_fmu
 from rvm1.scenarios import RunSpec, ScenarioError, run
@@ -113,6 +114,8 @@ CASES = [
     dict(plant_params="cad", controller="computed_torque"),
     dict(plant_params="solid", controller="computed_torque", controller_model="cad"),
     dict(plant_params="cad", controller_params={"gravity": "none"}, h_max=4e-5),
+    dict(plant_params="solid", controller="lqr"),
+    dict(plant_params="cad", controller="lqr", controller_model="solid"),
 ]
 
 
@@ -134,13 +137,18 @@ def test_native_loop_equals_the_python_loop_over_the_native_fmu(case):
 
 
 def test_pid_anti_windup_clamp_engages_in_the_native_loop():
-    """With a tight clamp the integral torque saturates; both loops still agree."""
+    """With a tight clamp the integral torque saturates at the limit; both loops agree."""
+    limit, kp, kd = 0.002, np.array(PAPER_KP), np.array(PAPER_KD)
     spec = RunSpec(duration=0.4, controller="pid_gravity", plant_params="cad",
-                   controller_model="solid", controller_params={"integral_limit": 0.002,
-                                                                "Ki": [400.0] * 5})
+                   controller_params={"integral_limit": limit, "Ki": [400.0] * 5})
     py, nat = _both(spec)
     assert py.status == nat.status == "ok"
     assert _max_diff(py, nat) <= 1e-12
+    col = lambda key: np.column_stack([nat.signals[f"{key}[{i}]"] for i in range(1, 6)])  # noqa: E731
+    # the controller reads the plant's G: what is left of tau is the integral torque
+    integral = col("tau") - kp * col("e") - kd * (col("qd_ref") - col("qd")) - col("G")
+    assert np.abs(integral).max() <= limit + 1e-12
+    assert np.all(np.abs(integral).max(axis=0) >= limit - 1e-12)     # every joint clamped
 
 
 def _user_module(tmp_path, monkeypatch):
@@ -192,10 +200,20 @@ def test_diverging_run_stops_at_the_same_sample_with_the_same_message():
     assert _max_diff(py, nat) <= 1e-12
 
 
-def test_loop_key_is_validated_and_a_forced_native_loop_says_why_not():
+def test_loop_key_is_validated_and_a_forced_native_loop_says_why_not(tmp_path, monkeypatch):
     with pytest.raises(ScenarioError, match=r"loop: expected one of 'auto', 'native', 'python'"):
         loads_scenario('loop = "fast"\n', source="s.toml")
-    spec = RunSpec(duration=0.002, controller="lqr")
+    (tmp_path / "nl_ctrl.py").write_text(textwrap.dedent("""
+        import control as ct
+        from rvm1.controllers import pd_gravity
+        def plain_pd(model):
+            # the shipped law as a user's own nlsys: no native twin
+            pd = pd_gravity(model, gravity="none")
+            return ct.nlsys(None, pd.outfcn, inputs=pd.input_labels, outputs=pd.output_labels,
+                            params=pd.params)
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = RunSpec(duration=0.002, controller="nl_ctrl:plain_pd")
     assert run(spec).loop == "python"                          # no native twin: auto -> Python
     forced = run(spec.replace(loop="native"))
     assert forced.status == "error"
