@@ -11,8 +11,9 @@ What a controller becomes (:func:`controller_law`):
 * a python-control ``ss``: the generic LTI controller, ``x <- A x + B v``, ``y = C x + D v``
   with the discrete matrices of :class:`rvm1.controllers.Sampled` (continuous systems
   discretised with the zero-order hold at h) as parameters ``A[i,j]`` ... ``D[i,j]``;
-* ``pd_gravity`` with ``gravity = "input"`` or ``"none"``: the same LTI controller
-  (``D`` from ``Kp``, ``Kd``; G read from the plant or the model FMU);
+* ``pd_gravity`` with ``gravity = "input"`` or ``"none"``, and ``lqr``: the same LTI
+  controller (``D`` from ``Kp``, ``Kd`` or ``K``; G read from the plant, from the model
+  FMU, or for ``lqr`` compensating a model set in the closed loop, computed from it);
 * ``pd_gravity`` with ``gravity = "model"``, ``pid_gravity``, ``computed_torque``: their
   native twins in ``fmu_src/c/control.c`` (gains ``Kp[i]`` ..., the model's parameter
   set as ``model.<plant variable>`` parameters);
@@ -45,7 +46,7 @@ _WHAT = {"q_ref": "Reference angle", "qd_ref": "Reference velocity",
          "qdd_ref": "Reference acceleration", "q": "Measured angle", "qd": "Measured velocity",
          "G": "Gravity torque G(q) of the plant (or the model FMU)"}
 EXPORTABLE = ("a python-control ss (continuous ones discretised with the zero-order hold at "
-              "the step), pd_gravity, pid_gravity (continuous) and computed_torque")
+              "the step), pd_gravity, pid_gravity (continuous), computed_torque and lqr")
 
 
 class ExportError(ScenarioError):
@@ -105,6 +106,20 @@ def _pd_matrix(params, labels):
     return D
 
 
+def _lqr_matrix(params, labels):
+    """``D`` (5 x nv) of ``tau = K_q (q_ref - q) + K_qd (qd_ref - qd) + G`` over ``labels``."""
+    K = np.asarray(params["K"], dtype=float)
+    D = np.zeros((N, len(labels)))
+    for col, label in enumerate(labels):
+        group, k = label.split("[")[0], int(label.split("[")[1][:-1]) - 1
+        if group == "G":
+            D[k, col] = 1.0
+        else:
+            sign = 1.0 if group.endswith("_ref") else -1.0
+            D[:, col] = sign * K[:, k + (N if group.startswith("qd") else 0)]
+    return D
+
+
 def controller_law(sampled, g_port: bool = False) -> ControllerLaw:
     """The exportable form of a run's controller (see the module docstring).
 
@@ -135,13 +150,17 @@ def controller_law(sampled, g_port: bool = False) -> ControllerLaw:
                         sampled.output_index)
     twin, p = system.native_twin, system.params
     kind, gravity, model = twin["kind"], twin["gravity"], twin["model"]
-    if kind == "pd_gravity" and (gravity != "model" or g_port):
+    if kind == "lqr" or (kind == "pd_gravity" and (gravity != "model" or g_port)):
         labels = list(system.input_labels)
         if gravity == "model":
             labels += SIGNALS["G"]
-        law = _lti_law(np.zeros((0, 0)), np.zeros((0, len(labels))), np.zeros((N, 0)),
-                       _pd_matrix(p, labels), labels, np.arange(N))
-        law.model = model if gravity == "model" else None
+        D = _pd_matrix(p, labels) if kind == "pd_gravity" else _lqr_matrix(p, labels)
+        law = _lti_law(np.zeros((0, 0)), np.zeros((0, len(labels))), np.zeros((N, 0)), D, labels,
+                       np.arange(N))
+        if gravity == "model":
+            law.model = model
+            if not g_port:   # the closed loop computes G(q) of the model set itself
+                law.config.update({"CMP_CTRL_MODEL": 1, "CMP_G_FROM_MODEL": 1})
         return law
     gains = [("Kp", "N.m/rad" if kind != "computed_torque" else "1/s2"),
              ("Kd", "N.m.s/rad" if kind != "computed_torque" else "1/s")]
@@ -167,7 +186,7 @@ def _vr_of(variables, names) -> np.ndarray:
 
 def _defaults(variables, step: float, rows: int = 1) -> tuple:
     config = {"CMP_REFERENCE": 0, "CMP_PLANT": 0, "CMP_CONTROLLER": -1, "CMP_DYNAMICS": 0,
-              "CMP_CTRL_MODEL": 0, "CMP_GRAVITY": 0, "CMP_INTEGRAL": 0, "CMP_READS_G": 0,
+              "CMP_CTRL_MODEL": 0, "CMP_G_FROM_MODEL": 0, "CMP_GRAVITY": 0, "CMP_INTEGRAL": 0, "CMP_READS_G": 0,
               "CMP_LTI_NX": 0, "CMP_LTI_NV": 0, "CMP_LTI_NY": 0, "CMP_STEP": float(step),
               "CMP_REF_ROWS": rows}
     none5, none15 = -np.ones(N, dtype=int), -np.ones(3 * N, dtype=int)
@@ -205,9 +224,14 @@ def _controller_tables(law: ControllerLaw, variables, config, tables) -> None:
             tables[f"CMP_{g.upper()}_VR"] = ("int", _vr_of(variables, [f"{g}[{i + 1}]" for i in range(N)]))
 
 
+def _native_model(law: ControllerLaw) -> bool:
+    """Whether the FMU evaluates the law's model set itself (``model.*`` parameters)."""
+    return law.model is not None and (law.kind != _LTI or law.config.get("CMP_G_FROM_MODEL", 0))
+
+
 def _law_rows(law: ControllerLaw) -> list:
     rows = [(name, "parameter", unit, what) for name, _, unit, what in law.params]
-    if law.model is not None and law.kind != _LTI:
+    if _native_model(law):
         rows += [(f"model.{v.name}", "parameter", v.unit, f"Controller model: {v.description}")
                  for v in _SET_PARAMETERS]
     return rows
@@ -215,7 +239,7 @@ def _law_rows(law: ControllerLaw) -> list:
 
 def _law_values(law: ControllerLaw) -> dict:
     values = {name: value for name, value, _, _ in law.params}
-    if law.model is not None and law.kind != _LTI:
+    if _native_model(law):
         model_values = start_values(law.model)
         values.update({f"model.{v.name}": model_values[v.name] for v in _SET_PARAMETERS})
     return values

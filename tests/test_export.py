@@ -221,6 +221,20 @@ def test_exported_run_reproduces_rvm1_run_at_every_communication_point(tmp_path,
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("model", [None, "solid"])
+def test_lqr_is_exported_as_the_lti_controller_and_reproduces_the_run(tmp_path, model):
+    spec = _spec(PAPER, "cad", controller="lqr", controller_params={}, controller_model=model,
+                 duration=0.3)
+    files = export_run(spec, tmp_path, fmi_versions=(2,))
+    expected = _q(run(spec))
+    _, q = _closed_loop_q(files["closed_loop"][2], spec)
+    assert np.abs(q - expected).max() <= 1e-9
+    out = simulate_ssp(files["ssp"], spec.step, record=[f"plant.{n}" for n in Q])
+    assert np.abs(np.stack([out[f"plant.{n}"] for n in Q], 1) - expected).max() <= 1e-9
+    assert ("model" in files["components"]) == (model is not None)
+
+
+@pytest.mark.slow
 def test_cli_export_writes_a_manifest_and_every_run(tmp_path):
     scenario = tmp_path / "tiny.toml"
     scenario.write_text((PAPER.read_text() + "\n").replace("duration = 1.5", "duration = 0.01"))

@@ -33,7 +33,7 @@ static Rvm1Controller bound(const ComponentData *d)
         c.c.lti.work = w->work;
     } else if (c.kind == RVM1_CTRL_PID_GRAVITY) {
         c.c.pid.model = &d->model;
-    } else {
+    } else if (c.kind == RVM1_CTRL_COMPUTED_TORQUE) {
         c.c.ct.model = &d->model;
     }
     return c;
@@ -147,7 +147,7 @@ static void controller_input(const ComponentData *d, const double *values, doubl
         u[RVM1_IN_Q + i] = d->plant.q[i];
         u[RVM1_IN_QD + i] = d->plant.qd[i];
     }
-    if (CMP_READS_G) model_gravity(&d->plant.p, d->plant.q, u + RVM1_IN_G);
+    if (CMP_READS_G) model_gravity(CMP_G_FROM_MODEL ? &d->model : &d->plant.p, d->plant.q, u + RVM1_IN_G);
 }
 
 static int finite(const double *x, int n)

@@ -4,7 +4,9 @@
  * component holds is fixed at build time by the generated fmu_variables.h (sizes and
  * CMP_* switches) and component_config.h (tables):
  *   CMP_REFERENCE   the scenario's joint reference, a table sampled on the grid t_k = k h
- *   CMP_CONTROLLER  a controller of control.h (-1: none; else an Rvm1CtrlKind)
+ *   CMP_CONTROLLER  a controller of control.h (-1: none; 0 LTI, 1 PID/PD + G, 2 computed
+ *                   torque); CMP_G_FROM_MODEL: the closed loop's G input from the
+ *                   controller's model set instead of the arm's
  *   CMP_PLANT       the arm (model.c), the plant FMU's equations
  *   CMP_DYNAMICS    G(q) and inverse dynamics of a parameter set (the "model" FMU)
  * Sample-and-hold at the sample period CMP_STEP: the outputs at t_k are those of sample
