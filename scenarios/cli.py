@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from rvm1.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, add_verb
+
 __all__ = ["register", "main_run"]
 
 
@@ -40,20 +42,21 @@ def main_run(args) -> int:
                 plant.close()
     except ScenarioError as exc:
         print(f"rvm1 run: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     out = Path(args.out) if args.out else Path("results") / Path(args.scenario).stem
     files = write_results(results, out, title=scenario.title, source=str(args.scenario))
     print(f"wrote {out}: {len(files['csv'])} CSV, {len(files['figures'])} figures, "
           f"{files['summary_md'].name}, {files['summary_json'].name}")
-    return 0 if all(r.status == "ok" for r in results) else 1
+    return EXIT_OK if all(r.status == "ok" for r in results) else EXIT_FAILED
 
 
 def register(sub):
     """The ``run`` subcommand."""
-    p = sub.add_parser("run", help="co-simulate a scenario file (controllers + plant FMU)")
+    p = add_verb(sub, "run")
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
     p.add_argument("--out", help="results folder (default results/<scenario name>)")
     p.add_argument("--fmu", help="plant FMU for every run: python, native or a path "
                                  "(overrides the file's fmu key)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar (there is none anyway when stderr is not a terminal)")
     p.set_defaults(func=main_run)

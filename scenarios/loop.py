@@ -17,7 +17,6 @@ beyond the spec's limit, or a non-finite value, stops the run as diverged.
 from __future__ import annotations
 
 import math
-import sys
 import time
 
 import numpy as np
@@ -82,33 +81,11 @@ def check_sampled_loop(plant_robot: Robot, system, u0, h: float, q0, strict: boo
     return info
 
 
-class _Progress:
-    """A one-line progress bar on stderr, shown once a run has taken over a second."""
-
-    def __init__(self, label, total, enabled):
-        self.label, self.total, self.enabled = label, total, enabled
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-        self.shown = False
-
-    def update(self, k):
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if now - self.t0 < 1.0 or now - self.last < 0.2:
-            return
-        self.last, self.shown = now, True
-        frac = k / self.total
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r{self.label[:30]:30s} [{bar:30s}] {100 * frac:5.1f}% "
-                         f"{now - self.t0:6.1f} s")
-        sys.stderr.flush()
-
-    def done(self):
-        if self.shown:
-            sys.stderr.write(f"\r{self.label[:30]:30s} [{'#' * 30}] 100.0% "
-                             f"{time.perf_counter() - self.t0:6.1f} s\n")
-            sys.stderr.flush()
+def _progress_bar(label, total, enabled):
+    """A tqdm bar on stderr for a run that takes over a second, on a terminal only."""
+    from tqdm import tqdm
+    return tqdm(total=total, desc=label[:30], unit="step", unit_scale=True, delay=1.0,
+                mininterval=0.2, leave=True, disable=None if enabled else True)
 
 
 def _load(name, what):
@@ -212,7 +189,8 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     read, step_plant = plant.read, plant.step
     output, update = sampled.output, sampled.update
     limit = spec.divergence_limit
-    bar = _Progress(spec.name, n, progress)
+    bar = _progress_bar(spec.name, n, progress)
+    shown = 0
     clock = time.perf_counter
     t_fmu = t_ctrl = 0.0
     block = 64
@@ -259,10 +237,12 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
             stop = _divergence(Y, TAU, ref.q, k - block + 1, k + 1, limit)
             if stop is not None:
                 break
-            bar.update(k)
+            bar.update(k - shown)
+            shown = k
     if stop is None:
         stop = _divergence(Y, TAU, ref.q, (n // block) * block, min(k + 1, n + 1), limit)
-    bar.done()
+    bar.update(min(k, n) - shown)
+    bar.close()
     loop_time = clock() - loop_start
     result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl)
     end = n + 1

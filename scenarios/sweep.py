@@ -21,8 +21,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from rvm1.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, add_verb
+
 from .sweep_backend import Prepared, RunnerBackend, plant_values, point_inputs
-from .sweep_design import Sweep, SweepError, expand, load_sweep
+from .sweep_design import Sweep, SweepError, expand, load_sweep, with_samples
 from .sweep_exec import LOST, execute
 from .sweep_report import write_summary
 from .sweep_table import (INDEX, TABLE_NAME, TAIL_COLUMNS, TableWriter, format_value, read_rows,
@@ -59,43 +61,61 @@ class SweepResult:
 
 
 class Progress:
-    """A one-line progress bar on stderr: runs done / failed, rate and ETA (no tqdm)."""
+    """Sweep progress on stderr: a tqdm bar (runs done, failed, rate, ETA) on a terminal
+    only, and one estimate line once the first runs are done (terminal or log file).
+
+    Parameters
+    ----------
+    total : int
+        Runs of the sweep; ``already`` of them are in the table from an earlier call.
+    enabled : bool
+        False: nothing at all (``--quiet``).
+    estimate_after : int
+        Runs after which the estimate of the remaining time is printed.
+    """
 
     def __init__(self, total: int, already: int = 0, stream=None, enabled: bool = True,
-                 label: str = "sweep"):
+                 label: str = "sweep", estimate_after: int = 4):
+        from tqdm import tqdm
         self.total, self.already, self.done, self.failed = total, already, 0, 0
         self.stream = stream or sys.stderr
-        self.enabled = enabled
+        self.enabled, self.estimate_after, self.estimated = enabled, estimate_after, False
         self.label = label
         self.start = time.perf_counter()
-        self._draw()
+        # disable=None: tqdm draws only when the stream is a terminal (no \r frames in logs)
+        self.bar = tqdm(total=total, initial=already, desc=label, unit="run", file=self.stream,
+                        disable=None if enabled else True, dynamic_ncols=True)
 
     def update(self, done: int, failed: int) -> None:
         self.done += done
         self.failed += failed
-        self._draw()
+        self.bar.set_postfix(failed=self.failed, refresh=False)
+        self.bar.update(done)
+        left = self.total - self.already - self.done
+        if self.enabled and not self.estimated and self.done >= self.estimate_after and left:
+            self.estimated = True
+            self.bar.write(self.estimate(), file=self.stream)
 
-    def _draw(self, end: str = "") -> None:
-        if not self.enabled:
-            return
-        count = self.already + self.done
-        frac = count / self.total if self.total else 1.0
+    def estimate(self) -> str:
+        """The remaining time at the rate of the runs done so far, as one line."""
         elapsed = time.perf_counter() - self.start
-        left = self.total - count
-        if self.done and left:
-            eta = elapsed / self.done * left
-            eta_text = f"ETA {int(eta // 60)}:{int(eta % 60):02d}"
-        else:
-            eta_text = "ETA --:--" if left else f"in {elapsed:.1f} s"
-        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        self.stream.write(f"\r{self.label} [{bar}] {count}/{self.total} runs, "
-                          f"{self.failed} failed, {eta_text} " + end)
-        self.stream.flush()
+        left = self.total - self.already - self.done
+        eta = elapsed / max(self.done, 1) * left
+        return (f"{self.label}: {self.done} runs in {elapsed:.1f} s "
+                f"({elapsed / max(self.done, 1):.2g} s each with the workers running); "
+                f"{left} left, about {_duration(eta)} more")
 
     def close(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+        self.bar.close()
+
+
+def _duration(seconds: float) -> str:
+    """``seconds`` for a person: ``42 s``, ``7 min``, ``2.5 h``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def _check_resume(table: Path, columns: tuple, prepared: list, resume: bool) -> list:
@@ -129,7 +149,7 @@ def _check_resume(table: Path, columns: tuple, prepared: list, resume: bool) -> 
 def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
               scheduler: str | None = None, resume: bool = False, backend=None,
               progress: bool = True, batch_size: int | None = None, client_hook=None,
-              summary: bool = True) -> SweepResult:
+              summary: bool = True, samples: int | None = None) -> SweepResult:
     """Run a sweep and write its table and summary into ``out``.
 
     Parameters
@@ -154,6 +174,8 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
         Called with the Dask client once connected.
     summary : bool
         Write ``summary.md`` and figures.
+    samples : int, optional
+        Random draws per grid point, replacing the file's ``sweep.samples``.
 
     Raises
     ------
@@ -163,6 +185,8 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
     t0 = time.perf_counter()
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
+    if samples is not None:
+        sweep = with_samples(sweep, samples)
     backend = backend or RunnerBackend()
     metrics = _metric_columns(sweep, backend)
     prepared = backend.prepare(sweep, expand(sweep))
@@ -238,30 +262,40 @@ def _execute(backend, todo: list, record, **options) -> None:
         execute(backend, jobs, record, **options)
 
 
+def _print_dashboard(client) -> None:
+    """Say where Dask's dashboard (task stream, worker load, progress) is, or why there is none."""
+    from .sweep_exec import dashboard_available
+    if dashboard_available() and client.dashboard_link:
+        print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr)
+    else:
+        print("Dask dashboard: not available (it needs bokeh: pip install 'rvm1[dashboard]')",
+              file=sys.stderr)
+
+
 def _cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 0:
         print(f"rvm1 sweep: --workers must be >= 0, got {args.workers}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     out = args.out or str(Path("sweeps") / Path(args.file).stem)
     try:
         workers = (os.cpu_count() or 1) if args.workers is None else args.workers
         result = run_sweep(args.file, out, workers=workers,
                            scheduler=args.scheduler, resume=args.resume,
-                           progress=not args.quiet, batch_size=args.batch_size)
+                           progress=not args.quiet, batch_size=args.batch_size,
+                           client_hook=_print_dashboard, samples=args.samples)
     except SweepError as exc:
         print(f"rvm1 sweep: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     print(f"{len(result.rows)} runs ({result.ran} run now, {result.failed} failed) in "
           f"{result.wall_time_s:.1f} s")
     print(f"table: {result.table}")
     print(f"summary: {result.summary}")
-    return 0
+    return EXIT_FAILED if result.failed else EXIT_OK
 
 
 def register(sub) -> None:
     """The ``sweep`` command."""
-    p = sub.add_parser("sweep", help="Monte Carlo / gain-grid parameter study (Dask)",
-                       description=__doc__.splitlines()[0])
+    p = add_verb(sub, "sweep")
     p.add_argument("file", help="sweep file (TOML), e.g. scenarios/gains.toml")
     p.add_argument("--out", help="output folder (default: sweeps/<file stem>)")
     where = p.add_mutually_exclusive_group()
@@ -270,9 +304,14 @@ def register(sub) -> None:
                        "process, no Dask")
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                        help="send the runs to an existing Dask scheduler")
+    p.add_argument("--samples", type=int, default=None, metavar="N",
+                   help="random draws per grid point, replacing the file's sweep.samples "
+                   "(e.g. --samples 8 for a quick look at a 200-sample study)")
     p.add_argument("--resume", action="store_true",
                    help="keep the runs already in the output table, run only the missing ones")
     p.add_argument("--batch-size", type=int, default=None,
-                   help="runs per Dask task (each task instantiates the FMU once)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+                   help="runs per Dask task (each task instantiates the FMU once; default: "
+                   "about eight tasks per worker, at most 25 runs each)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar (there is none anyway when stderr is not a terminal)")
     p.set_defaults(func=_cmd_sweep)

@@ -40,6 +40,7 @@ numbers: differences between grid points are not sampling noise).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -62,6 +63,7 @@ __all__ = [
     "GROUPS",
     "load_sweep",
     "loads_sweep",
+    "with_samples",
     "draw_sample",
     "apply_sample",
     "expand",
@@ -374,6 +376,20 @@ def _perturbation(r: _Reader, entry, index: int) -> Perturbation:
     distribution = r.string(entry.get("distribution", "uniform"), f"{where}.distribution",
                             ("uniform", "normal"))
     return Perturbation(tuple(groups), kind, scale, distribution)
+
+
+def with_samples(sweep: Sweep, samples: int) -> Sweep:
+    """``sweep`` with ``samples`` random draws per grid point (``rvm1 sweep --samples``).
+
+    Sample ``s`` draws the same values whatever the count, so a short study's runs are
+    the first samples of a long one.
+    """
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise SweepError(f"--samples: expected an integer >= 1, got {samples!r}")
+    if samples > 1 and not sweep.perturbations:
+        raise SweepError(f"--samples {samples}: {sweep.path} has no [[perturb]] entry, so "
+                         "every sample would be the same run")
+    return dataclasses.replace(sweep, samples=samples)
 
 
 def draw_sample(sweep: Sweep, sample: int) -> dict:

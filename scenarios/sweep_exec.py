@@ -25,7 +25,8 @@ import warnings
 from pathlib import Path
 from typing import Callable, Iterable, Protocol
 
-__all__ = ["Backend", "LOST", "run_batch", "make_batches", "execute", "default_batch_size"]
+__all__ = ["Backend", "LOST", "run_batch", "make_batches", "execute", "default_batch_size",
+           "dashboard_available"]
 
 #: Message prefix of runs whose task was lost with its workers (``--resume`` re-runs them).
 LOST = "task lost"
@@ -132,6 +133,12 @@ def run_batch(backend: Backend, fmu, batch: list) -> list:
     return rows
 
 
+def dashboard_available() -> bool:
+    """Whether Dask can serve its dashboard here (it needs bokeh: ``pip install rvm1[dashboard]``)."""
+    import importlib.util
+    return importlib.util.find_spec("bokeh") is not None
+
+
 def default_batch_size(n_runs: int, workers: int) -> int:
     """About eight batches per worker (progress and load balance), at most 25 runs each."""
     return max(1, min(25, math.ceil(n_runs / (8 * max(1, workers)))))
@@ -187,11 +194,11 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
     if scheduler is None:
         with warnings.catch_warnings():
             # The scheduler's HTTP endpoint moves to a free port if 8787 is taken (another
-            # cluster on this machine): harmless, as the sweep does not use it.
+            # cluster on this machine): harmless, `rvm1 sweep` prints the address it got.
             warnings.filterwarnings("ignore", message="Port .* is already in use")
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR,
-                                   timeout=timeout)
+                                   dashboard_address=":8787" if dashboard_available() else None,
+                                   silence_logs=logging.ERROR, timeout=timeout)
         client = Client(cluster, timeout=timeout)
     else:
         client = Client(scheduler, timeout=timeout)

@@ -1,6 +1,14 @@
 """The ``rvm1`` command line. Angles are read and printed in degrees; radians inside.
 
-Each feature module contributes its subcommands through ``register(subparsers)``.
+Each feature module contributes its subcommands through ``register(subparsers)``. Only
+the module of the verb being run is imported (:data:`COMMANDS`): ``rvm1 --version``,
+``rvm1 fk`` and ``rvm1 ik`` load numpy and the model, not python-control, scipy,
+matplotlib or fmpy.
+
+Exit codes (as fmpy's and most Unix tools'): 0 everything ran and every run is ``ok``;
+1 something ran and failed (a run, a sweep run, an FMU build); 2 a usage or input error
+found before anything ran (bad option, unreadable scenario or parameter file, an
+unreachable pose).
 """
 
 from __future__ import annotations
@@ -10,17 +18,29 @@ import importlib
 import json
 import sys
 
-import numpy as np
-
 from . import __version__
 
-#: Modules that add subcommands (each has ``register(subparsers)``).
-_COMMAND_MODULES = ["rvm1.cli", "rvm1.fmu_build", "rvm1.scenarios.cli", "rvm1.scenarios.sweep"]
+#: Verb -> (module whose ``register(subparsers)`` adds it, one-line help for ``rvm1 -h``).
+COMMANDS = {
+    "fk": ("rvm1.cli", "forward kinematics: tool pose (and link frames) at joint angles"),
+    "ik": ("rvm1.cli", "closed-form inverse kinematics: joint angles of a tool pose"),
+    "dynamics": ("rvm1.cli", "mass matrix M, Coriolis C, gravity G and torque tau at a state"),
+    "build": ("rvm1.fmu_build", "build the plant FMUs (pythonfmu and native C, FMI 2.0/3.0)"),
+    "run": ("rvm1.scenarios.cli", "co-simulate a scenario file (controllers + plant FMU)"),
+    "sweep": ("rvm1.scenarios.sweep", "Monte Carlo / gain-grid parameter study (Dask)"),
+}
+#: Exit codes.
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad input found before anything ran; :func:`main` prints it and exits with 2."""
 
 
 def _deg_vector(values, name):
+    import numpy as np
     if len(values) != 5:
-        raise SystemExit(f"rvm1: --{name} expects 5 values (degrees), got {len(values)}")
+        raise UsageError(f"--{name} expects 5 values (degrees), got {len(values)}")
     return np.radians(np.array(values, dtype=float))
 
 
@@ -29,7 +49,7 @@ def _load_robot(params):
     try:
         return load(params)
     except ParameterError as exc:
-        raise SystemExit(f"rvm1: {exc}") from None
+        raise UsageError(str(exc)) from None
 
 
 def _print(obj, as_json):
@@ -48,6 +68,7 @@ def _print(obj, as_json):
 
 
 def _cmd_fk(args):
+    import numpy as np
     from .kinematics import frames, rpy_from_rotation
     robot = _load_robot(args.params)
     q = _deg_vector(args.q, "q")
@@ -64,14 +85,14 @@ def _cmd_fk(args):
 
 
 def _cmd_ik(args):
+    import numpy as np
     from .kinematics import UnreachableError, inverse_all, pose
     robot = _load_robot(args.params)
     target = pose(np.array(args.position, dtype=float), np.radians(args.rpy))
     try:
         solutions = inverse_all(robot, target, project=args.project)
     except UnreachableError as exc:
-        print(f"rvm1 ik: unreachable: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"unreachable: {exc}") from None
     branches = ["up", "down"] if args.elbow == "both" else [args.elbow]
     out = {"params": robot.name}
     for branch in branches:
@@ -81,6 +102,7 @@ def _cmd_ik(args):
 
 
 def _cmd_dynamics(args):
+    import numpy as np
     from . import dynamics as dyn
     robot = _load_robot(args.params)
     q = _deg_vector(args.q, "q")
@@ -95,50 +117,87 @@ def _cmd_dynamics(args):
     return 0
 
 
+def add_verb(sub, name, **kwargs):
+    """A verb's parser, its one-line help and description from :data:`COMMANDS`."""
+    text = COMMANDS[name][1]
+    return sub.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".",
+                          **kwargs)
+
+
 def register(sub):
     """The model commands: fk, ik, dynamics."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--params", default="cad",
-                        help="parameter set: a shipped name (cad, solid) or a TOML file")
-    common.add_argument("--json", action="store_true", help="machine-readable output")
+                        help="parameter set: a shipped name (cad, solid) or a TOML file "
+                        "(default cad)")
+    common.add_argument("--json", action="store_true",
+                        help="print JSON instead of text (SI units, angles in degrees)")
 
-    p = sub.add_parser("fk", parents=[common], help="forward kinematics at joint angles")
+    p = add_verb(sub, "fk", parents=[common])
     p.add_argument("--q", nargs=5, type=float, required=True, metavar="DEG",
                    help="joint angles phi1 theta2 theta3 theta4 theta5 [deg]")
     p.add_argument("--frames", action="store_true", help="also print every link frame")
     p.set_defaults(func=_cmd_fk)
 
-    p = sub.add_parser("ik", parents=[common], help="closed-form inverse kinematics")
+    p = add_verb(sub, "ik", parents=[common])
     p.add_argument("--position", nargs=3, type=float, required=True, metavar="M",
                    help="tool point x y z [m]")
     p.add_argument("--rpy", nargs=3, type=float, default=[180.0, 0.0, 0.0], metavar="DEG",
                    help="roll pitch yaw [deg] (default 180 0 0: tool pointing down)")
-    p.add_argument("--elbow", choices=["up", "down", "both"], default="both")
+    p.add_argument("--elbow", choices=["up", "down", "both"], default="both",
+                   help="elbow branch of the solution (default both)")
     p.add_argument("--project", action="store_true",
                    help="project an orientation a 5-axis arm cannot take onto the nearest one")
     p.set_defaults(func=_cmd_ik)
 
-    p = sub.add_parser("dynamics", parents=[common], help="M, C, G and tau at a state")
-    p.add_argument("--q", nargs=5, type=float, default=[0.0] * 5, metavar="DEG")
-    p.add_argument("--qd", nargs=5, type=float, default=[0.0] * 5, metavar="DEG/S")
-    p.add_argument("--qdd", nargs=5, type=float, default=[0.0] * 5, metavar="DEG/S2")
+    p = add_verb(sub, "dynamics", parents=[common])
+    p.add_argument("--q", nargs=5, type=float, default=[0.0] * 5, metavar="DEG",
+                   help="joint angles [deg] (default 0 0 0 0 0)")
+    p.add_argument("--qd", nargs=5, type=float, default=[0.0] * 5, metavar="DEG/S",
+                   help="joint velocities [deg/s] (default 0)")
+    p.add_argument("--qdd", nargs=5, type=float, default=[0.0] * 5, metavar="DEG/S2",
+                   help="joint accelerations [deg/s²] for tau (default 0)")
     p.set_defaults(func=_cmd_dynamics)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _verb(argv) -> str | None:
+    """The verb of ``argv`` (its first word not starting with ``-``), if a known one."""
+    word = next((a for a in argv if not a.startswith("-")), None)
+    return word if word in COMMANDS else None
+
+
+def build_parser(verbs=None) -> argparse.ArgumentParser:
+    """The ``rvm1`` parser with the full parsers of ``verbs`` (default: every verb).
+
+    The other verbs get a placeholder that only lists them in ``rvm1 --help``.
+    """
     parser = argparse.ArgumentParser(
-        prog="rvm1", description="RV-M1 model, plant FMUs and co-simulation scenarios")
+        prog="rvm1", description="RV-M1 model, plant FMUs and co-simulation scenarios.",
+        epilog="Run `rvm1 VERB --help` for a verb's options. Exit status: 0 all ok, "
+        "1 some run or build failed, 2 usage or input error.")
     parser.add_argument("--version", action="version", version=f"rvm1 {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
-    for name in _COMMAND_MODULES:
-        module = sys.modules[__name__] if name == __name__ else importlib.import_module(name)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="VERB")
+    verbs = list(COMMANDS) if verbs is None else list(verbs)
+    for module_name in dict.fromkeys(COMMANDS[v][0] for v in verbs):
+        module = (sys.modules[__name__] if module_name == __name__
+                  else importlib.import_module(module_name))
         module.register(sub)
+    for name, (_, text) in COMMANDS.items():
+        if name not in sub.choices:
+            sub.add_parser(name, help=text, add_help=False)
     return parser
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    """Run ``rvm1`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    verb = _verb(argv)
+    args = build_parser([verb] if verb else []).parse_args(argv)
+    try:
+        return int(args.func(args) or EXIT_OK)
+    except UsageError as exc:
+        print(f"rvm1 {args.command}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -154,28 +154,42 @@ def build_python_fmu(params: str | Path = "cad", out_dir: str | Path | None = No
 
 
 def _cmd_build(args) -> int:
+    """Build every requested kind for every ``--params`` set; 2 for a bad set, 1 if a build fails."""
+    from .cli import EXIT_FAILED, EXIT_USAGE
     kinds = {"python": ["python"], "native": ["native"], "all": ["python", "native"]}[args.kind]
     try:
-        for kind in kinds:
-            if kind == "python":
-                print(build_python_fmu(params=args.params, out_dir=args.out))
-            else:
-                from .native_build import build_native_fmu
-                for version in (2, 3):
-                    print(build_native_fmu(params=args.params, out_dir=args.out,
-                                           fmi_version=version))
+        for params in args.params:
+            load(params)
     except ParameterError as exc:
-        raise SystemExit(f"rvm1 build: {exc}") from None
+        print(f"rvm1 build: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        for params in args.params:
+            for kind in kinds:
+                if kind == "python":
+                    print(build_python_fmu(params=params, out_dir=args.out))
+                else:
+                    from .native_build import build_native_fmu
+                    for version in (2, 3):
+                        print(build_native_fmu(params=params, out_dir=args.out,
+                                               fmi_version=version))
+    except (RuntimeError, OSError) as exc:
+        print(f"rvm1 build: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     return 0
 
 
 def register(sub) -> None:
-    """The ``rvm1 build`` command."""
-    p = sub.add_parser("build", help="build the plant FMU(s) for a parameter set")
-    p.add_argument("--params", default="cad",
-                   help="parameter set: a shipped name (cad, solid) or a TOML file (default cad)")
+    """The ``rvm1 build`` command (by default what ``make fmu`` builds)."""
+    from .cli import add_verb
+    from .parameters import SHIPPED_SETS
+    p = add_verb(sub, "build")
+    p.add_argument("--params", nargs="+", default=list(SHIPPED_SETS), metavar="SET",
+                   help="parameter set(s): shipped names (cad, solid) or TOML files "
+                   f"(default: every shipped set, {' '.join(SHIPPED_SETS)})")
     p.add_argument("--out", default=None,
                    help="output folder (default: the project's build/, see rvm1.artifacts)")
-    p.add_argument("--kind", choices=["python", "native", "all"], default="python",
-                   help="pythonfmu FMU, native C FMUs (FMI 2.0 and 3.0), or all (default python)")
+    p.add_argument("--kind", choices=["python", "native", "all"], default="all",
+                   help="pythonfmu FMU (FMI 2.0), native C FMUs (FMI 2.0 and 3.0), or all "
+                   "(default all, as `make fmu`)")
     p.set_defaults(func=_cmd_build)
