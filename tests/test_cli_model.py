@@ -50,7 +50,7 @@ def test_dynamics_prints_m_c_g_tau_matching_the_model(capsys):
     np.testing.assert_allclose(out["tau_N_m"], dyn.inverse_dynamics(robot, q, qd, qdd))
 
 
-def test_bad_parameter_file_is_reported_without_a_traceback(tmp_path, capsys):
-    import pytest
-    with pytest.raises(SystemExit, match="no such parameter file"):
-        main(["fk", "--params", str(tmp_path / "none.toml"), "--q", "0", "0", "0", "0", "0"])
+def test_bad_parameter_file_is_a_usage_error_reported_without_a_traceback(tmp_path, capsys):
+    assert main(["fk", "--params", str(tmp_path / "none.toml"), "--q", "0", "0", "0", "0", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "no such parameter file" in err and "Traceback" not in err

@@ -7,6 +7,7 @@ the end run the real scenario runner on the pythonfmu plant FMU.
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import signal
@@ -434,15 +435,36 @@ def test_summary_has_distributions_sensitivity_and_a_gain_heat_map(tmp_path):
         assert f"figures/{name}.png" in text
 
 
-def test_progress_bar_counts_runs_failures_and_eta():
-    import io
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_draws_no_frames_into_a_log_but_one_estimate_line():
     stream = io.StringIO()
+    bar = sw.Progress(10, already=2, stream=stream, label="sweep t", estimate_after=3)
+    bar.update(2, 0)
+    assert stream.getvalue() == ""
+    bar.update(1, 1)
+    bar.update(1, 0)
+    bar.close()
+    text = stream.getvalue()
+    assert "\r" not in text and text.count("\n") == 1
+    assert text.startswith("sweep t: 3 runs in ") and "5 left, about" in text
+
+
+def test_progress_on_a_terminal_shows_runs_failures_and_no_line_when_quiet():
+    stream = _Terminal()
     bar = sw.Progress(10, already=2, stream=stream, label="sweep t")
     bar.update(3, 1)
     bar.close()
     last = stream.getvalue().split("\r")[-1]
-    assert "5/10 runs, 1 failed, ETA" in last and last.endswith("\n")
-    assert stream.getvalue().count("\r") == 2      # drawn at the start and at the update
+    assert "5/10" in last and "failed=1" in last
+    quiet = _Terminal()
+    bar = sw.Progress(10, stream=quiet, enabled=False, estimate_after=1)
+    bar.update(5, 0)
+    bar.close()
+    assert quiet.getvalue() == ""
 
 
 # ------------------------------------------------------------- the real scenario runner

@@ -201,4 +201,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # `python -m rvm1.cli`: run the importable module, not this __main__ copy of it, so
+    # that the verbs it registers and the errors they raise are one set of classes.
+    from rvm1.cli import main as _main
+    sys.exit(_main())
