@@ -10,8 +10,9 @@ are named from :data:`SIGNALS` and whose outputs are ``tau[1]`` .. ``tau[5]`` [N
   runner connects it only when the controller's parameter set equals the plant's.
 
 A factory is called as ``factory(model=robot, **params)`` with gains as lists of 5
-numbers and returns such a system; a scenario names a shipped factory (:data:`FACTORIES`)
-or any ``package.module:function``.
+numbers (and ``dt=step`` [s] if it has a ``dt`` parameter) and returns such a system; a
+scenario names a shipped factory (:data:`FACTORIES`) or ``module:function``, the module
+a file next to the scenario file or an installed one (:func:`resolve_factory`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 from rvm1 import dynamics
 from rvm1.parameters import Robot
 
+from .user_modules import load_file_module, module_file
 from .signals import (N, REQUIRED_INPUTS, SIGNALS, TAU, Layout, controller_inputs,
                       signal_names)
 
@@ -269,18 +271,32 @@ FACTORIES = {"pd_gravity": pd_gravity, "pid_gravity": pid_gravity,
 
 # --------------------------------------------------------------------------- lookup
 
-def resolve_factory(name: str):
-    """A shipped factory by name, or ``package.module:function``."""
+def resolve_factory(name: str, search_dir=None):
+    """A shipped factory by name, or ``module:function``.
+
+    ``module`` is looked up first as a file in ``search_dir`` (the scenario file's
+    folder: ``myctrl`` is ``search_dir/myctrl.py``, ``pkg.mod`` is
+    ``search_dir/pkg/mod.py``), then on ``sys.path``; ``sys.path`` is left as it was.
+    """
     if name in FACTORIES:
         return FACTORIES[name]
     if not isinstance(name, str) or ":" not in name:
         raise ControllerError(f"unknown controller {name!r}: expected one of "
-                              f"{', '.join(FACTORIES)} or 'package.module:factory'")
+                              f"{', '.join(FACTORIES)} or 'module:factory' (a module file next "
+                              "to the scenario file, or an installed package)")
     module_name, _, attr = name.partition(":")
+    path = module_file(module_name, search_dir)
     try:
-        module = importlib.import_module(module_name)
+        module = (load_file_module(path, module_name, search_dir) if path is not None
+                  else importlib.import_module(module_name))
     except ImportError as exc:
-        raise ControllerError(f"controller {name!r}: cannot import {module_name!r}: {exc}") from None
+        where = "" if search_dir is None else \
+            f" (not found as a file in {search_dir} either)"
+        raise ControllerError(f"controller {name!r}: cannot import {module_name!r}{where}: "
+                              f"{exc}") from None
+    except Exception as exc:  # noqa: BLE001 - a user's module may raise anything on import
+        raise ControllerError(f"controller {name!r}: importing {path or module_name} failed: "
+                              f"{type(exc).__name__}: {exc}") from None
     factory = getattr(module, attr, None)
     if not callable(factory):
         raise ControllerError(f"controller {name!r}: {module_name} has no callable {attr!r}")
@@ -297,22 +313,36 @@ def accepts(factory, keyword: str) -> bool:
         p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
 
 
+def _names_keyword(factory, keyword: str) -> bool:
+    """Whether ``factory`` names ``keyword`` itself (a ``**kwargs`` catch-all does not count)."""
+    try:
+        return keyword in inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        return False
+
+
 def make_controller(name: str, model: Robot, params: dict | None = None,
-                    gravity_input: bool = False):
+                    gravity_input: bool = False, dt: float | None = None, search_dir=None):
     """Build and check the controller ``name`` for ``model`` with keyword ``params``.
 
-    ``gravity_input=True`` asks a factory that has a ``gravity`` keyword (and was not
-    given one in ``params``) for ``gravity="input"``, i.e. to read the plant's ``G[i]``.
+    The factory contract: ``factory(model=robot, **params)``, plus ``dt=step`` [s] when
+    the factory has a ``dt`` parameter (a discrete controller then samples at the
+    communication step) and ``params`` does not give it. ``gravity_input=True`` asks a
+    factory that has a ``gravity`` keyword (and was not given one in ``params``) for
+    ``gravity="input"``, i.e. to read the plant's ``G[i]``. ``search_dir``: where the
+    module of a ``module:factory`` is looked for first (:func:`resolve_factory`).
 
     Raises
     ------
     ControllerError
         Unknown factory or parameter, or a system that does not fit the interface.
     """
-    factory = resolve_factory(name)
+    factory = resolve_factory(name, search_dir)
     kwargs = dict(params or {})
     if gravity_input and "gravity" not in kwargs and accepts(factory, "gravity"):
         kwargs["gravity"] = "input"
+    if dt is not None and "dt" not in kwargs and _names_keyword(factory, "dt"):
+        kwargs["dt"] = dt
     try:
         sig = inspect.signature(factory)
         sig.bind(model=model, **kwargs)

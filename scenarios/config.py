@@ -10,7 +10,7 @@ run (``controller_params``, ``initial`` and ``final`` are merged key by key). Wi
 ``fmu``                ``"native"`` (default, C FMU), ``"python"`` (pythonfmu) or an FMU path
 ``plant_params``       plant parameter set (``cad``, ``solid`` or a TOML path)
 ``controller``         ``pd_gravity``, ``pid_gravity``, ``computed_torque``, ``lqr``
-                       or ``package.module:factory``
+                       or ``module:factory`` (``module.py`` next to this file first)
 ``controller_params``  table of factory keyword parameters (gains as lists)
 ``controller_model``   the controller's parameter set; ``"plant"`` = the plant's
 ``initial``/``final``  tables ``position = [x, y, z]`` [m], ``rpy_deg = [r, p, y]``
@@ -189,7 +189,7 @@ def _spec(d, where, base_dir) -> RunSpec:
     for key in ("initial", "final"):
         if key in d:
             kwargs[key] = _pose(d[key], where, key)
-    spec = RunSpec(source=where, **kwargs)
+    spec = RunSpec(source=where, controller_dir=str(base_dir), **kwargs)
     try:
         check_spec(spec)
     except ScenarioError as exc:

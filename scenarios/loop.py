@@ -105,7 +105,8 @@ def _prepare(spec: RunSpec):
     use_g = same_parameters(plant_robot, model)
     try:
         system = make_controller(spec.controller, model, spec.controller_params,
-                                 gravity_input=use_g)
+                                 gravity_input=use_g, dt=spec.step,
+                                 search_dir=spec.controller_dir)
         sampled = Sampled(system, spec.step, spec.controller)
     except ControllerError as exc:
         raise ScenarioError(f"controller: {exc}") from None

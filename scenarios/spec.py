@@ -84,6 +84,9 @@ class RunSpec:
         watch the divergence; the run still stops when it diverges).
     source : str
         Where the spec came from (scenario file and run), for messages.
+    controller_dir : str or None
+        Folder searched first for a ``module:factory`` controller's module (the
+        scenario file's folder); None: ``sys.path`` only.
     """
 
     name: str = "run"
@@ -107,6 +110,7 @@ class RunSpec:
     divergence_limit: float = math.pi
     check_step: bool = True
     source: str = ""
+    controller_dir: str | None = None
 
     def replace(self, **changes) -> "RunSpec":
         """A copy with some fields changed."""

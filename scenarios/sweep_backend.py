@@ -66,7 +66,8 @@ def _gains(spec, key: str, axis: str, sweep: Sweep) -> list:
         value = spec.controller_params[key]
     else:
         try:
-            param = inspect.signature(resolve_factory(spec.controller)).parameters.get(key)
+            param = inspect.signature(resolve_factory(spec.controller,
+                                                        spec.controller_dir)).parameters.get(key)
         except (ControllerError, TypeError, ValueError) as exc:
             raise SweepError(f"{sweep.path}: [grid.{axis}]: {exc}") from None
         if param is None or param.default is inspect.Parameter.empty:
