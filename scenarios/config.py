@@ -36,6 +36,7 @@ from pathlib import Path
 from rvm1._toml import tomllib
 
 from rvm1.parameters import SHIPPED_SETS
+from rvm1.suggest import did_you_mean
 
 from .references import Pose
 from .plants import FMU_KINDS
@@ -108,8 +109,8 @@ def _check_keys(table, where, extra=()):
     allowed = RUN_KEYS + tuple(extra)
     for key in table:
         if key not in allowed:
-            raise ScenarioError(f"{where}: unknown key {key!r} (expected one of "
-                                f"{', '.join(allowed)})")
+            raise ScenarioError(f"{where}: unknown key {key!r}{did_you_mean(key, allowed)} "
+                                f"(expected one of {', '.join(allowed)})")
 
 
 def _path_like(value, where, key, names, base_dir):

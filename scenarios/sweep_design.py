@@ -52,6 +52,7 @@ from rvm1.fmu_interface import BY_NAME, VARIABLES
 from rvm1.parameters import LINK_NAMES
 
 from rvm1._toml import tomllib
+from rvm1.suggest import did_you_mean
 
 __all__ = [
     "SweepError",
@@ -213,7 +214,8 @@ class _Reader:
             self.fail(key, f"expected a table, got {type(value).__name__}")
         unknown = [k for k in value if k not in allowed]
         if unknown:
-            self.fail(key, f"unknown key(s) {', '.join(unknown)}; expected one of {', '.join(allowed)}")
+            self.fail(key, f"unknown key(s) {', '.join(unknown)}{did_you_mean(unknown[0], allowed)}; "
+                      f"expected one of {', '.join(allowed)}")
         missing = [k for k in required if k not in value]
         if missing:
             self.fail(key, f"missing key(s) {', '.join(missing)}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,3 +99,26 @@ def test_a_module_that_fails_on_import_is_reported_with_its_error(tmp_path):
     """))
     with pytest.raises(ControllerError, match="RuntimeError: half-written file"):
         resolve_factory("broken:f", tmp_path)
+
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
+
+
+def test_shipped_example_scenario_runs_with_its_own_controller_and_payload_set(monkeypatch,
+                                                                               tmp_path):
+    """docs/examples/own.toml: myctrl.py and payload.toml next to it, run from elsewhere.
+
+    The payload set differs from cad exactly by the payload and friction; with the
+    feed-forward of the payload model the arm tracks within the paper controller's
+    error on the nominal arm (its RMS joint error is about 10 mrad, docs/scenario.md).
+    """
+    import rvm1
+    monkeypatch.chdir(tmp_path)
+    spec = load_scenario(EXAMPLES / "own.toml").runs[0].replace(duration=0.3)
+    robot, cad = rvm1.load(spec.plant_params), rvm1.load("cad")
+    assert robot.payload == 0.5 and robot.has_friction
+    np.testing.assert_array_equal(robot.masses, cad.masses)
+    np.testing.assert_array_equal(robot.inertia_eff[:4], cad.inertia_eff[:4])
+    result = run(spec, ModelPlant())
+    assert result.status == "ok", result.message
+    assert result.metrics["rms_joint_error"] < 0.01

@@ -83,7 +83,10 @@ def write(tmp_path, text):
      r"\[links\.forearm\.inertia\]: inertia tensor is not positive definite"),
     ("[links.wrist]\n", "[links.wrist]\ncolour = \"red\"\n",
      r"\[links\.wrist\]: unknown key\(s\) colour"),
-    ("p_z = {", "p_zz = {", r"\[geometry\]: missing key\(s\) p_z"),
+    ("p_z = {", "p_zz = {", r"\[geometry\]: unknown key\(s\) p_zz \(did you mean 'p_z'\?\)"),
+    ('mass = { value = 1.053, provenance = "manual", note = "paper 2.3, from the RV-M1 manual" }',
+     "mass = 1.053", r"\[links\.wrist\.mass\]: expected a value with its provenance, e\.g\. "
+     r"mass = \{ value = 1\.053, provenance = \"user\" \}"),
     ("provenance = \"paper\" }\na34", "provenance = \"folklore\" }\na34",
      r"\[geometry\.a23\]: provenance 'folklore' is not one of"),
 ])

@@ -11,6 +11,7 @@ use, so ``import rvm1`` (and ``rvm1 --version``) loads neither numpy nor python-
 """
 
 import importlib
+import importlib.util
 
 __version__ = "0.1.0"
 
@@ -30,9 +31,12 @@ __all__ = [*_EXPORTS, "__version__"]
 
 
 def __getattr__(name):
-    if name not in _EXPORTS:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    elif not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}"):
+        value = importlib.import_module(f"{__name__}.{name}")    # rvm1.kinematics etc.
+    else:
         raise AttributeError(f"module 'rvm1' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
     globals()[name] = value
     return value
 

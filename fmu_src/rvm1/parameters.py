@@ -22,6 +22,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._toml import tomllib
+from .suggest import did_you_mean
 
 __all__ = [
     "LINK_NAMES",
@@ -239,21 +240,28 @@ class _Reader:
     def keys(self, table: Any, where: str, required: tuple, optional: tuple = ()):
         if not isinstance(table, dict):
             self.fail(where, f"expected a table, got {type(table).__name__}")
+        allowed = required + optional
+        unknown = [k for k in table if k not in allowed]
+        if unknown:
+            # An unknown key first: a typo of a required key would else read as "missing".
+            hints = "".join(did_you_mean(k, allowed) for k in unknown[:1])
+            self.fail(where, f"unknown key(s) {', '.join(unknown)}{hints}; expected "
+                      f"{', '.join(allowed)}")
         missing = [k for k in required if k not in table]
         if missing:
             self.fail(where, f"missing key(s) {', '.join(missing)}")
-        unknown = [k for k in table if k not in required + optional]
-        if unknown:
-            self.fail(
-                where,
-                f"unknown key(s) {', '.join(unknown)}; expected {', '.join(required + optional)}",
-            )
 
     def entry(self, table: dict, key: str, where: str, shape: int | None = None,
               tag: str | None = None):
         """Value of ``table[key]``: a number (shape None) or a list of ``shape`` numbers."""
         place = f"{where}.{key}" if where else key
         item = table[key]
+        if not isinstance(item, dict):
+            example = item if isinstance(item, (int, float, list)) else (
+                "[x, y, z]" if shape else "NUMBER")
+            self.fail(place, f"expected a value with its provenance, e.g. {key} = {{ value = "
+                      f"{example!r}, provenance = \"user\" }} (provenance one of "
+                      f"{', '.join(PROVENANCES)}), got {type(item).__name__} {item!r}")
         self.keys(item, place, ("value", "provenance"), ("note",))
         prov = item["provenance"]
         if prov not in PROVENANCES:
