@@ -108,9 +108,9 @@ def test_shipped_example_scenario_runs_with_its_own_controller_and_payload_set(m
                                                                                tmp_path):
     """docs/examples/own.toml: myctrl.py and payload.toml next to it, run from elsewhere.
 
-    The payload set differs from cad exactly by the payload and friction; with the
-    feed-forward of the payload model the arm tracks within the paper controller's
-    error on the nominal arm (its RMS joint error is about 10 mrad, docs/scenario.md).
+    The payload set differs from cad by the payload and friction only. With the exact
+    inverse-dynamics feed-forward the PD loop only corrects the sampling error, so it
+    tracks far better than the paper's PD + gravity law with the same gains.
     """
     import rvm1
     monkeypatch.chdir(tmp_path)
@@ -120,5 +120,6 @@ def test_shipped_example_scenario_runs_with_its_own_controller_and_payload_set(m
     np.testing.assert_array_equal(robot.masses, cad.masses)
     np.testing.assert_array_equal(robot.inertia_eff[:4], cad.inertia_eff[:4])
     result = run(spec, ModelPlant())
-    assert result.status == "ok", result.message
-    assert result.metrics["rms_joint_error"] < 0.01
+    paper_law = run(spec.replace(controller="pd_gravity", controller_params={}), ModelPlant())
+    assert result.status == paper_law.status == "ok", result.message
+    assert result.metrics["rms_joint_error"] < 0.01 * paper_law.metrics["rms_joint_error"]
