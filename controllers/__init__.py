@@ -8,12 +8,13 @@ and :mod:`rvm1.controllers.sampled` for running a controller at a communication 
 from .library import (FACTORIES, PAPER_KD, PAPER_KP, SIGNALS, TAU, ControllerError,
                       check_system, computed_torque, lqr, make_controller, pd_gravity,
                       pid_gravity, plant_system, resolve_factory)
+from .plant import PLANT_SYSTEM_OUTPUTS
 from .sampled import Sampled, velocity_gain
 from .signals import INPUTS, LAYOUT, PLANT_OUTPUTS, Layout, controller_inputs
 
 __all__ = [
     "FACTORIES", "PAPER_KD", "PAPER_KP", "SIGNALS", "TAU", "LAYOUT", "INPUTS",
-    "PLANT_OUTPUTS", "Layout", "controller_inputs", "ControllerError",
+    "PLANT_OUTPUTS", "PLANT_SYSTEM_OUTPUTS", "Layout", "controller_inputs", "ControllerError",
     "check_system", "computed_torque", "lqr", "make_controller", "pd_gravity",
     "pid_gravity", "plant_system", "resolve_factory", "Sampled", "velocity_gain",
 ]

@@ -26,6 +26,7 @@ import numpy as np
 from rvm1 import dynamics
 from rvm1.parameters import Robot
 
+from .plant import PLANT_SYSTEM_OUTPUTS, plant_system
 from .user_modules import load_file_module, module_file
 from .signals import (N, REQUIRED_INPUTS, SIGNALS, TAU, Layout, controller_inputs,
                       signal_names)
@@ -39,6 +40,7 @@ __all__ = [
     "PAPER_KP",
     "PAPER_KD",
     "FACTORIES",
+    "PLANT_SYSTEM_OUTPUTS",
     "plant_system",
     "pd_gravity",
     "pid_gravity",
@@ -104,22 +106,6 @@ def _gravity_term(model, gravity, inputs: Layout):
         return lambda u: u[g]
     zero = np.zeros(N)
     return lambda u: zero
-
-
-# --------------------------------------------------------------------------- plant
-
-def plant_system(robot: Robot, name: str = "rvm1_plant") -> ct.NonlinearIOSystem:
-    """The arm's rigid-body model as a continuous python-control system.
-
-    States ``q[i]``, ``qd[i]`` (x = (q, qd), shape (10,)), inputs ``tau[i]`` [N·m],
-    outputs ``q[i]``, ``qd[i]``; ``dx/dt = rvm1.dynamics.state_derivative(robot, x, tau)``.
-    Use it for design and analysis (``ct.linearize``, ``ct.input_output_response``).
-    """
-    robot = _model(robot)
-    states = SIGNALS["q"] + SIGNALS["qd"]
-    return ct.nlsys(lambda t, x, u, params: dynamics.state_derivative(robot, x, u),
-                    lambda t, x, u, params: x,
-                    inputs=TAU, outputs=states, states=states, name=name)
 
 
 # --------------------------------------------------------------------------- controllers
@@ -246,7 +232,8 @@ def lqr(model: Robot, q_op=(0.0,) * N, q_weight=(1e3,) * N, qd_weight=(1e-3,) * 
     R = np.diag(_vector(r_weight, "r_weight", "1/(N·m)²", positive=True))
     if np.any(np.diag(R) <= 0):
         raise ControllerError("parameter r_weight: expected numbers > 0 [1/(N·m)²]")
-    linear = ct.linearize(plant_system(model), np.concatenate([q_op, np.zeros(N)]),
+    linear = ct.linearize(plant_system(model, outputs=("q", "qd")),
+                          np.concatenate([q_op, np.zeros(N)]),
                           dynamics.gravity(model, q_op))
     try:
         K, _, _ = ct.lqr(linear.A, linear.B, Q, R)
