@@ -10,6 +10,7 @@ files; :mod:`~rvm1.scenarios.report` writes CSV, figures and summaries; ``rvm1 r
 (:mod:`~rvm1.scenarios.sweep`) runs parameter studies.
 """
 
+from .config import Scenario, load_scenario
 from .host import FMUError, FMUHost
 from .loop import check_sampled_loop, run
 from .metrics import METRIC_NAMES, RunResult
@@ -19,4 +20,4 @@ from .spec import RunSpec, SampledLoopError, ScenarioError, check_spec
 
 __all__ = ["FMU_KINDS", "METRIC_NAMES", "FMUError", "FMUHost", "FMUPlant", "ModelPlant",
            "Pose", "RunResult", "RunSpec", "SampledLoopError", "ScenarioError",
-           "check_sampled_loop", "check_spec", "fmu_path", "run"]
+           "Scenario", "check_sampled_loop", "check_spec", "fmu_path", "load_scenario", "run"]

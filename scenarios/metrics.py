@@ -6,8 +6,12 @@ arrays alone (also used to recompute them from a CSV).
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -15,6 +19,7 @@ from rvm1.controllers.signals import N
 from rvm1.kinematics import tool_position_closed_form
 from rvm1.parameters import Robot
 
+from .references import Pose
 from .spec import RunSpec
 
 __all__ = ["METRIC_NAMES", "RunResult", "empty_metrics", "tool_reference", "metrics",
@@ -68,6 +73,103 @@ class RunResult:
     spec: RunSpec | None = None
     timing: dict = field(default_factory=dict)
     sampled_loop: dict = field(default_factory=dict)
+
+    def table(self) -> dict:
+        """The time series as columns: ``{"time": (K,), "q[1]": (K,), ...}`` (SI units).
+
+        A plain dict of numpy arrays (no pandas needed); :meth:`to_records` gives the
+        same as one structured array, :meth:`to_pandas` as a DataFrame.
+        """
+        return {"time": self.time, **self.signals}
+
+    def to_records(self) -> np.ndarray:
+        """The time series as a numpy structured array, one record per sample."""
+        columns = self.table()
+        out = np.empty(len(self.time), dtype=[(name, float) for name in columns])
+        for name, values in columns.items():
+            out[name] = values
+        return out
+
+    def to_pandas(self):
+        """The time series as a ``pandas.DataFrame`` indexed by ``time`` [s].
+
+        Raises
+        ------
+        ImportError
+            pandas is not installed (it is optional: use :meth:`table` instead).
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("RunResult.to_pandas needs pandas (pip install pandas); "
+                              "RunResult.table() gives the same columns as numpy arrays") from None
+        return pd.DataFrame(self.signals, index=pd.Index(self.time, name="time"))
+
+    def save(self, path) -> Path:
+        """Write the whole result to ``path`` (``.npz``: arrays plus JSON metadata).
+
+        Written to a temporary file and renamed, so ``path`` is never half-written.
+        :meth:`load` reads it back equal (a ``Robot`` in the spec is stored by its source).
+        """
+        path = Path(path)
+        names = list(self.signals)
+        data = (np.column_stack([self.signals[n] for n in names]) if names
+                else np.zeros((len(self.time), 0)))
+        meta = {"format": "rvm1.RunResult/1", "name": self.name, "status": self.status,
+                "message": self.message, "metrics": self.metrics, "timing": self.timing,
+                "sampled_loop": self.sampled_loop, "signal_names": names,
+                "spec": None if self.spec is None else _spec_json(self.spec)}
+        tmp = path.with_name(path.name + ".part")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, time=self.time, signals=data,
+                     meta=np.array(json.dumps(meta, default=_json_default)))
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "RunResult":
+        """Read a result written by :meth:`save`."""
+        with np.load(Path(path), allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta.get("format") != "rvm1.RunResult/1":
+                raise ValueError(f"{path}: not a RunResult file (format {meta.get('format')!r})")
+            data, time_ = z["signals"], z["time"]
+        signals = {n: data[:, k].copy() for k, n in enumerate(meta["signal_names"])}
+        spec = None if meta["spec"] is None else _spec_from_json(meta["spec"])
+        return cls(meta["name"], time_, signals, meta["metrics"], meta["status"],
+                   meta["message"], spec, meta["timing"], meta["sampled_loop"])
+
+
+def _json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"cannot store {type(value).__name__} in a RunResult file")
+
+
+def _spec_json(spec: RunSpec) -> dict:
+    """A RunSpec as JSON-ready data (poses as tables, a Robot by its source)."""
+    out = {}
+    for f in dataclasses.fields(spec):
+        value = getattr(spec, f.name)
+        if isinstance(value, Pose):
+            value = {"position": list(value.position), "rpy_deg": list(value.rpy_deg)}
+        elif isinstance(value, Robot):
+            value = value.source if Path(str(value.source)).is_file() else value.name
+        out[f.name] = value
+    return out
+
+
+def _spec_from_json(data: dict) -> RunSpec:
+    known = {f.name for f in dataclasses.fields(RunSpec)}
+    kwargs = {k: v for k, v in data.items() if k in known}
+    for key in ("initial", "final"):
+        if isinstance(kwargs.get(key), dict):
+            kwargs[key] = Pose(tuple(kwargs[key]["position"]), tuple(kwargs[key]["rpy_deg"]))
+    if isinstance(kwargs.get("q0"), list):
+        kwargs["q0"] = tuple(kwargs["q0"])
+    return RunSpec(**kwargs)
 
 
 def empty_metrics() -> dict:
