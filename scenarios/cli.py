@@ -7,7 +7,16 @@ from pathlib import Path
 
 from rvm1.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, add_verb
 
-__all__ = ["register", "main_run"]
+__all__ = ["register", "main_run", "is_paper_scenario", "PAPER_SCENARIO"]
+
+
+#: The shipped scenario that reproduces the paper's figures (its figures cite them).
+PAPER_SCENARIO = Path(__file__).resolve().parent / "paper.toml"
+
+
+def is_paper_scenario(path) -> bool:
+    """Whether ``path`` is the shipped ``paper.toml`` (not a user's copy or own scenario)."""
+    return Path(path).resolve() == PAPER_SCENARIO
 
 
 def main_run(args) -> int:
@@ -44,7 +53,8 @@ def main_run(args) -> int:
         print(f"rvm1 run: {exc}", file=sys.stderr)
         return EXIT_USAGE
     out = Path(args.out) if args.out else Path("results") / Path(args.scenario).stem
-    files = write_results(results, out, title=scenario.title, source=str(args.scenario))
+    files = write_results(results, out, title=scenario.title, source=str(args.scenario),
+                          paper=is_paper_scenario(args.scenario))
     print(f"wrote {out}: {len(files['csv'])} CSV, {len(files['figures'])} figures, "
           f"{files['summary_md'].name}, {files['summary_json'].name}")
     return EXIT_OK if all(r.status == "ok" for r in results) else EXIT_FAILED

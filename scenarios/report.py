@@ -111,7 +111,7 @@ def _markdown(title, rows, source):
     return "\n".join(lines) + "\n"
 
 
-def _figures(results, out: Path) -> list[Path]:
+def _figures(results, out: Path, paper: bool = False) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -146,26 +146,33 @@ def _figures(results, out: Path) -> list[Path]:
     def joint_error_label(i):
         return f"e {_JOINT_LABEL[i].split()[0]} [deg]"
 
-    stacked("fig10_joint_angles.png", "Joint angles (cf. paper Fig. 10)", "q", range(5), deg,
+    def cf(figure):   # only the paper's own scenario is compared with the paper's figures
+        return f" (cf. paper Fig. {figure})" if paper else ""
+
+    stacked("fig10_joint_angles.png", "Joint angles" + cf(10), "q", range(5), deg,
             lambda i: f"{_JOINT_LABEL[i]} [deg]", reference="q_ref")
-    stacked("fig12_joint_errors_234.png", "Joint errors θ2, θ3, θ4 (cf. paper Fig. 12)", "e",
+    stacked("fig12_joint_errors_234.png", "Joint errors θ2, θ3, θ4" + cf(12), "e",
             (1, 2, 3), deg, joint_error_label)
     stacked("fig12_joint_errors_all.png", "Joint errors, all joints", "e", range(5), deg,
             joint_error_label)
-    stacked("fig13_tool_error.png", "Tool position error (cf. paper Fig. 13)", "e_p", range(3),
+    stacked("fig13_tool_error.png", "Tool position error" + cf(13), "e_p", range(3),
             mm, lambda k: f"e_{'xyz'[k]} [mm]")
     return paths
 
 
-def write_results(results, out, title: str = "rvm1 scenario", source: str = "") -> dict:
+def write_results(results, out, title: str = "rvm1 scenario", source: str = "",
+                  paper: bool = False) -> dict:
     """Write CSVs, figures and summaries of ``results`` into folder ``out``.
+
+    ``paper=True`` (the shipped ``paper.toml``) titles the figures with the paper
+    figure they reproduce.
 
     Returns ``{"csv": [...], "figures": [...], "summary_md": path, "summary_json": path}``.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     csvs = [write_csv(r, out / csv_name(r.name)) for r in results if r.time.size]
-    figures = _figures(results, out)
+    figures = _figures(results, out, paper)
     rows = summary_rows(results)
     js = out / "summary.json"
     js.write_text(json.dumps({"title": title, "scenario": source, "metric_names": list(METRIC_NAMES),

@@ -20,7 +20,8 @@ from .sweep_table import INDEX, numeric_column
 #: Metrics (the first kept ones) drawn in the gain heat map.
 HEATMAP_METRICS = 4
 
-__all__ = ["ranks", "spearman", "standardized_regression", "sensitivity", "write_summary"]
+__all__ = ["ranks", "spearman", "standardized_regression", "sensitivity", "display_unit",
+           "write_summary"]
 
 
 def ranks(x) -> np.ndarray:
@@ -104,6 +105,20 @@ def sensitivity(rows, inputs, metrics) -> dict:
     return out
 
 
+def display_unit(metric: str) -> tuple:
+    """``(unit, factor from SI)`` a summary shows ``metric`` in: mrad, mm, s, N·m, or none."""
+    base = metric.split("[")[0]
+    if base.endswith("joint_error"):
+        return "mrad", 1e3
+    if base.endswith("tool_error"):
+        return "mm", 1e3
+    if base == "settling_time":
+        return "s", 1.0
+    if base == "peak_torque":
+        return "N·m", 1.0
+    return "", 1.0
+
+
 def _fmt(x) -> str:
     return "—" if x is None or not math.isfinite(x) else f"{x:.4g}"
 
@@ -125,8 +140,10 @@ def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
     fig, axes = plt.subplots(nrow, ncol, figsize=(4 * ncol, 3 * nrow), squeeze=False)
     for ax, m in zip(axes.flat, cols):
         values = numeric_column(ok, m)
-        ax.hist(values[np.isfinite(values)], bins=max(5, min(40, int(math.sqrt(len(values))) * 2)))
-        ax.set_title(m, fontsize=9)
+        unit, scale = display_unit(m)
+        ax.hist(values[np.isfinite(values)] * scale,
+                bins=max(5, min(40, int(math.sqrt(len(values))) * 2)))
+        ax.set_title(f"{m} [{unit}]" if unit else m, fontsize=9)
         ax.set_ylabel("runs")
     for ax in list(axes.flat)[len(cols):]:
         ax.axis("off")
@@ -204,9 +221,15 @@ def write_summary(path: Path, sweep, rows: list, metrics: tuple, wall_time: floa
         counts[r.get("status")] = counts.get(r.get("status"), 0) + 1
     inputs = sweep.input_columns
     sens = sensitivity(rows, sweep.factor_columns, metrics)
-    base_run = sweep.run or ("see grid.run" if "run" in sweep.grid else "(its only run)")
+    if "run" in sweep.grid:
+        base = (f"runs {', '.join(f'`{r}`' for r in sweep.grid['run'])} of `{sweep.scenario}` "
+                "(the grid's run axis)")
+    elif sweep.run:
+        base = f"run `{sweep.run}` of `{sweep.scenario}`"
+    else:
+        base = f"the only run of `{sweep.scenario}`"
     lines = [f"# Sweep `{sweep.name}`", "",
-             f"- sweep file: `{sweep.path}`; base: `{sweep.scenario}` run `{base_run}`",
+             f"- sweep file: `{sweep.path}`; base: {base}",
              f"- design: {sweep.design}; grid: "
              + (", ".join(f"{k} = {list(v)}" for k, v in sweep.grid.items()) or "none")
              + f"; samples: {sweep.samples}; seed: {sweep.seed}",
@@ -217,17 +240,21 @@ def write_summary(path: Path, sweep, rows: list, metrics: tuple, wall_time: floa
     if wall_time is not None:
         lines.append(f"- wall time of this invocation: {wall_time:.1f} s")
     lines += ["", "## Metric distributions (ok runs)", "",
-              "| metric | n | mean | std | min | p5 | median | p95 | max |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "Joint errors in mrad and tool errors in mm, as in `rvm1 run`'s summary "
+              "(the table, results.csv, keeps SI units: rad, m).", "",
+              "| metric | unit | n | mean | std | min | p5 | median | p95 | max |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for m in metrics:
         col = numeric_column(ok, m)
         col = np.array([]) if col is None else col[np.isfinite(col)]
+        unit, scale = display_unit(m)
         if col.size:
             p = np.percentile(col, [5, 50, 95])
             stats = [col.mean(), col.std(), col.min(), p[0], p[1], p[2], col.max()]
         else:
             stats = [math.nan] * 7
-        lines.append(f"| {m} | {col.size} | " + " | ".join(_fmt(s) for s in stats) + " |")
+        lines.append(f"| {m} | {unit} | {col.size} | "
+                     + " | ".join(_fmt(s * scale) for s in stats) + " |")
     lines += ["", "## Sensitivity", "",
               "Inputs ranked by |Spearman rank correlation| with each metric over the ok runs; "
               "SRC = standardized regression coefficient of a linear fit of the metric on all "

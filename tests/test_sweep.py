@@ -428,7 +428,7 @@ def test_summary_has_distributions_sensitivity_and_a_gain_heat_map(tmp_path):
                        'kd_scale = [0.5, 1.0]\n[[perturb]]\ntarget = "m[3]"\nrelative = 0.1\n')
     result = sw.run_sweep(path, tmp_path / "out", workers=0, backend=Toy(), progress=False)
     text = result.summary.read_text()
-    assert "## Metric distributions" in text and "| rms | 24 |" in text
+    assert "## Metric distributions" in text and "| rms |  | 24 |" in text
     assert "### rms" in text and "`kp_scale`" in text
     for name in ("histograms", "scatter", "heatmap"):
         assert (tmp_path / "out" / "figures" / f"{name}.png").stat().st_size > 1000
@@ -438,6 +438,19 @@ def test_summary_has_distributions_sensitivity_and_a_gain_heat_map(tmp_path):
 class _Terminal(io.StringIO):
     def isatty(self):
         return True
+
+
+def test_summary_shows_errors_in_mrad_and_mm_like_the_run_summary(tmp_path):
+    from rvm1.scenarios.sweep_report import write_summary
+    sweep = sw.load_sweep(write_sweep(tmp_path, '[grid]\nrun = ["a", "b"]\nkp_scale = [1.0, 2.0]\n'))
+    rows = [{"run": str(k), "kp_scale": str(k), "status": "ok", "message": "",
+             "rms_joint_error": str(0.002 * (k + 1)), "max_tool_error": str(0.004 * (k + 1))}
+            for k in range(3)]
+    text = write_summary(tmp_path / "s.md", sweep, rows, ("rms_joint_error", "max_tool_error"),
+                         figures=False).read_text()
+    assert "| rms_joint_error | mrad | 3 | 4 |" in text      # mean 0.004 rad
+    assert "| max_tool_error | mm | 3 | 8 |" in text         # mean 0.008 m
+    assert "base: runs `a`, `b` of" in text and "see grid.run" not in text
 
 
 def test_progress_draws_no_frames_into_a_log_but_one_estimate_line():

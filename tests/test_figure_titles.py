@@ -1,0 +1,47 @@
+"""Figures of a user's own scenario do not claim to be the paper's; paper.toml's do."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from rvm1.scenarios import ModelPlant, RunSpec, run
+from rvm1.scenarios.cli import is_paper_scenario
+from rvm1.scenarios.report import write_results
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run(RunSpec(duration=0.01, step=2e-4), ModelPlant())
+
+
+def titles(monkeypatch, result, out, paper):
+    import matplotlib.figure
+    seen = []
+    original = matplotlib.figure.Figure.savefig
+
+    def record(fig, path, *args, **kwargs):
+        seen.append(fig.axes[0].get_title())
+        return original(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", record)
+    write_results([result], out, paper=paper)
+    return seen
+
+
+def test_own_scenario_figures_do_not_cite_the_paper(monkeypatch, result, tmp_path):
+    seen = titles(monkeypatch, result, tmp_path, paper=False)
+    assert len(seen) == 4 and not any("paper" in t for t in seen)
+
+
+def test_paper_scenario_figures_cite_the_paper_figures(monkeypatch, result, tmp_path):
+    seen = titles(monkeypatch, result, tmp_path, paper=True)
+    assert [t for t in seen if "cf. paper Fig." in t] == [seen[0], seen[1], seen[3]]
+
+
+def test_only_the_shipped_paper_toml_is_the_paper_scenario(tmp_path):
+    shipped = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+    copy = tmp_path / "paper.toml"
+    copy.write_text(shipped.read_text())
+    assert is_paper_scenario(shipped) and not is_paper_scenario(copy)
