@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from rvm1.fmu_interface import robot_from_values, start_values
 from rvm1.parameters import ParameterError, load
 
-from .sweep_design import Point, Sweep, SweepError, apply_sample
+from .sweep_design import MAX_ATTEMPTS, Point, Sweep, SweepError, apply_sample, draw_sample
 
 __all__ = ["Prepared", "RunnerBackend", "plant_values", "point_inputs"]
 
@@ -79,6 +79,21 @@ def _gains(spec, key: str, axis: str, sweep: Sweep) -> list:
     except (TypeError, ValueError):
         raise SweepError(f"{sweep.path}: [grid.{axis}]: run {spec.name!r} has {key} = {value!r}, "
                          "expected numbers") from None
+
+
+def _resample(sweep: Sweep, point: Point, nominal: dict, error: str):
+    """Redraw a sample until its plant is physical (``physical = "resample"``).
+
+    Returns ``(point with the kept draws, values, None)``, or the first error noting
+    that no attempt gave a physical plant.
+    """
+    for attempt in range(1, MAX_ATTEMPTS):
+        draws = draw_sample(sweep, point.sample, attempt)
+        values, again = plant_values(nominal, draws)
+        if again is None:
+            return dataclasses.replace(point, draws=draws), values, None
+    return point, apply_sample(nominal, point.draws), \
+        f"{error} (and no physical plant in {MAX_ATTEMPTS} draws of this sample)"
 
 
 def point_inputs(point: Point, values: dict) -> dict:
@@ -162,6 +177,8 @@ class RunnerBackend:
             nominal = settings.get("params", spec.plant_params)
             values, error = (set_values(nominal), None) if not point.draws else \
                 plant_values(set_values(nominal), point.draws)
+            if error is not None and sweep.physical == "resample":
+                point, values, error = _resample(sweep, point, set_values(nominal), error)
             params = dict(spec.controller_params)
             for axis, k in (("kp_scale", "Kp"), ("kd_scale", "Kd")):
                 if axis in settings:

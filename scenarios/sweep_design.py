@@ -31,6 +31,20 @@ A sweep file (TOML) names a base run of a scenario file and says what varies:
     distribution = "uniform"     # "uniform": +-value; "normal": standard deviation = value
     share = "none"               # "link": one draw per link for all its selected entries
 
+    [[perturb]]
+    target = "m[5]"
+    absolute = [0.0, 0.5]        # uniform: a range [low, high] of the offset d instead of +-value
+    # distribution = "normal"; absolute = 0.1; truncate = [-0.2, 0.2]: a normal offset
+    # redrawn until it lies in [low, high] (a truncated normal)
+
+A perturbed value is ``nominal * (1 + d)`` (relative) or ``nominal + d`` (absolute).
+``sweep.physical`` says what happens to a draw that makes the plant impossible (a mass
+or principal moment <= 0, an inertia tensor breaking the triangle inequality):
+``"refuse"`` (default) records the run as an error naming the value; ``"resample"``
+redraws that sample (draw attempt ``a`` uses ``default_rng([seed, s, a])``, at most
+100 attempts), so every run is physical and the distribution is truncated to the
+physical region.
+
 Perturbations apply to the plant parameter values of each run's base (its set, or the
 ``params`` axis). Runs are the grid points (outer) times the samples (inner). Sample ``s`` draws from
 ``numpy.random.default_rng([seed, s])``, so a sample does not depend on how many samples
@@ -87,8 +101,12 @@ _NOT_PERTURBABLE = ("q0[", "qd0[")
 #: FMU kinds the runner builds and finds itself (``rvm1.scenarios.runner.FMU_KINDS``).
 _FMU_KINDS = ("python", "native")
 _SWEEP_KEYS = ("scenario", "run", "name", "seed", "samples", "design", "metrics",
-               "duration", "step", "fmu")
-_PERTURB_KEYS = ("target", "links", "relative", "absolute", "distribution", "share")
+               "duration", "step", "fmu", "physical")
+_PERTURB_KEYS = ("target", "links", "relative", "absolute", "distribution", "share", "truncate")
+#: What ``sweep.physical`` may say about draws that make the plant impossible.
+PHYSICAL = ("refuse", "resample")
+#: Draw attempts per sample under ``physical = "resample"``.
+MAX_ATTEMPTS = 100
 
 
 class SweepError(ValueError):
@@ -110,12 +128,26 @@ class Perturbation:
         Half-width (uniform) or standard deviation (normal) of ``d``; relative: a
         fraction, absolute: the variable's SI unit.
     distribution : {"uniform", "normal"}
+    bounds : tuple of float
+        ``(low, high)`` of ``d``: the uniform range (``(-scale, scale)`` unless a range
+        is given), or the truncation of the normal (``(-inf, inf)``: none).
     """
 
     variables: tuple
     kind: str
     scale: float
     distribution: str
+    bounds: tuple = (-math.inf, math.inf)
+
+    def draw(self, rng) -> float:
+        """One draw of ``d`` (a normal is redrawn until it lies within ``bounds``)."""
+        low, high = self.bounds
+        if self.distribution == "uniform":
+            return float(rng.uniform(low, high))
+        while True:
+            d = float(rng.normal(0.0, self.scale))
+            if low <= d <= high:
+                return d
 
 
 @dataclass(frozen=True)
@@ -141,6 +173,8 @@ class Sweep:
         Metrics to keep (None: all of the runner's).
     overrides : dict
         ``duration``, ``step`` [s] and ``fmu`` (path) replacing the base run's.
+    physical : {"refuse", "resample"}
+        What happens to a draw that makes the plant impossible (module docstring).
     """
 
     path: Path
@@ -154,6 +188,7 @@ class Sweep:
     perturbations: tuple
     metrics: tuple | None
     overrides: dict = field(default_factory=dict)
+    physical: str = "refuse"
 
     @property
     def perturbed_variables(self) -> tuple:
@@ -273,6 +308,7 @@ def loads_sweep(text: str, path: str | Path) -> Sweep:
     name = r.string(top.get("name", path.stem), "sweep.name")
     samples = r.integer(top.get("samples", 1), "sweep.samples", 1)
     design = r.string(top.get("design", "product"), "sweep.design", ("product", "zip"))
+    physical = r.string(top.get("physical", "refuse"), "sweep.physical", PHYSICAL)
     overrides = {}
     for key in ("duration", "step"):
         if key in top:
@@ -332,7 +368,7 @@ def loads_sweep(text: str, path: str | Path) -> Sweep:
                "(without perturbations every sample would be the same run)")
     return Sweep(path=path, name=name, scenario=scenario, run=run, seed=seed, samples=samples,
                  design=design, grid=grid, perturbations=perturbations, metrics=metrics,
-                 overrides=overrides)
+                 overrides=overrides, physical=physical)
 
 
 def _perturbation(r: _Reader, entry, index: int) -> Perturbation:
@@ -374,10 +410,48 @@ def _perturbation(r: _Reader, entry, index: int) -> Perturbation:
     if len(kinds) != 1:
         r.fail(where, "expected exactly one of relative = FRACTION or absolute = VALUE")
     kind = kinds[0]
-    scale = r.number(entry[kind], f"{where}.{kind}", positive=True)
     distribution = r.string(entry.get("distribution", "uniform"), f"{where}.distribution",
                             ("uniform", "normal"))
-    return Perturbation(tuple(groups), kind, scale, distribution)
+    value = entry[kind]
+    if isinstance(value, list):
+        if distribution != "uniform":
+            r.fail(f"{where}.{kind}", f"a [low, high] range is a uniform distribution; a normal "
+                   f"takes a standard deviation ({kind} = SIGMA) and optionally truncate = "
+                   f"[low, high], got {value!r}")
+        bounds = _range(r, value, f"{where}.{kind}")
+        scale = (bounds[1] - bounds[0]) / 2
+    else:
+        scale = r.number(value, f"{where}.{kind}", positive=True)
+        bounds = (-scale, scale) if distribution == "uniform" else (-math.inf, math.inf)
+    if "truncate" in entry:
+        low, high = _range(r, entry["truncate"], f"{where}.truncate")
+        bounds = (max(bounds[0], low), min(bounds[1], high))
+        if bounds[0] >= bounds[1] or (distribution == "normal" and _normal_mass(bounds, scale)
+                                      < 1e-6):
+            r.fail(f"{where}.truncate", f"[{low}, {high}] leaves no room for the draws "
+                   f"(distribution {distribution}, {kind} = {value!r})")
+    if kind == "relative" and bounds[0] <= -1:
+        r.fail(f"{where}.{kind}", f"a relative change reaching {bounds[0]:g} makes values "
+               "<= 0 (value * (1 + d)); use a smaller change or truncate = [low, high] with "
+               "low > -1")
+    return Perturbation(tuple(groups), kind, scale, distribution, bounds)
+
+
+def _normal_mass(bounds: tuple, sigma: float) -> float:
+    """Probability of a centred normal of deviation ``sigma`` to lie within ``bounds``."""
+    def cdf(x):
+        return 0.5 * (1.0 + math.erf(x / (sigma * math.sqrt(2.0))))
+    return cdf(bounds[1]) - cdf(bounds[0])
+
+
+def _range(r: _Reader, value, key: str) -> tuple:
+    """``[low, high]`` with low < high, as floats."""
+    if not isinstance(value, list) or len(value) != 2:
+        r.fail(key, f"expected [low, high], got {value!r}")
+    low, high = (r.number(v, key) for v in value)
+    if not low < high:
+        r.fail(key, f"expected low < high, got [{low}, {high}]")
+    return low, high
 
 
 def with_samples(sweep: Sweep, samples: int) -> Sweep:
@@ -394,16 +468,18 @@ def with_samples(sweep: Sweep, samples: int) -> Sweep:
     return dataclasses.replace(sweep, samples=samples)
 
 
-def draw_sample(sweep: Sweep, sample: int) -> dict:
-    """The perturbation draws of sample ``sample``: ``{FMU variable: (kind, d)}``."""
-    rng = np.random.default_rng([sweep.seed, sample])
+def draw_sample(sweep: Sweep, sample: int, attempt: int = 0) -> dict:
+    """The perturbation draws of sample ``sample``: ``{FMU variable: (kind, d)}``.
+
+    ``attempt`` > 0: a redraw of the sample (``physical = "resample"``).
+    """
+    rng = np.random.default_rng([sweep.seed, sample] + ([attempt] if attempt else []))
     draws = {}
     for p in sweep.perturbations:
         for group in p.variables:
-            d = (rng.uniform(-p.scale, p.scale) if p.distribution == "uniform"
-                 else rng.normal(0.0, p.scale))
+            d = p.draw(rng)
             for var in group:
-                draws[var] = (p.kind, float(d))
+                draws[var] = (p.kind, d)
     return draws
 
 

@@ -233,7 +233,12 @@ def write_summary(path: Path, sweep, rows: list, metrics: tuple, wall_time: floa
              f"- design: {sweep.design}; grid: "
              + (", ".join(f"{k} = {list(v)}" for k, v in sweep.grid.items()) or "none")
              + f"; samples: {sweep.samples}; seed: {sweep.seed}",
-             f"- perturbed FMU parameters: {len(sweep.perturbed_variables)}",
+             f"- perturbed FMU parameters: {len(sweep.perturbed_variables)}"
+             + (("; draws that make the plant impossible are "
+                 + ("redrawn (physical = \"resample\": the distributions are truncated to "
+                    "physical plants)" if sweep.physical == "resample" else
+                    "refused (physical = \"refuse\": such runs are errors naming the value)"))
+                if sweep.perturbations else ""),
              f"- runs: {len(rows)} of {sweep.n_runs}; "
              + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())),
              ]
