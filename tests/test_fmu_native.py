@@ -376,9 +376,11 @@ def test_substep_count_follows_the_python_rule(unzipped, h, h_max, n):
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_fmpy_simulation_reproduces_the_shipped_python_reference(native_fmus, unzipped, version):
+    # the reference is a fall from q0 = 0, not from the default start values (the home pose)
     res = fmpy.simulate_fmu(str(native_fmus["cad", version]), stop_time=REFERENCE_DURATION,
                             output_interval=1e-3, output=[f"q[{i}]" for i in range(1, 6)]
-                            + [f"qd[{i}]" for i in range(1, 6)])
+                            + [f"qd[{i}]" for i in range(1, 6)],
+                            start_values={f"q0[{i}]": 0.0 for i in range(1, 6)})
     ref = reference_run(rvm1.load("cad"))     # recomputed with rvm1.integrate.advance
     got = np.array([list(r)[1:] for r in res])
     times = res["time"]
@@ -567,7 +569,9 @@ def test_reset_returns_to_start_values(unzipped, version):
     plant.fmu.reset()
     plant.t = 0.0
     plant.initialize()
-    np.testing.assert_array_equal(plant.get(vrs("q") + vrs("qd") + vrs("tau")), np.zeros(15))
+    from rvm1.fmu_interface import HOME_Q_DEG      # the start values: home pose, at rest
+    np.testing.assert_array_equal(plant.get(vrs("q") + vrs("qd") + vrs("tau")),
+                                  np.concatenate([np.radians(HOME_Q_DEG), np.zeros(10)]))
     plant.free()
 
 
@@ -593,8 +597,10 @@ def test_c_host_fall_matches_python_model(unzipped, c_host, params):
     folder = unzipped[params, 2]
     h = DEFAULT_EXPERIMENT["stepSize"]
     t_end = HOST_FALLS[params]
+    # from the default start values (the upright home pose) a constant torque moves the arm
+    tau = np.array([0.5, 2.0, 1.0, 0.3, 0.1])
     out = subprocess.run([str(c_host), str(binary_of(folder, 2)), _guid(folder), "run", repr(t_end),
-                          repr(h), "0", "0", "0", "0", "0"],
+                          repr(h), *map(repr, tau.tolist())],
                          check=True, capture_output=True, text=True).stdout
     values = dict()
     for line in out.splitlines():
@@ -603,11 +609,12 @@ def test_c_host_fall_matches_python_model(unzipped, c_host, params):
     assert values["t"] == [pytest.approx(t_end, rel=1e-12)]
     got = np.array(values["q"] + values["qd"])
     robot = rvm1.load(params)
-    q, qd = np.zeros(5), np.zeros(5)
+    from rvm1.fmu_interface import HOME_Q_DEG
+    q, qd = np.radians(HOME_Q_DEG), np.zeros(5)
     for _ in range(int(round(t_end / h))):
-        q, qd = advance(robot, q, qd, np.zeros(5), h, 1e-4)
+        q, qd = advance(robot, q, qd, tau, h, 1e-4)
     ref = np.concatenate([q, qd])
-    assert np.abs(ref[1]) > 0.1                  # the arm really fell
+    assert np.abs(ref[:5] - np.radians(HOME_Q_DEG)).max() > 0.1      # the arm really moved
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10 * max(1.0, np.abs(ref).max()))
 
 
@@ -647,3 +654,21 @@ def test_thousand_instance_cycles_do_not_grow_memory(unzipped, c_host):
     growth_kb = rss["rss_kb_after_1000"] - rss["rss_kb_after_10"]
     # one leaked instance is ~2 kB: 990 leaks would add ~2 MB
     assert growth_kb < 200, rss
+
+
+def test_free_running_fmu_from_its_default_start_values_does_not_fall(native_fmus):
+    """The modelDescription's q0 start values are the home pose (upright): with tau = 0 the
+    arm stays within 1e-6 rad of it for 1 s, while from q = 0 it falls by over 30 degrees
+    in 0.2 s (both by fmpy, from the FMU alone)."""
+    from rvm1.fmu_interface import HOME_Q_DEG
+    fmu = str(native_fmus["cad", 2])
+    names = [f"q[{i}]" for i in range(1, 6)]
+    md = fmpy.read_model_description(fmu)
+    starts = {v.name: float(v.start) for v in md.modelVariables if v.name.startswith("q0[")}
+    np.testing.assert_allclose([starts[f"q0[{i}]"] for i in range(1, 6)], np.radians(HOME_Q_DEG))
+    rest = fmpy.simulate_fmu(fmu, stop_time=1.0, output_interval=1e-2, output=names)
+    drift = max(np.abs(rest[n] - rest[n][0]).max() for n in names)
+    assert drift < 1e-6
+    fall = fmpy.simulate_fmu(fmu, stop_time=0.2, output_interval=1e-2, output=names,
+                             start_values={f"q0[{i}]": 0.0 for i in range(1, 6)})
+    assert max(np.abs(fall[n]).max() for n in names) > np.radians(30)

@@ -543,7 +543,13 @@ _STANDALONE = textwrap.dedent("""
 
 
 def test_fmu_uses_its_packed_model_package_from_any_folder(unzipped, tmp_path):
-    proc = subprocess.run([sys.executable, "-S", "-c", _STANDALONE,
+    # from q0 = 0 (not the home pose of the default start values): the arm falls
+    q0_vrs = [BY_NAME[f"q0[{i}]"].vr for i in range(1, 6)]
+    script = _STANDALONE.replace("fmu.exitInitializationMode()",
+                                 f"fmu.setReal({q0_vrs}, [0.0] * 5)\n"
+                                 "fmu.exitInitializationMode()")
+    assert script != _STANDALONE
+    proc = subprocess.run([sys.executable, "-S", "-c", script,
                            sysconfig.get_paths()["purelib"], str(unzipped["cad"])],
                           capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]

@@ -23,6 +23,7 @@ from .parameters import LINK_NAMES, Link, ParameterError, Robot, validate
 __all__ = [
     "Variable",
     "VARIABLES",
+    "HOME_Q_DEG",
     "BY_NAME",
     "UNITS",
     "DEFAULT_EXPERIMENT",
@@ -37,6 +38,12 @@ __all__ = [
 ]
 
 DEFAULT_H_MAX = 1e-4
+#: Home pose, the FMUs' default start values q0 [deg]: upper arm, forearm and hand
+#: vertical (the "candle"). Every link's CoM is on the vertical through the joints, so
+#: gravity torque is zero to rounding (|G| ~ 1e-15 N·m) and an FMU dropped into a tool
+#: with tau = 0 stays there (it drifts by ~1e-9 rad in 1 s), where from q = 0 (arm
+#: stretched horizontally) it falls by ~60-70 degrees in 0.2 s. Scenarios always set q0.
+HOME_Q_DEG = (0.0, 90.0, 0.0, 90.0, 0.0)
 #: Reference scenario (docs/scenario.md): 1.5 s with a 0.1 ms communication step.
 DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 1.5, "stepSize": 1e-4}
 
@@ -227,13 +234,15 @@ _SET_VARIABLES = tuple(v for v in VARIABLES if v.paths and v.paths[0][0] not in 
 def start_values(robot: Robot, q0=None, qd0=None, h_max: float = DEFAULT_H_MAX) -> dict:
     """Start value of every parameter and input for a parameter set (inputs tau = 0).
 
+    ``q0`` defaults to the home pose :data:`HOME_Q_DEG`, ``qd0`` to rest.
+
     Returns
     -------
     dict
         ``{variable name: float}`` for causality ``parameter`` and ``input``.
     """
     settings = {"tau": np.zeros(5),
-                "q0": np.zeros(5) if q0 is None else np.asarray(q0, dtype=float),
+                "q0": np.radians(HOME_Q_DEG) if q0 is None else np.asarray(q0, dtype=float),
                 "qd0": np.zeros(5) if qd0 is None else np.asarray(qd0, dtype=float),
                 "h_max": h_max}
     return {v.name: float(_get(settings if v.paths[0][0] in _RUN_SETTINGS else robot,
