@@ -71,29 +71,6 @@ def quintic_scaling(t, start: float, duration: float):
     return s, ds, dds
 
 
-def _axis_angle(R):
-    """Rotation vector (axis times angle [rad]) of a rotation matrix."""
-    angle = math.acos(max(-1.0, min(1.0, (np.trace(R) - 1) / 2)))
-    if angle < 1e-12:
-        return np.zeros(3)
-    if math.pi - angle < 1e-6:
-        # near pi the antisymmetric part vanishes; take the axis from R + I
-        M = (R + np.eye(3)) / 2
-        axis = M[:, int(np.argmax(np.diag(M)))]
-        return axis / np.linalg.norm(axis) * angle
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return w / (2 * math.sin(angle)) * angle
-
-
-def _rotation(w):
-    angle = float(np.linalg.norm(w))
-    if angle < 1e-15:
-        return np.eye(3)
-    k = w / angle
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
-
-
 def reference(robot: Robot, kind: str, initial: Pose, final: Pose, t, start: float,
               move_time: float, elbow: str = "up") -> Reference:
     """The joint reference of ``kind`` from ``initial`` to ``final`` on the grid ``t`` [s].
@@ -124,10 +101,12 @@ def reference(robot: Robot, kind: str, initial: Pose, final: Pose, t, start: flo
 
 
 def _cartesian(robot, initial, final, t, start, move_time, elbow, q_i):
+    from scipy.spatial.transform import Rotation, Slerp
+
     s, _, _ = quintic_scaling(t, start, move_time)
     T0, T1 = initial.matrix(), final.matrix()
     p0, p1 = T0[:3, 3], T1[:3, 3]
-    w = _axis_angle(T0[:3, :3].T @ T1[:3, :3])
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
     q = np.empty((len(t), 5))
     prev = q_i
     # distinct values of s only (the path is held before and after the move)
@@ -136,7 +115,7 @@ def _cartesian(robot, initial, final, t, start, move_time, elbow, q_i):
         key = float(sk)
         if key not in cache:
             T = np.eye(4)
-            T[:3, :3] = T0[:3, :3] @ _rotation(sk * w)
+            T[:3, :3] = slerp(key).as_matrix()
             T[:3, 3] = p0 + sk * (p1 - p0)
             try:
                 qk = inverse(robot, T, elbow=elbow, project=True)

@@ -20,27 +20,20 @@ from .sweep_table import INDEX, numeric_column
 #: Metrics (the first kept ones) drawn in the gain heat map.
 HEATMAP_METRICS = 4
 
-__all__ = ["ranks", "spearman", "standardized_regression", "sensitivity", "display_unit",
+__all__ = ["spearman", "standardized_regression", "sensitivity", "display_unit",
            "write_summary"]
 
 
-def ranks(x) -> np.ndarray:
-    """Ranks 1..n of ``x`` (shape (n,)), ties sharing their average rank."""
-    x = np.asarray(x, dtype=float)
-    order = np.argsort(x, kind="mergesort")
-    r = np.empty(len(x))
-    r[order] = np.arange(1, len(x) + 1)
-    values, inverse, counts = np.unique(x, return_inverse=True, return_counts=True)
-    sums = np.bincount(inverse, weights=r)
-    return (sums / counts)[inverse]
-
-
 def spearman(x, y) -> float:
-    """Spearman's rank correlation of two samples (NaN if either is constant)."""
-    rx, ry = ranks(x), ranks(y)
-    rx, ry = rx - rx.mean(), ry - ry.mean()
-    den = math.sqrt(float(rx @ rx) * float(ry @ ry))
-    return float(rx @ ry / den) if den > 0 else math.nan
+    """Spearman's rank correlation of two samples (NaN if either is constant).
+
+    ``scipy.stats.spearmanr`` (ties share their average rank).
+    """
+    from scipy.stats import spearmanr
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if np.ptp(x) == 0 or np.ptp(y) == 0:
+        return math.nan      # spearmanr would warn and return NaN
+    return float(spearmanr(x, y).statistic)
 
 
 def standardized_regression(X, y):

@@ -25,7 +25,7 @@ from rvm1.parameters import load
 from rvm1.scenarios import sweep as sw
 from rvm1.scenarios import sweep_backend
 from rvm1.scenarios.sweep_design import GROUPS, SweepError, draw_sample, expand, load_sweep
-from rvm1.scenarios.sweep_report import ranks, sensitivity, spearman, standardized_regression
+from rvm1.scenarios.sweep_report import sensitivity, spearman, standardized_regression
 from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows, write_table
 
 # Dask workers cannot import this test module: ship its stand-in by value.
@@ -235,12 +235,16 @@ def test_product_and_zip_designs_enumerate_grid_times_samples(tmp_path):
 
 # ---------------------------------------------------------------------- sensitivity
 
-def test_ranks_and_spearman_agree_with_scipy(rng):
-    from scipy import stats
-    x = rng.integers(0, 5, 40).astype(float)       # ties
-    y = x ** 3 + rng.normal(0, 3, 40)
-    assert np.allclose(ranks(x), stats.rankdata(x))
-    assert spearman(x, y) == pytest.approx(stats.spearmanr(x, y).statistic, abs=1e-12)
+def test_spearman_is_one_for_monotone_relations_and_nan_for_constants(rng):
+    x = rng.normal(size=50)
+    assert spearman(x, np.exp(3 * x)) == pytest.approx(1.0)      # monotone, non-linear
+    assert spearman(x, -x ** 3) == pytest.approx(-1.0)
+    x_ties = np.array([1.0, 1.0, 2.0, 3.0])                       # ties: average ranks 1.5 1.5 3 4
+    r = np.array([1.5, 1.5, 3.0, 4.0]) - 2.5
+    y = np.array([4.0, 3.0, 2.0, 1.0])
+    s = np.array([4.0, 3.0, 2.0, 1.0]) - 2.5
+    assert spearman(x_ties, y) == pytest.approx(r @ s / np.sqrt((r @ r) * (s @ s)))
+    assert math.isnan(spearman(np.ones(5), x[:5]))
 
 
 def test_standardized_regression_recovers_a_linear_model(rng):
