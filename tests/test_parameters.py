@@ -175,3 +175,9 @@ def test_invalid_fmu_value_names_the_fmu_variables_of_its_field(name, value, nam
         robot_from_values(values)
     variables = str(info.value).split("FMU variable(s): ")[1]
     assert named in variables and not_named not in variables
+
+
+def test_written_set_with_quotes_and_backslashes_in_its_text_reads_back_equal():
+    robot = rvm1.load("cad").replace(name='my "arm"', description="it's C:\\arm\n\"quoted\"")
+    back = P.loads(P.to_toml(robot))
+    assert (back.name, back.description) == (robot.name, robot.description)

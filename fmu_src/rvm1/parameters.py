@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 from dataclasses import dataclass, field
 from importlib import resources
@@ -404,9 +405,11 @@ def _fmt(x: float) -> str:
 
 def to_toml(robot: Robot) -> str:
     """Write a set back as TOML text that :func:`loads` reads to an equal set."""
-    lines = [f"name = {robot.name!r}".replace("'", '"')]
+    # json.dumps gives a valid TOML basic string (quotes, backslashes, control characters
+    # escaped); Python's repr does not.
+    lines = [f"name = {json.dumps(robot.name)}"]
     if robot.description:
-        lines.append(f"description = {robot.description!r}".replace("'", '"'))
+        lines.append(f"description = {json.dumps(robot.description)}")
 
     def prov(key, default="user"):
         return robot.provenance.get(key, default)
