@@ -101,9 +101,8 @@ class Progress:
         elapsed = time.perf_counter() - self.start
         left = self.total - self.already - self.done
         eta = elapsed / max(self.done, 1) * left
-        return (f"{self.label}: {self.done} runs in {elapsed:.1f} s "
-                f"({elapsed / max(self.done, 1):.2g} s each with the workers running); "
-                f"{left} left, about {_duration(eta)} more")
+        return (f"{self.label}: {self.done} runs in {elapsed:.1f} s (cluster start-up "
+                f"included); about {_duration(eta)} more for the {left} left")
 
     def close(self) -> None:
         self.bar.close()

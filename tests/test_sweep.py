@@ -467,7 +467,7 @@ def test_progress_draws_no_frames_into_a_log_but_one_estimate_line():
     bar.close()
     text = stream.getvalue()
     assert "\r" not in text and text.count("\n") == 1
-    assert text.startswith("sweep t: 3 runs in ") and "5 left, about" in text
+    assert text.startswith("sweep t: 3 runs in ") and "more for the 5 left" in text
 
 
 def test_progress_on_a_terminal_shows_runs_failures_and_no_line_when_quiet():
