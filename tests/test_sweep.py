@@ -596,9 +596,10 @@ def test_rvm1_sweep_command_runs_serially_and_rejects_a_bad_file(tmp_path, plant
     path = fmu_sweep(tmp_path, plant_fmu)
     text = path.read_text().replace("samples = 5", "samples = 1")
     path.write_text(text)
-    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0"]) == 0
+    # exit status 1: some runs failed (2 of 4); no progress frames: stderr is not a terminal
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0"]) == 1
     out, err = capsys.readouterr()
-    assert "4 runs (4 run now, 2 failed)" in out and "4/4 runs, 2 failed" in err
+    assert "4 runs (4 run now, 2 failed)" in out and "\r" not in err
     assert (tmp_path / "out" / TABLE_NAME).is_file() and (tmp_path / "out" / "summary.md").is_file()
     path.write_text(text.replace("kp_scale", "kp"))
     assert main(["sweep", str(path), "--out", str(tmp_path / "bad"), "--workers", "0"]) == 2
