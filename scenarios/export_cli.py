@@ -35,8 +35,8 @@ def main_export(args) -> int:
 
 def register(sub):
     """The ``export`` subcommand."""
-    p = sub.add_parser("export", help="export each run as a closed-loop FMU (FMI 2.0, 3.0) and an "
-                                      "SSP 1.0 archive")
+    from rvm1.cli import add_verb
+    p = add_verb(sub, "export")
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
     p.add_argument("--out", help="output folder (default build/<scenario name>)")
     p.set_defaults(func=main_export)

@@ -262,8 +262,9 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
     return path
 
 
-def write_views(results_dir, fps: float = 25.0) -> dict:
-    """The 3D replay GIF and the browser report of a results folder, each if it can be made.
+def write_views(results_dir, fps: float = 25.0, animation: bool = True) -> dict:
+    """The 3D replay GIF (unless ``animation`` is false) and the browser report of a results
+    folder, each if it can be made.
 
     Returns ``{"animation": path or None, "page": path or None, "notes": [str]}``; a note
     says why a view was not written (no run with samples, plotly not installed).
@@ -276,7 +277,8 @@ def write_views(results_dir, fps: float = 25.0) -> dict:
     except ReplayError as exc:
         views["notes"].append(f"no replay: {exc}")
         return views
-    views["animation"] = write_animation(tracks, folder / ANIMATION_NAME, fps=fps)
+    if animation:
+        views["animation"] = write_animation(tracks, folder / ANIMATION_NAME, fps=fps)
     try:
         views["page"] = write_html_report(folder, fps=fps, tracks=tracks)
     except ReportError as exc:

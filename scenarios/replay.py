@@ -244,7 +244,8 @@ def _cmd_animate(args) -> int:
 
 def register(sub):
     """The ``animate`` subcommand."""
-    p = sub.add_parser("animate", help="3D replay (GIF) of a results folder of rvm1 run")
+    from rvm1.cli import add_verb
+    p = add_verb(sub, "animate")
     p.add_argument("results", help="results folder, e.g. results/paper")
     p.add_argument("--out", help=f"GIF file, or MP4 where ffmpeg is installed "
                                  f"(default RESULTS/{ANIMATION_NAME})")

@@ -91,6 +91,9 @@ class RunSpec:
         ``"python"`` (the Python loop over the FMU).
     source : str
         Where the spec came from (scenario file and run), for messages.
+    controller_dir : str or None
+        Folder searched first for a ``module:factory`` controller's module (the
+        scenario file's folder); None: ``sys.path`` only.
     """
 
     name: str = "run"
@@ -115,6 +118,7 @@ class RunSpec:
     check_step: bool = True
     loop: str = "auto"
     source: str = ""
+    controller_dir: str | None = None
 
     def replace(self, **changes) -> "RunSpec":
         """A copy with some fields changed."""

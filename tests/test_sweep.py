@@ -7,6 +7,7 @@ the end run the real scenario runner on the pythonfmu plant FMU.
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import signal
@@ -24,7 +25,7 @@ from rvm1.parameters import load
 from rvm1.scenarios import sweep as sw
 from rvm1.scenarios import sweep_backend
 from rvm1.scenarios.sweep_design import GROUPS, SweepError, draw_sample, expand, load_sweep
-from rvm1.scenarios.sweep_report import ranks, sensitivity, spearman, standardized_regression
+from rvm1.scenarios.sweep_report import sensitivity, spearman, standardized_regression
 from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows, write_table
 
 # Dask workers cannot import this test module: ship its stand-in by value.
@@ -234,12 +235,16 @@ def test_product_and_zip_designs_enumerate_grid_times_samples(tmp_path):
 
 # ---------------------------------------------------------------------- sensitivity
 
-def test_ranks_and_spearman_agree_with_scipy(rng):
-    from scipy import stats
-    x = rng.integers(0, 5, 40).astype(float)       # ties
-    y = x ** 3 + rng.normal(0, 3, 40)
-    assert np.allclose(ranks(x), stats.rankdata(x))
-    assert spearman(x, y) == pytest.approx(stats.spearmanr(x, y).statistic, abs=1e-12)
+def test_spearman_is_one_for_monotone_relations_and_nan_for_constants(rng):
+    x = rng.normal(size=50)
+    assert spearman(x, np.exp(3 * x)) == pytest.approx(1.0)      # monotone, non-linear
+    assert spearman(x, -x ** 3) == pytest.approx(-1.0)
+    x_ties = np.array([1.0, 1.0, 2.0, 3.0])                       # ties: average ranks 1.5 1.5 3 4
+    r = np.array([1.5, 1.5, 3.0, 4.0]) - 2.5
+    y = np.array([4.0, 3.0, 2.0, 1.0])
+    s = np.array([4.0, 3.0, 2.0, 1.0]) - 2.5
+    assert spearman(x_ties, y) == pytest.approx(r @ s / np.sqrt((r @ r) * (s @ s)))
+    assert math.isnan(spearman(np.ones(5), x[:5]))
 
 
 def test_standardized_regression_recovers_a_linear_model(rng):
@@ -427,22 +432,56 @@ def test_summary_has_distributions_sensitivity_and_a_gain_heat_map(tmp_path):
                        'kd_scale = [0.5, 1.0]\n[[perturb]]\ntarget = "m[3]"\nrelative = 0.1\n')
     result = sw.run_sweep(path, tmp_path / "out", workers=0, backend=Toy(), progress=False)
     text = result.summary.read_text()
-    assert "## Metric distributions" in text and "| rms | 24 |" in text
+    assert "## Metric distributions" in text and "| rms |  | 24 |" in text
     assert "### rms" in text and "`kp_scale`" in text
     for name in ("histograms", "scatter", "heatmap"):
         assert (tmp_path / "out" / "figures" / f"{name}.png").stat().st_size > 1000
         assert f"figures/{name}.png" in text
 
 
-def test_progress_bar_counts_runs_failures_and_eta():
-    import io
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_summary_shows_errors_in_mrad_and_mm_like_the_run_summary(tmp_path):
+    from rvm1.scenarios.sweep_report import write_summary
+    sweep = sw.load_sweep(write_sweep(tmp_path, '[grid]\nrun = ["a", "b"]\nkp_scale = [1.0, 2.0]\n'))
+    rows = [{"run": str(k), "kp_scale": str(k), "status": "ok", "message": "",
+             "rms_joint_error": str(0.002 * (k + 1)), "max_tool_error": str(0.004 * (k + 1))}
+            for k in range(3)]
+    text = write_summary(tmp_path / "s.md", sweep, rows, ("rms_joint_error", "max_tool_error"),
+                         figures=False).read_text()
+    assert "| rms_joint_error | mrad | 3 | 4 |" in text      # mean 0.004 rad
+    assert "| max_tool_error | mm | 3 | 8 |" in text         # mean 0.008 m
+    assert "base: runs `a`, `b` of" in text and "see grid.run" not in text
+
+
+def test_progress_draws_no_frames_into_a_log_but_one_estimate_line():
     stream = io.StringIO()
+    bar = sw.Progress(10, already=2, stream=stream, label="sweep t", estimate_after=3)
+    bar.update(2, 0)
+    assert stream.getvalue() == ""
+    bar.update(1, 1)
+    bar.update(1, 0)
+    bar.close()
+    text = stream.getvalue()
+    assert "\r" not in text and text.count("\n") == 1
+    assert text.startswith("sweep t: 3 runs in ") and "more for the 5 left" in text
+
+
+def test_progress_on_a_terminal_shows_runs_failures_and_no_line_when_quiet():
+    stream = _Terminal()
     bar = sw.Progress(10, already=2, stream=stream, label="sweep t")
     bar.update(3, 1)
     bar.close()
     last = stream.getvalue().split("\r")[-1]
-    assert "5/10 runs, 1 failed, ETA" in last and last.endswith("\n")
-    assert stream.getvalue().count("\r") == 2      # drawn at the start and at the update
+    assert "5/10" in last and "failed=1" in last
+    quiet = _Terminal()
+    bar = sw.Progress(10, stream=quiet, enabled=False, estimate_after=1)
+    bar.update(5, 0)
+    bar.close()
+    assert quiet.getvalue() == ""
 
 
 # ------------------------------------------------------------- the real scenario runner
@@ -557,9 +596,10 @@ def test_rvm1_sweep_command_runs_serially_and_rejects_a_bad_file(tmp_path, plant
     path = fmu_sweep(tmp_path, plant_fmu)
     text = path.read_text().replace("samples = 5", "samples = 1")
     path.write_text(text)
-    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0"]) == 0
+    # exit status 1: some runs failed (2 of 4); no progress frames: stderr is not a terminal
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0"]) == 1
     out, err = capsys.readouterr()
-    assert "4 runs (4 run now, 2 failed)" in out and "4/4 runs, 2 failed" in err
+    assert "4 runs (4 run now, 2 failed)" in out and "\r" not in err
     assert (tmp_path / "out" / TABLE_NAME).is_file() and (tmp_path / "out" / "summary.md").is_file()
     path.write_text(text.replace("kp_scale", "kp"))
     assert main(["sweep", str(path), "--out", str(tmp_path / "bad"), "--workers", "0"]) == 2

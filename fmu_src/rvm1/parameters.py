@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 from dataclasses import dataclass, field
 from importlib import resources
@@ -22,6 +23,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._toml import tomllib
+from .suggest import did_you_mean
 
 __all__ = [
     "LINK_NAMES",
@@ -239,21 +241,28 @@ class _Reader:
     def keys(self, table: Any, where: str, required: tuple, optional: tuple = ()):
         if not isinstance(table, dict):
             self.fail(where, f"expected a table, got {type(table).__name__}")
+        allowed = required + optional
+        unknown = [k for k in table if k not in allowed]
+        if unknown:
+            # An unknown key first: a typo of a required key would else read as "missing".
+            hints = "".join(did_you_mean(k, allowed) for k in unknown[:1])
+            self.fail(where, f"unknown key(s) {', '.join(unknown)}{hints}; expected "
+                      f"{', '.join(allowed)}")
         missing = [k for k in required if k not in table]
         if missing:
             self.fail(where, f"missing key(s) {', '.join(missing)}")
-        unknown = [k for k in table if k not in required + optional]
-        if unknown:
-            self.fail(
-                where,
-                f"unknown key(s) {', '.join(unknown)}; expected {', '.join(required + optional)}",
-            )
 
     def entry(self, table: dict, key: str, where: str, shape: int | None = None,
               tag: str | None = None):
         """Value of ``table[key]``: a number (shape None) or a list of ``shape`` numbers."""
         place = f"{where}.{key}" if where else key
         item = table[key]
+        if not isinstance(item, dict):
+            example = item if isinstance(item, (int, float, list)) else (
+                "[x, y, z]" if shape else "NUMBER")
+            self.fail(place, f"expected a value with its provenance, e.g. {key} = {{ value = "
+                      f"{example!r}, provenance = \"user\" }} (provenance one of "
+                      f"{', '.join(PROVENANCES)}), got {type(item).__name__} {item!r}")
         self.keys(item, place, ("value", "provenance"), ("note",))
         prov = item["provenance"]
         if prov not in PROVENANCES:
@@ -396,9 +405,11 @@ def _fmt(x: float) -> str:
 
 def to_toml(robot: Robot) -> str:
     """Write a set back as TOML text that :func:`loads` reads to an equal set."""
-    lines = [f"name = {robot.name!r}".replace("'", '"')]
+    # json.dumps gives a valid TOML basic string (quotes, backslashes, control characters
+    # escaped); Python's repr does not.
+    lines = [f"name = {json.dumps(robot.name)}"]
     if robot.description:
-        lines.append(f"description = {robot.description!r}".replace("'", '"'))
+        lines.append(f"description = {json.dumps(robot.description)}")
 
     def prov(key, default="user"):
         return robot.provenance.get(key, default)

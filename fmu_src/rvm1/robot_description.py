@@ -272,9 +272,11 @@ def _cmd_export(args):
 
 def register(sub):
     """The ``export-model`` subcommand."""
-    p = sub.add_parser("export-model", help="write the arm as URDF or MJCF for other tools")
+    from rvm1.cli import add_verb
+    p = add_verb(sub, "export-model")
     p.add_argument("--params", default="cad",
                    help="parameter set: a shipped name (cad, solid) or a TOML file")
-    p.add_argument("--format", choices=FORMATS, default="urdf")
+    p.add_argument("--format", choices=FORMATS, default="urdf",
+                   help="urdf (Pinocchio, ROS) or mjcf (MuJoCo); default urdf")
     p.add_argument("--out", help="output file (default: standard output)")
     p.set_defaults(func=_cmd_export)
