@@ -313,7 +313,7 @@ def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
     """:func:`_loop` in C (:class:`~rvm1.scenarios.native_loop.NativeLoop`), CHUNK samples a call."""
     native = NativeLoop(plant_values(plant_robot, q0, spec.h_max), sampled, ref, spec.step)
     n = len(t) - 1
-    bar = _Progress(spec.name, n, progress)
+    bar = _progress_bar(spec.name, n, progress)
     loop_start, cpu_start = time.perf_counter(), time.process_time()
     result.timing["setup"] = loop_start - t_start
     stop, failure = None, ""
@@ -325,8 +325,8 @@ def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
             failure = f" (then the plant step failed: {message})"
         if stop is not None:
             break
-        bar.update(min(k0 + CHUNK, n))
-    bar.done()
+        bar.update(min(k0 + CHUNK, n) - bar.n)
+    bar.close()
     result.timing.update(native_loop=time.perf_counter() - loop_start,
                          loop_cpu=time.process_time() - cpu_start)
     _finish(result, t, native.Y, native.TAU, ref, stop, spec, failure)
