@@ -1,8 +1,10 @@
 """Build the pythonfmu plant FMU (FMI 2.0 co-simulation) and the ``rvm1 build`` command.
 
-The slave is ``fmu_src/rvm1_slave/RVM1Plant.py`` (package data of ``rvm1.slave``); the FMU's resources hold it, a copy of
-this ``rvm1`` package and ``rvm1_start.json`` (the parameter set's start values), so the
-FMU runs from any folder of a host whose Python has numpy. pythonfmu writes neither
+The slave is ``fmu_src/rvm1_slave/rvm1_plant_slave.py`` behind the entry script
+``RVM1Plant.py`` (package data of ``rvm1.slave``); the FMU's resources hold both, a copy
+of this ``rvm1`` package, ``rvm1_start.json`` (the parameter set's start values) and
+``documentation/externalDependencies.txt``, so the FMU runs from any folder of a host
+whose Python has numpy. pythonfmu writes neither
 units nor dependencies; :func:`finish_model_description` rewrites its modelDescription
 with the one writer, :mod:`rvm1.model_description`, after the build.
 """
@@ -31,12 +33,33 @@ __all__ = ["build_python_fmu", "finish_model_description", "register", "SLAVE_SC
 
 #: The model package copied into the FMU: this package's own folder.
 PACKAGE_DIR = Path(__file__).resolve().parent
-#: The slave script, package data of ``rvm1.slave``.
+#: The entry script pythonfmu runs per instance and the slave module it imports (package
+#: data of ``rvm1.slave``).
 SLAVE_SCRIPT = resources.files("rvm1.slave") / "RVM1Plant.py"
+SLAVE_MODULE = resources.files("rvm1.slave") / "rvm1_plant_slave.py"
 #: Subpackages an installed rvm1 holds that the plant does not need inside the FMU.
 _NOT_IN_FMU = ("controllers", "scenarios", "native_c", "slave")
 MODEL_IDENTIFIER = MODEL_NAME
 START_FILE = "rvm1_start.json"
+#: documentation/externalDependencies.txt (FMI 2.0 section 2.3): what the host must provide.
+EXTERNAL_DEPENDENCIES = """\
+RVM1Plant (pythonfmu FMU) runs Python code inside the importing process.
+
+Required on the host:
+- A CPython 3 interpreter, shared library libpython3.x (pythonfmu's binary loads the
+  one the host process already has, or the one found on the library path).
+- numpy importable by that interpreter.
+
+Shipped inside the FMU (resources/): the slave (RVM1Plant.py, rvm1_plant_slave.py), the
+pythonfmu Python package, a copy of the rvm1 model package, rvm1_start.json.
+Binaries: pythonfmu 0.7.0's export library for linux64 and win64.
+
+Known limits of the pythonfmu 0.7.0 runtime (see the rvm1 README, "Faults and limits"):
+the GUID passed to fmi2Instantiate is not checked, and only messages logged while
+loggingOn is true reach the logger callback. The native FMU (RVM1Plant_native_fmi2.fmu)
+has no external dependency beyond libc and libm.
+"""
+
 #: CoSimulation capabilities of the pythonfmu FMU (written by pythonfmu's builder).
 CAPABILITIES = {
     "needsExecutionTool": "true",      # it runs in the host's Python interpreter
@@ -127,25 +150,30 @@ def build_python_fmu(params: str | Path = "cad", out_dir: str | Path | None = No
              # same set => same GUID; another set => another GUID (the start values differ)
              "guid": str(uuid.uuid5(uuid.NAMESPACE_URL, f"rvm1:{MODEL_IDENTIFIER}:{digest}")),
              "values": values}
-    slave = Path(SLAVE_SCRIPT.name).stem
-    saved_path, saved_module = list(sys.path), sys.modules.get(slave)
+    slaves = [Path(SLAVE_SCRIPT.name).stem, Path(SLAVE_MODULE.name).stem]
+    saved_path = list(sys.path)
+    saved_modules = {name: sys.modules.get(name) for name in slaves}
     with tempfile.TemporaryDirectory(prefix="rvm1_fmu_") as tmp, \
-            resources.as_file(SLAVE_SCRIPT) as script:
+            resources.as_file(SLAVE_SCRIPT) as script, resources.as_file(SLAVE_MODULE) as module:
         tmp = Path(tmp)
         start_file = tmp / START_FILE
         start_file.write_text(json.dumps(start, indent=1))
         package = tmp / "rvm1"
         shutil.copytree(PACKAGE_DIR, package,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc", *_NOT_IN_FMU))
+        documentation = tmp / "documentation"
+        documentation.mkdir()
+        (documentation / "externalDependencies.txt").write_text(EXTERNAL_DEPENDENCIES)
         try:
-            FmuBuilder.build_FMU(script, dest=dest, project_files=[package, start_file],
-                                 **CAPABILITIES)
+            FmuBuilder.build_FMU(script, dest=dest, project_files=[module, package, start_file],
+                                 documentation_folder=documentation, **CAPABILITIES)
         finally:
-            # pythonfmu leaves the slave's folder on sys.path and its module imported; an
-            # FMU instantiated later in this process must import the copy in its resources.
+            # pythonfmu leaves the slave's folder on sys.path and its modules imported; an
+            # FMU instantiated later in this process must import the copies in its resources.
             sys.path[:] = saved_path
-            if saved_module is None:
-                sys.modules.pop(slave, None)
+            for name, saved in saved_modules.items():
+                if saved is None:
+                    sys.modules.pop(name, None)
     _rewrite_model_description(dest, values)
     return dest
 

@@ -13,19 +13,33 @@ import numpy as np
 from .dynamics import forward_dynamics
 from .parameters import Robot
 
-__all__ = ["substeps", "rk4_step", "advance"]
+__all__ = ["MAX_SUBSTEPS", "substeps", "rk4_step", "advance"]
+
+#: Longest step, in RK4 substeps, that is integrated; longer ones are refused rather than
+#: left to run for hours (the native FMU's ``RVM1_MAX_SUBSTEPS`` is the same limit).
+MAX_SUBSTEPS = 1_000_000
 
 
 def substeps(h: float, h_max: float) -> int:
     """Number of equal RK4 substeps for a step ``h`` no longer than ``h_max`` each.
 
     A relative slack of 1e-9 keeps ``h == h_max`` (up to rounding) at one substep.
+
+    Raises
+    ------
+    ValueError
+        If ``h`` or ``h_max`` is not a finite number > 0, or the step needs more than
+        :data:`MAX_SUBSTEPS` substeps.
     """
     if not (h > 0 and math.isfinite(h)):
         raise ValueError(f"step size must be a finite number > 0 s, got {h}")
     if not (h_max > 0 and math.isfinite(h_max)):
         raise ValueError(f"h_max must be a finite number > 0 s, got {h_max}")
-    return max(1, math.ceil(h / h_max * (1 - 1e-9)))
+    n = h / h_max * (1 - 1e-9)
+    if not n <= MAX_SUBSTEPS:
+        raise ValueError(f"step size {h!r} s needs {n:.3g} RK4 substeps of h_max = {h_max!r} s "
+                         f"(limit {MAX_SUBSTEPS}); use shorter steps or a larger h_max")
+    return max(1, math.ceil(n))
 
 
 def rk4_step(robot: Robot, q, qd, tau, h: float):
