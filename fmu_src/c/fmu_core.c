@@ -13,6 +13,14 @@
 
 #define STATE_MAGIC 0x524d3153u /* "RM1S" */
 #define MESSAGE_SIZE 1024
+/* FmuData.outputs_valid: which outputs in values[] follow the state and inputs */
+enum { OUTPUTS_STALE = 0, OUTPUTS_ALL = 1, OUTPUTS_STATE_ONLY = 2 };
+
+/* An FMU state: the data first (the host's pointer is a pointer to it), then the link. */
+typedef struct {
+    FmuData d;
+    FmuStateLink link;
+} FmuState;
 
 static const char *const CATEGORY_NAMES[] = {"logStatusError", "logStatusWarning", "logCalls"};
 #define N_CATEGORIES ((int)(sizeof CATEGORY_NAMES / sizeof CATEGORY_NAMES[0]))
@@ -113,14 +121,42 @@ FmuInstance *fmu_instantiate(const char *name, const char *token, FmuEmit *emit,
     inst->host_env = host_env;
     inst->host_fn = host_fn;
     inst->log_mask = logging_on ? LOG_ALL : (LOG_ERROR | LOG_WARNING);
+    inst->states.next = inst->states.prev = &inst->states;
     reset_data(&inst->d);
     fmu_log(inst, FMU_OK, LOG_CALLS, "%s: instance '%s' created", fn, name);
     return inst;
 }
 
+static FmuState *state_of(FmuStateLink *link)
+{
+    return (FmuState *)(void *)((char *)link - offsetof(FmuState, link));
+}
+
+/* A new FMU state of inst, linked into its list; NULL when out of memory. */
+static FmuData *new_state(FmuInstance *inst)
+{
+    FmuState *s = (FmuState *)malloc(sizeof *s);
+    if (s == NULL) return NULL;
+    s->link.next = inst->states.next;
+    s->link.prev = &inst->states;
+    inst->states.next->prev = &s->link;
+    inst->states.next = &s->link;
+    return &s->d;
+}
+
+static void free_state(FmuData *d)
+{
+    FmuState *s = (FmuState *)(void *)d;
+    s->link.prev->next = s->link.next;
+    s->link.next->prev = s->link.prev;
+    free(s);
+}
+
 void fmu_free(FmuInstance *inst)
 {
     if (inst == NULL) return;
+    /* FMI 2.0 and 3.0: freeing the instance frees all it allocated, states included */
+    while (inst->states.next != &inst->states) free_state(&state_of(inst->states.next)->d);
     free(inst->name);
     free(inst);
 }
@@ -225,11 +261,35 @@ static FmuStatus update_outputs(FmuInstance *inst, const char *fn)
             return FMU_ERROR;
         }
     }
-    if (model_outputs(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
+    switch (model_outputs(&inst->d.model, inst->d.values, msg, sizeof msg)) {
+    case MODEL_OK:
+        inst->d.outputs_valid = OUTPUTS_ALL;
+        return FMU_OK;
+    case MODEL_NO_FEEDTHROUGH:
+        inst->d.outputs_valid = OUTPUTS_STATE_ONLY;
+        return FMU_OK;
+    default:
         fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: cannot compute outputs: %s", fn, msg);
         return FMU_ERROR;
     }
-    inst->d.outputs_valid = 1;
+}
+
+/* FMU_ERROR (logged) if a requested output depends on an input that is not finite. */
+static FmuStatus check_feedthrough(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr)
+{
+    size_t i, k;
+    if (inst->d.outputs_valid != OUTPUTS_STATE_ONLY) return FMU_OK;
+    for (i = 0; i < nvr; i++) {
+        if (vr[i] == RVM1_VR_TIME || !RVM1_FEEDTHROUGH[vr[i]]) continue;
+        for (k = 0; k < RVM1_N_VARIABLES; k++)
+            if (RVM1_CAUSALITY[k] == RVM1_INPUT && !isfinite(inst->d.values[k])) break;
+        fmu_log(inst, FMU_ERROR, LOG_ERROR,
+                "%s: %s (value reference %u) depends on the inputs, and input %s = %.17g is not "
+                "finite; outputs that do not depend on the inputs stay readable", fn,
+                RVM1_NAMES[vr[i]], vr[i], k < RVM1_N_VARIABLES ? RVM1_NAMES[k] : "?",
+                k < RVM1_N_VARIABLES ? inst->d.values[k] : NAN);
+        return FMU_ERROR;
+    }
     return FMU_OK;
 }
 
@@ -256,7 +316,7 @@ FmuStatus fmu_get_real(FmuInstance *inst, const char *fn, const unsigned int vr[
     if (check_refs(inst, fn, vr, nvr, value)) return FMU_ERROR;
     for (i = 0; i < nvr; i++)
         if (vr[i] != RVM1_VR_TIME && RVM1_CAUSALITY[vr[i]] == RVM1_OUTPUT) {
-            if (update_outputs(inst, fn)) return FMU_ERROR;
+            if (update_outputs(inst, fn) || check_feedthrough(inst, fn, vr, nvr)) return FMU_ERROR;
             break;
         }
     for (i = 0; i < nvr; i++) value[i] = vr[i] == RVM1_VR_TIME ? inst->d.time : inst->d.values[vr[i]];
@@ -357,7 +417,7 @@ FmuStatus fmu_get_state(FmuInstance *inst, const char *fn, void **state)
     copy = (FmuData *)*state;
     if (copy != NULL && !valid_data(copy))
         return fail(inst, fn, "*FMUState is not NULL and not an FMU state of this FMU");
-    if (copy == NULL && (copy = (FmuData *)malloc(sizeof *copy)) == NULL)
+    if (copy == NULL && (copy = new_state(inst)) == NULL)
         return fail(inst, fn, "out of memory");
     *copy = inst->d;
     *state = copy;
@@ -377,7 +437,9 @@ FmuStatus fmu_free_state(FmuInstance *inst, const char *fn, void **state)
 {
     if (fmu_check(inst, fn, CALL_FMU_STATE)) return FMU_ERROR;
     if (state == NULL) return fail(inst, fn, "FMUState pointer is NULL");
-    free(*state);
+    if (*state != NULL && !valid_data((const FmuData *)*state))
+        return fail(inst, fn, "not an FMU state of this FMU");
+    if (*state != NULL) free_state((FmuData *)*state);
     *state = NULL;
     return FMU_OK;
 }
@@ -421,7 +483,7 @@ FmuStatus fmu_deserialize(FmuInstance *inst, const char *fn, const unsigned char
     if (!valid_data(&data))
         return fail(inst, fn, "serialized state is corrupt or from another FMU (magic, size or token differ)");
     /* always a new state (FMI 2.0 and 3.0): *state is an output here */
-    if ((*state = malloc(sizeof data)) == NULL) return fail(inst, fn, "out of memory");
+    if ((*state = new_state(inst)) == NULL) return fail(inst, fn, "out of memory");
     memcpy(*state, &data, sizeof data);
     return FMU_OK;
 }

@@ -63,12 +63,18 @@ typedef struct {
     ModelData model;
 } FmuData;
 
+/* Links the FMU states an instance handed out, so fmu_free frees those the host did not. */
+typedef struct FmuStateLink {
+    struct FmuStateLink *prev, *next;
+} FmuStateLink;
+
 typedef struct FmuInstance {
     char *name;
     FmuEmit *emit;
     void *host_env;
     void (*host_fn)(void);
     int log_mask;
+    FmuStateLink states; /* circular list head of the live FMU states */
     FmuData d;
 } FmuInstance;
 

@@ -480,8 +480,12 @@ int model_outputs(const ModelData *m, double *values, char *msg, size_t len)
     double tau[RVM1_NJ], qdd[RVM1_NJ], G[RVM1_NJ], tool[3], rpy[3];
     const double (*R)[3];
     Frames f;
-    int i;
-    if (read_inputs(values, tau, msg, len)) return -1;
+    int i, status = MODEL_OK;
+    if (read_inputs(values, tau, msg, len)) {
+        /* q, qd, p, rpy and G do not depend on tau: they stay readable (qdd does not) */
+        status = MODEL_NO_FEEDTHROUGH;
+        for (i = 0; i < RVM1_NJ; i++) tau[i] = 0.0;
+    }
     if (forward_dynamics(p, m->q, m->qd, tau, qdd, G) || !all_finite(qdd, RVM1_NJ))
         FAIL("qdd: forward dynamics failed at the current state (mass matrix not positive definite "
              "or non-finite result)");
@@ -494,14 +498,14 @@ int model_outputs(const ModelData *m, double *values, char *msg, size_t len)
     for (i = 0; i < RVM1_NJ; i++) {
         values[VR_q[i]] = m->q[i];
         values[VR_qd[i]] = m->qd[i];
-        values[VR_qdd[i]] = qdd[i];
+        values[VR_qdd[i]] = status == MODEL_OK ? qdd[i] : NAN;
         values[VR_G[i]] = G[i];
     }
     for (i = 0; i < 3; i++) {
         values[VR_p[i]] = tool[i];
         values[VR_rpy[i]] = rpy[i];
     }
-    return 0;
+    return status;
 }
 
 int model_step(ModelData *m, const double *values, double h, char *msg, size_t len)
@@ -579,5 +583,5 @@ RVM1_TEST_EXPORT int rvm1_test_outputs(double *values, const double *q, const do
         m.q[i] = q[i];
         m.qd[i] = qd[i];
     }
-    return model_outputs(&m, values, msg, len);
+    return model_outputs(&m, values, msg, len) == MODEL_OK ? 0 : -1;
 }

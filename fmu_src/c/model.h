@@ -37,11 +37,14 @@ typedef struct {
 #define MODEL_OK 0
 #define MODEL_BAD_INPUT (-1) /* invalid parameter, input or step size: nothing was done */
 #define MODEL_DIVERGED (-2)  /* the state would have become non-finite: step not taken */
+#define MODEL_NO_FEEDTHROUGH 1 /* an input is not finite: only the outputs that do not depend
+                                  on the inputs (RVM1_FEEDTHROUGH 0) were written */
 
 /* Validate the parameter values, build the effective parameters, set q = q0, qd = qd0. */
 int model_setup(ModelData *m, const double *values, char *msg, size_t len);
 
-/* Write every output (q, qd, qdd, p, rpy, G) into values, from the state and the inputs. */
+/* Write every output (q, qd, qdd, p, rpy, G) into values, from the state and the inputs;
+ * with a non-finite input, only those that do not depend on it (MODEL_NO_FEEDTHROUGH). */
 int model_outputs(const ModelData *m, double *values, char *msg, size_t len);
 
 /* Advance the state over one communication step h [s] with the inputs held. */
