@@ -46,6 +46,29 @@ typedef enum {
 /* Log categories (bit flags); names as in the modelDescription's LogCategories. */
 enum { LOG_ERROR = 1 << 0, LOG_WARNING = 1 << 1, LOG_CALLS = 1 << 2, LOG_ALL = (1 << 3) - 1 };
 
+/* internal names, prefixed (see model.h) */
+#define fmu_check RVM1_NAME(fmu_check)
+#define fmu_deserialize RVM1_NAME(fmu_deserialize)
+#define fmu_do_step RVM1_NAME(fmu_do_step)
+#define fmu_enter_init RVM1_NAME(fmu_enter_init)
+#define fmu_exit_init RVM1_NAME(fmu_exit_init)
+#define fmu_free RVM1_NAME(fmu_free)
+#define fmu_free_state RVM1_NAME(fmu_free_state)
+#define fmu_get_real RVM1_NAME(fmu_get_real)
+#define fmu_get_state RVM1_NAME(fmu_get_state)
+#define fmu_instantiate RVM1_NAME(fmu_instantiate)
+#define fmu_log RVM1_NAME(fmu_log)
+#define fmu_no_such_type RVM1_NAME(fmu_no_such_type)
+#define fmu_reset RVM1_NAME(fmu_reset)
+#define fmu_serialize RVM1_NAME(fmu_serialize)
+#define fmu_serialized_size RVM1_NAME(fmu_serialized_size)
+#define fmu_set_debug_logging RVM1_NAME(fmu_set_debug_logging)
+#define fmu_set_real RVM1_NAME(fmu_set_real)
+#define fmu_set_state RVM1_NAME(fmu_set_state)
+#define fmu_setup_experiment RVM1_NAME(fmu_setup_experiment)
+#define fmu_terminate RVM1_NAME(fmu_terminate)
+#define fmu_unsupported RVM1_NAME(fmu_unsupported)
+
 struct FmuInstance;
 /* Hands a formatted message to the importer's logger (written per FMI version). */
 typedef void FmuEmit(const struct FmuInstance *inst, FmuStatus status, const char *category,
@@ -78,44 +101,44 @@ typedef struct FmuInstance {
     FmuData d;
 } FmuInstance;
 
-FmuInstance *fmu_instantiate(const char *name, const char *token, FmuEmit *emit, void *host_env,
+RVM1_INTERNAL FmuInstance *fmu_instantiate(const char *name, const char *token, FmuEmit *emit, void *host_env,
                              void (*host_fn)(void), int logging_on, const char *fn);
-void fmu_free(FmuInstance *inst);
+RVM1_INTERNAL void fmu_free(FmuInstance *inst);
 
-void fmu_log(const FmuInstance *inst, FmuStatus status, int category, const char *fmt, ...)
+RVM1_INTERNAL void fmu_log(const FmuInstance *inst, FmuStatus status, int category, const char *fmt, ...)
 #if defined __GNUC__
     __attribute__((format(printf, 4, 5)))
 #endif
     ;
 /* FMU_OK if inst is in a state the call-sequence table allows for call, else logs and
  * returns FMU_ERROR. */
-FmuStatus fmu_check(FmuInstance *inst, const char *fn, FmuCall call);
-FmuStatus fmu_unsupported(FmuInstance *inst, const char *fn);
-FmuStatus fmu_set_debug_logging(FmuInstance *inst, const char *fn, int on, size_t n,
+RVM1_INTERNAL FmuStatus fmu_check(FmuInstance *inst, const char *fn, FmuCall call);
+RVM1_INTERNAL FmuStatus fmu_unsupported(FmuInstance *inst, const char *fn);
+RVM1_INTERNAL FmuStatus fmu_set_debug_logging(FmuInstance *inst, const char *fn, int on, size_t n,
                                 const char *const categories[]);
 
-FmuStatus fmu_setup_experiment(FmuInstance *inst, const char *fn, double start_time);
-FmuStatus fmu_enter_init(FmuInstance *inst, const char *fn);
-FmuStatus fmu_exit_init(FmuInstance *inst, const char *fn);
-FmuStatus fmu_terminate(FmuInstance *inst, const char *fn);
-FmuStatus fmu_reset(FmuInstance *inst, const char *fn);
+RVM1_INTERNAL FmuStatus fmu_setup_experiment(FmuInstance *inst, const char *fn, double start_time);
+RVM1_INTERNAL FmuStatus fmu_enter_init(FmuInstance *inst, const char *fn);
+RVM1_INTERNAL FmuStatus fmu_exit_init(FmuInstance *inst, const char *fn);
+RVM1_INTERNAL FmuStatus fmu_terminate(FmuInstance *inst, const char *fn);
+RVM1_INTERNAL FmuStatus fmu_reset(FmuInstance *inst, const char *fn);
 
-FmuStatus fmu_get_real(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr,
+RVM1_INTERNAL FmuStatus fmu_get_real(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr,
                        double value[]);
-FmuStatus fmu_set_real(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr,
+RVM1_INTERNAL FmuStatus fmu_set_real(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr,
                        const double value[]);
 /* Refuses any value reference: the FMU has Float64 variables only. */
-FmuStatus fmu_no_such_type(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr);
+RVM1_INTERNAL FmuStatus fmu_no_such_type(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr);
 
-FmuStatus fmu_do_step(FmuInstance *inst, const char *fn, double t, double h);
+RVM1_INTERNAL FmuStatus fmu_do_step(FmuInstance *inst, const char *fn, double t, double h);
 
-FmuStatus fmu_get_state(FmuInstance *inst, const char *fn, void **state);
-FmuStatus fmu_set_state(FmuInstance *inst, const char *fn, const void *state);
-FmuStatus fmu_free_state(FmuInstance *inst, const char *fn, void **state);
-FmuStatus fmu_serialized_size(FmuInstance *inst, const char *fn, const void *state, size_t *size);
-FmuStatus fmu_serialize(FmuInstance *inst, const char *fn, const void *state, unsigned char *bytes,
+RVM1_INTERNAL FmuStatus fmu_get_state(FmuInstance *inst, const char *fn, void **state);
+RVM1_INTERNAL FmuStatus fmu_set_state(FmuInstance *inst, const char *fn, const void *state);
+RVM1_INTERNAL FmuStatus fmu_free_state(FmuInstance *inst, const char *fn, void **state);
+RVM1_INTERNAL FmuStatus fmu_serialized_size(FmuInstance *inst, const char *fn, const void *state, size_t *size);
+RVM1_INTERNAL FmuStatus fmu_serialize(FmuInstance *inst, const char *fn, const void *state, unsigned char *bytes,
                         size_t size);
-FmuStatus fmu_deserialize(FmuInstance *inst, const char *fn, const unsigned char *bytes, size_t size,
+RVM1_INTERNAL FmuStatus fmu_deserialize(FmuInstance *inst, const char *fn, const unsigned char *bytes, size_t size,
                           void **state);
 
 #endif

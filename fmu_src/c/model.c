@@ -25,6 +25,9 @@
 #define RVM1_TEST_EXPORT __attribute__((visibility("default")))
 #endif
 
+#define rvm1_test_terms RVM1_NAME(rvm1_test_terms)
+#define rvm1_test_outputs RVM1_NAME(rvm1_test_outputs)
+
 /* Steps longer than this many substeps are refused rather than left to run for hours. */
 #define RVM1_MAX_SUBSTEPS 1000000.0
 
@@ -493,7 +496,9 @@ int model_outputs(const ModelData *m, double *values, char *msg, size_t len)
     R = (const double(*)[3])f.R[4];
     for (i = 0; i < 3; i++) tool[i] = f.o[4][i] + R[i][2] * p->p_z;
     rpy[0] = atan2(R[2][1], R[2][2]);
-    rpy[1] = atan2(-R[2][0], hypot(R[0][0], R[1][0]));
+    /* not hypot(): glibc >= 2.35 links it as hypot@GLIBC_2.35, above the binary's glibc
+     * 2.17 baseline; the entries of a rotation matrix cannot overflow the plain form */
+    rpy[1] = atan2(-R[2][0], sqrt(R[0][0] * R[0][0] + R[1][0] * R[1][0]));
     rpy[2] = atan2(R[1][0], R[0][0]);
     for (i = 0; i < RVM1_NJ; i++) {
         values[VR_q[i]] = m->q[i];

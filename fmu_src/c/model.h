@@ -10,6 +10,33 @@
 
 #include <stddef.h>
 
+/* Internal linkage across the C files of one FMU. RVM1_NAME gives every non-static name
+ * the importer's FMI2_FUNCTION_PREFIX (or FMI3_FUNCTION_PREFIX), as fmi2Functions.h does
+ * for the FMI functions, so source FMUs compiled with different prefixes (cad and solid,
+ * FMI 2 and 3) link into one binary; RVM1_INTERNAL keeps them out of a shared library's
+ * exports even when the importer compiles without -fvisibility=hidden. */
+#if defined FMI2_FUNCTION_PREFIX
+#define RVM1_PREFIX FMI2_FUNCTION_PREFIX
+#elif defined FMI3_FUNCTION_PREFIX
+#define RVM1_PREFIX FMI3_FUNCTION_PREFIX
+#endif
+#ifdef RVM1_PREFIX
+#define RVM1_PASTE_(a, b) a##b
+#define RVM1_PASTE(a, b) RVM1_PASTE_(a, b)
+#define RVM1_NAME(name) RVM1_PASTE(RVM1_PREFIX, name)
+#else
+#define RVM1_NAME(name) name
+#endif
+#if defined __GNUC__ && !defined _WIN32 && !defined __CYGWIN__
+#define RVM1_INTERNAL __attribute__((visibility("hidden")))
+#else
+#define RVM1_INTERNAL
+#endif
+
+#define model_setup RVM1_NAME(model_setup)
+#define model_outputs RVM1_NAME(model_outputs)
+#define model_step RVM1_NAME(model_step)
+
 #define RVM1_NJ 5
 
 /* Parameters as the dynamics use them: payload already merged into link 5. */
@@ -41,13 +68,13 @@ typedef struct {
                                   on the inputs (RVM1_FEEDTHROUGH 0) were written */
 
 /* Validate the parameter values, build the effective parameters, set q = q0, qd = qd0. */
-int model_setup(ModelData *m, const double *values, char *msg, size_t len);
+RVM1_INTERNAL int model_setup(ModelData *m, const double *values, char *msg, size_t len);
 
 /* Write every output (q, qd, qdd, p, rpy, G) into values, from the state and the inputs;
  * with a non-finite input, only those that do not depend on it (MODEL_NO_FEEDTHROUGH). */
-int model_outputs(const ModelData *m, double *values, char *msg, size_t len);
+RVM1_INTERNAL int model_outputs(const ModelData *m, double *values, char *msg, size_t len);
 
 /* Advance the state over one communication step h [s] with the inputs held. */
-int model_step(ModelData *m, const double *values, double h, char *msg, size_t len);
+RVM1_INTERNAL int model_step(ModelData *m, const double *values, double h, char *msg, size_t len);
 
 #endif
