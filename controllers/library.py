@@ -281,6 +281,9 @@ def resolve_factory(name: str):
         module = importlib.import_module(module_name)
     except ImportError as exc:
         raise ControllerError(f"controller {name!r}: cannot import {module_name!r}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - a user's module may raise anything at import
+        raise ControllerError(f"controller {name!r}: importing {module_name!r} raised "
+                              f"{type(exc).__name__}: {exc}") from None
     factory = getattr(module, attr, None)
     if not callable(factory):
         raise ControllerError(f"controller {name!r}: {module_name} has no callable {attr!r}")

@@ -178,6 +178,10 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
         result.message = str(exc)
         result.timing = {"total": time.perf_counter() - t_start}
         return result
+    except Exception as exc:  # noqa: BLE001 - the sampled-loop check runs the user's controller
+        result.message = f"controller check before the run: {type(exc).__name__}: {exc}"
+        result.timing = {"total": time.perf_counter() - t_start}
+        return result
     try:
         plant.reset(start_values(plant_robot, q0=q0, qd0=np.zeros(N), h_max=spec.h_max))
         _loop(spec, plant, sampled, t, ref, result, progress, t_start)
@@ -220,46 +224,56 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     failure = ""
     loop_start = clock()
     result.timing["setup"] = loop_start - t_start
-    for k in range(n + 1):
-        tk = t[k]
-        c0 = clock()
-        row = Y[k]
-        read(row)
-        c1 = clock()
-        u[u_ref] = QQ[k]
-        u[u_meas] = row[y_meas]
-        if use_qdd:
-            u[u_qdd] = QDD[k]
-        if use_g:
-            u[u_g] = row[y_g]
-        c2 = clock()
-        tau = output(tk, u)
-        c3 = clock()
-        TAU[k] = tau
-        t_fmu += c1 - c0
-        t_ctrl += c3 - c2
-        if k == n:
-            break
-        c4 = clock()
-        try:
-            step_plant(tk, h, tau)
-        except RuntimeError as exc:
-            # a blown-up state can make the FMU fail: report it as divergence if it is one
-            stop = _divergence(Y, TAU, ref.q, 0, k + 1, limit)
-            if stop is None:
-                raise
-            failure = f" (then the FMU failed: {exc})"
-            break
-        c5 = clock()
-        update(tk, u)
-        c6 = clock()
-        t_fmu += c5 - c4
-        t_ctrl += c6 - c5
-        if k % block == block - 1:
-            stop = _divergence(Y, TAU, ref.q, k - block + 1, k + 1, limit)
-            if stop is not None:
+    recorded = 0
+    try:
+        for k in range(n + 1):
+            tk = t[k]
+            c0 = clock()
+            row = Y[k]
+            read(row)
+            c1 = clock()
+            u[u_ref] = QQ[k]
+            u[u_meas] = row[y_meas]
+            if use_qdd:
+                u[u_qdd] = QDD[k]
+            if use_g:
+                u[u_g] = row[y_g]
+            c2 = clock()
+            tau = output(tk, u)
+            c3 = clock()
+            TAU[k] = tau
+            recorded = k + 1
+            t_fmu += c1 - c0
+            t_ctrl += c3 - c2
+            if k == n:
                 break
-            bar.update(k)
+            c4 = clock()
+            try:
+                step_plant(tk, h, tau)
+            except RuntimeError as exc:
+                # a blown-up state can make the FMU fail: report it as divergence if it is one
+                stop = _divergence(Y, TAU, ref.q, 0, k + 1, limit)
+                if stop is None:
+                    raise
+                failure = f" (then the FMU failed: {exc})"
+                break
+            c5 = clock()
+            update(tk, u)
+            c6 = clock()
+            t_fmu += c5 - c4
+            t_ctrl += c6 - c5
+            if k % block == block - 1:
+                stop = _divergence(Y, TAU, ref.q, k - block + 1, k + 1, limit)
+                if stop is not None:
+                    break
+                bar.update(k)
+    except BaseException:
+        # the FMU refused a call, the user's controller raised, or Ctrl-C: keep the samples
+        # recorded so far with the run, then let run() (or the caller) report the failure
+        bar.done()
+        result.time = t[:recorded].copy()
+        result.signals = _signals(Y[:recorded], TAU[:recorded], ref, recorded)
+        raise
     if stop is None:
         stop = _divergence(Y, TAU, ref.q, (n // block) * block, min(k + 1, n + 1), limit)
     bar.done()
@@ -277,8 +291,15 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
 
 
 def _divergence_message(stop, t, h, limit, sampled_loop) -> str:
-    """Why a run stopped at ``stop = (sample, joint, |error|)``, with the step check's verdict."""
-    k_bad, joint, value = stop
+    """Why a run stopped at ``stop = (sample, joint, value, cause)``, with the step check's verdict.
+
+    ``cause`` is ``"torque"`` (the controller's torque is not finite: ``value`` is it) or
+    ``"error"`` (``value`` is the joint error [rad], beyond the limit or non-finite).
+    """
+    k_bad, joint, value, cause = stop
+    if cause == "torque":
+        return (f"diverged at t = {t[k_bad]:.6g} s: the controller's torque tau[{joint + 1}] = "
+                f"{value!r} N·m is not finite (step {h:g} s)")
     what = (f"joint {joint + 1} {JOINT_NAMES[joint]} error {value:.4g} rad exceeds the limit "
             f"{limit:.4g} rad" if math.isfinite(value) else
             f"a non-finite value of joint {joint + 1} {JOINT_NAMES[joint]}")
@@ -290,7 +311,7 @@ def _divergence_message(stop, t, h, limit, sampled_loop) -> str:
 
 
 def _divergence(Y, TAU, q_ref, lo, hi, limit):
-    """First (sample, joint, |error|) in samples [lo, hi) beyond ``limit`` or non-finite."""
+    """First (sample, joint, value, cause) in samples [lo, hi) beyond ``limit`` or non-finite."""
     if hi <= lo:
         return None
     err = np.abs(q_ref[lo:hi] - Y[lo:hi, _Q_OUT])
@@ -298,7 +319,9 @@ def _divergence(Y, TAU, q_ref, lo, hi, limit):
     if not bad.any():
         return None
     k, j = np.argwhere(bad)[0]
-    return lo + int(k), int(j), float(err[k, j])
+    if not np.isfinite(TAU[lo + k, j]):
+        return lo + int(k), int(j), float(TAU[lo + k, j]), "torque"
+    return lo + int(k), int(j), float(err[k, j]), "error"
 
 
 def _signals(Y, TAU, ref, end):

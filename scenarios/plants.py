@@ -60,6 +60,14 @@ def same_parameters(a: Robot, b: Robot) -> bool:
     return start_values(a) == start_values(b)
 
 
+def _is_pythonfmu(path: Path) -> bool:
+    from fmpy import read_model_description
+    try:
+        return "pythonfmu" in (read_model_description(str(path)).generationTool or "").lower()
+    except Exception:  # noqa: BLE001 - FMUHost reports an unreadable file with its name
+        return False
+
+
 class FMUPlant:
     """One instantiated plant FMU (FMI 2.0 or 3.0 co-simulation), reusable across runs.
 
@@ -86,7 +94,9 @@ class FMUPlant:
         if not self.path.is_file():
             raise ScenarioError(f"fmu: no such file {self.path}")
         try:
-            self.host = FMUHost(self.path, instance_name)
+            # pythonfmu forwards the FMU's messages only while loggingOn is true (README,
+            # "Faults and limits"); its slave logs warnings and errors only, so on is cheap
+            self.host = FMUHost(self.path, instance_name, logging_on=_is_pythonfmu(self.path))
         except FMUError as exc:
             raise ScenarioError(str(exc)) from None
         wrong = [v.name for v in VARIABLES if self.host.vr.get(v.name) != v.vr]
