@@ -22,7 +22,7 @@ fmu: $(STAMP)
 	$(PY) build/build_fmus.py
 
 run: fmu
-	$(VENV)/bin/rvm1 run scenarios/paper.toml --out results/paper
+	$(VENV)/bin/rvm1 run scenarios/paper.toml --out results/paper --overwrite
 
 bench: fmu
 	$(PY) benchmarks/bench_model.py

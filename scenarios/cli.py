@@ -9,43 +9,76 @@ __all__ = ["register", "main_run"]
 
 
 def main_run(args) -> int:
-    """Run every run of the scenario on one reused FMU; exit 0 only if all are ``ok``."""
+    """Run every run of the scenario on one reused FMU; exit 0 only if all are ``ok``.
+
+    The results folder is checked before anything runs; each run's CSV and the summaries
+    are written (atomically) as the run finishes, so Ctrl-C or a crash keeps finished runs.
+    """
     from .config import load_scenario
-    from .report import write_results
+    from .durable import prepare_results_dir
+    from .report import csv_name, write_csv, write_figures, write_summaries
     from .loop import run
     from .plants import FMUPlant, fmu_path
     from .spec import ScenarioError
 
+    results, runs, out = [], [], None
     try:
         scenario = load_scenario(args.scenario)
         runs = [r.replace(fmu=args.fmu) if args.fmu else r for r in scenario.runs]
+        _check_file_names([r.name for r in runs], csv_name)
+        out = Path(args.out) if args.out else Path("results") / Path(args.scenario).stem
+        try:
+            prepare_results_dir(out, overwrite=args.overwrite)
+        except ValueError as exc:
+            raise ScenarioError(str(exc)) from None
+        source = str(args.scenario)
         plants = {}
-        results = []
         try:
             for spec in runs:
                 if spec.fmu not in plants:
                     plants[spec.fmu] = FMUPlant(fmu_path(spec.fmu))
                 result = run(spec, plants[spec.fmu], progress=not args.quiet)
                 results.append(result)
-                line = f"{spec.name}: {result.status}"
-                if result.status == "ok":
-                    line += (f"  RMS joint error {result.metrics['rms_joint_error'] * 1e3:.4g} mrad,"
-                             f" max tool error {result.metrics['max_tool_error'] * 1e3:.4g} mm,"
-                             f" {result.timing['total']:.2f} s")
-                else:
-                    line += f"  {result.message}"
-                print(line)
+                if result.time.size:
+                    write_csv(result, out / csv_name(result.name))
+                write_summaries(results, out, scenario.title, source)
+                print(_line(result))
         finally:
             for plant in plants.values():
                 plant.close()
     except ScenarioError as exc:
         print(f"rvm1 run: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else Path("results") / Path(args.scenario).stem
-    files = write_results(results, out, title=scenario.title, source=str(args.scenario))
-    print(f"wrote {out}: {len(files['csv'])} CSV, {len(files['figures'])} figures, "
-          f"{files['summary_md'].name}, {files['summary_json'].name}")
+    except KeyboardInterrupt:
+        kept = f", their files are kept in {out}" if out is not None and results else ""
+        print(f"rvm1 run: interrupted; {len(results)} of {len(runs)} runs finished{kept}",
+              file=sys.stderr)
+        return 130
+    figures = write_figures(results, out)
+    n_csv = sum(1 for r in results if r.time.size)
+    print(f"wrote {out}: {n_csv} CSV, {len(figures)} figures, summary.md, summary.json")
     return 0 if all(r.status == "ok" for r in results) else 1
+
+
+def _line(result) -> str:
+    line = f"{result.name}: {result.status}"
+    if result.status == "ok":
+        return line + (f"  RMS joint error {result.metrics['rms_joint_error'] * 1e3:.4g} mrad,"
+                       f" max tool error {result.metrics['max_tool_error'] * 1e3:.4g} mm,"
+                       f" {result.timing['total']:.2f} s")
+    return line + f"  {result.message}"
+
+
+def _check_file_names(names, file_name) -> None:
+    """Refuse run names that would share a results file (``a b`` and ``a_b``)."""
+    from .spec import ScenarioError
+
+    seen = {}
+    for name in names:
+        other = seen.setdefault(file_name(name), name)
+        if other != name:
+            raise ScenarioError(f"runs {other!r} and {name!r} would both write "
+                                f"{file_name(name)}; rename one")
 
 
 def register(sub):
@@ -56,4 +89,7 @@ def register(sub):
     p.add_argument("--fmu", help="plant FMU for every run: python, native or a path "
                                  "(overrides the file's fmu key)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace earlier results in --out (otherwise a folder holding "
+                        "results is refused)")
     p.set_defaults(func=main_run)

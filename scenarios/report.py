@@ -7,6 +7,9 @@ Files written into ``out``:
 * ``fig10_joint_angles.png``, ``fig12_joint_errors_234.png``, ``fig12_joint_errors_all.png``,
   ``fig13_tool_error.png`` - every run overlaid and labelled (degrees and millimetres);
 * ``summary.json`` (machine-readable, NaN written as null) and ``summary.md``.
+
+Every file is replaced atomically (:func:`rvm1.scenarios.durable.atomic_write`), so
+``rvm1 run`` can write each run's CSV and the summaries as the run finishes.
 """
 
 from __future__ import annotations
@@ -19,9 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .durable import atomic_write
 from .metrics import METRIC_NAMES, RunResult
 
-__all__ = ["write_results", "write_csv", "read_csv", "csv_name", "summary_rows"]
+__all__ = ["write_results", "write_csv", "write_summaries", "write_figures", "read_csv",
+           "csv_name", "summary_rows"]
 
 _JOINT_LABEL = ("φ1 (waist)", "θ2 (shoulder)", "θ3 (elbow)", "θ4 (wrist pitch)", "θ5 (wrist roll)")
 
@@ -36,7 +41,7 @@ def write_csv(result: RunResult, path) -> Path:
     path = Path(path)
     names = list(result.signals)
     data = np.column_stack([result.time] + [result.signals[n] for n in names])
-    with path.open("w", newline="", encoding="utf-8") as fh:
+    with atomic_write(path, newline="") as fh:
         fh.write(",".join(["time"] + names) + "\n")
         np.savetxt(fh, data, delimiter=",", fmt="%.17g")
     return path
@@ -111,7 +116,9 @@ def _markdown(title, rows, source):
     return "\n".join(lines) + "\n"
 
 
-def _figures(results, out: Path) -> list[Path]:
+def write_figures(results, out) -> list[Path]:
+    """The figures of every run with samples, overlaid; returns the files written."""
+    out = Path(out)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -139,7 +146,8 @@ def _figures(results, out: Path) -> list[Path]:
         axes[-1].set_xlabel("time [s]")
         fig.tight_layout()
         path = out / name
-        fig.savefig(path, dpi=110)
+        with atomic_write(path, "wb") as fh:
+            fig.savefig(fh, dpi=110, format="png")
         plt.close(fig)
         paths.append(path)
 
@@ -157,6 +165,20 @@ def _figures(results, out: Path) -> list[Path]:
     return paths
 
 
+def write_summaries(results, out, title: str = "rvm1 scenario", source: str = "") -> tuple:
+    """``summary.json`` and ``summary.md`` of ``results``; returns their paths."""
+    out = Path(out)
+    rows = summary_rows(results)
+    js, md = out / "summary.json", out / "summary.md"
+    with atomic_write(js) as fh:
+        fh.write(json.dumps({"title": title, "scenario": source,
+                             "metric_names": list(METRIC_NAMES), "runs": rows},
+                            indent=2, allow_nan=False))
+    with atomic_write(md) as fh:
+        fh.write(_markdown(title, rows, source))
+    return js, md
+
+
 def write_results(results, out, title: str = "rvm1 scenario", source: str = "") -> dict:
     """Write CSVs, figures and summaries of ``results`` into folder ``out``.
 
@@ -165,11 +187,6 @@ def write_results(results, out, title: str = "rvm1 scenario", source: str = "") 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     csvs = [write_csv(r, out / csv_name(r.name)) for r in results if r.time.size]
-    figures = _figures(results, out)
-    rows = summary_rows(results)
-    js = out / "summary.json"
-    js.write_text(json.dumps({"title": title, "scenario": source, "metric_names": list(METRIC_NAMES),
-                              "runs": rows}, indent=2, allow_nan=False), encoding="utf-8")
-    md = out / "summary.md"
-    md.write_text(_markdown(title, rows, source), encoding="utf-8")
+    figures = write_figures(results, out)
+    js, md = write_summaries(results, out, title, source)
     return {"csv": csvs, "figures": figures, "summary_md": md, "summary_json": js}

@@ -175,7 +175,8 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
     if workers < 0:
         raise ValueError(f"workers must be >= 0, got {workers}")
     if scheduler is None and workers == 0:
-        for fmu, batch in make_batches(jobs, batch_size or len(jobs) or 1):
+        # one run per batch by default: each finished run reaches the journal at once
+        for fmu, batch in make_batches(jobs, batch_size or 1):
             on_rows(run_batch(backend, fmu, batch))
         return
 

@@ -1,7 +1,8 @@
 """The sweep's result table: one row per run, appended as runs finish, read back to resume.
 
-The CSV file is both the journal (rows are appended and flushed as batches finish, so a
-sweep stopped half way keeps its finished runs) and the final table (rewritten in run
+The CSV file is both the journal (rows are appended, flushed and fsync'ed as batches
+finish, so a sweep stopped half way keeps its finished runs; a last line torn by a kill is
+dropped when the journal is read or appended to again) and the final table (rewritten in run
 order at the end). Floats are written with ``repr``, so they read back bit for bit.
 If pyarrow is installed, a Parquet copy of the final table is written next to it.
 """
@@ -9,10 +10,13 @@ If pyarrow is installed, a Parquet copy of the final table is written next to it
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 
 import numpy as np
+
+from .durable import append_durably, drop_torn_tail
 
 __all__ = ["TABLE_NAME", "INDEX", "TAIL_COLUMNS", "TableWriter", "read_rows", "write_table",
            "format_value", "numeric_column"]
@@ -43,17 +47,21 @@ class TableWriter:
     def __init__(self, path: Path, columns: tuple):
         self.path = Path(path)
         self.columns = tuple(columns)
+        drop_torn_tail(self.path)          # appending to a torn line would corrupt a row
         new = not self.path.exists() or self.path.stat().st_size == 0
         self._fh = open(self.path, "a", newline="", encoding="utf-8")
-        self._csv = csv.writer(self._fh)
         if new:
-            self._csv.writerow(self.columns)
-            self._fh.flush()
+            self._append([self.columns])
+
+    def _append(self, records) -> None:
+        text = io.StringIO()
+        writer = csv.writer(text)
+        for record in records:
+            writer.writerow(record)
+        append_durably(self._fh, text.getvalue())
 
     def write(self, rows: list) -> None:
-        for row in rows:
-            self._csv.writerow([format_value(row.get(c)) for c in self.columns])
-        self._fh.flush()
+        self._append([[format_value(row.get(c)) for c in self.columns] for row in rows])
 
     def close(self) -> None:
         self._fh.close()
@@ -62,9 +70,13 @@ class TableWriter:
 def read_rows(path: Path) -> tuple:
     """``(columns, rows)`` of a table; rows are ``{column: text}``.
 
-    A last line cut short by a crash (fewer cells than the header) is dropped.
+    A last line cut short by a kill (no final newline, or fewer cells than the header)
+    is dropped.
     """
-    with open(path, newline="", encoding="utf-8") as fh:
+    data = Path(path).read_bytes()
+    if not data.endswith(b"\n"):
+        data = data[:data.rfind(b"\n") + 1]
+    with io.StringIO(data.decode("utf-8", "replace"), newline="") as fh:
         reader = csv.reader(fh)
         try:
             columns = tuple(next(reader))
