@@ -413,3 +413,180 @@ def test_two_source_fmus_with_different_prefixes_link_into_one_binary(folders, t
         assert component, f"{prefix}fmi2Instantiate refused its own GUID"
         free(component)
         assert not inst(b"x", 1, other.encode(), b"", callbacks, 0, 0)
+
+
+# --------------------------------------------------------------------------- CLI and runner
+
+CLI = "import sys; from rvm1.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def scenario(tmp_path, runs: str, duration=0.02, name="s.toml") -> Path:
+    """A short scenario file on the native FMU with the given ``[[run]]`` tables."""
+    path = tmp_path / name
+    path.write_text(f'fmu = "native"\nduration = {duration}\nstep = 2e-4\n'
+                    f'q0_deg = [0, 60, -70, 10, 0]\n{runs}')
+    return path
+
+
+def rvm1(*args, timeout=300, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", CLI, *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, cwd=cwd)
+
+
+@pytest.fixture
+def native_fmu_file(folders, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli_fmu")
+    return build_native_fmu("cad", out, fmi_version=2)
+
+
+def test_unwritable_out_is_refused_before_any_run(native_fmu_file, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    path = scenario(tmp_path, '[[run]]\nname = "a"\n')
+    proc = rvm1("run", path, "--out", blocker / "sub", "--fmu", native_fmu_file, "--quiet")
+    assert proc.returncode == 2
+    assert "--out" in proc.stderr and "a: " not in proc.stdout
+
+
+def test_earlier_results_are_refused_or_replaced_never_mixed(native_fmu_file, tmp_path):
+    out = tmp_path / "out"
+    first = scenario(tmp_path, '[[run]]\nname = "old"\n[[run]]\nname = "kept"\n', name="1.toml")
+    assert rvm1("run", first, "--out", out, "--fmu", native_fmu_file, "--quiet").returncode == 0
+    second = scenario(tmp_path, '[[run]]\nname = "new"\n', name="2.toml")
+    refused_run = rvm1("run", second, "--out", out, "--fmu", native_fmu_file, "--quiet")
+    assert refused_run.returncode == 2 and "--overwrite" in refused_run.stderr
+    assert (out / "old.csv").is_file()                       # untouched
+    assert rvm1("run", second, "--out", out, "--fmu", native_fmu_file, "--quiet",
+                "--overwrite").returncode == 0
+    assert sorted(p.name for p in out.glob("*.csv")) == ["new.csv"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert [r["name"] for r in summary["runs"]] == ["new"]
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    proc = rvm1("run", second, "--out", foreign, "--fmu", native_fmu_file, "--overwrite")
+    assert proc.returncode == 2 and (foreign / "notes.txt").is_file()
+
+
+def test_run_names_sharing_a_file_are_refused(native_fmu_file, tmp_path):
+    path = scenario(tmp_path, '[[run]]\nname = "a b"\n[[run]]\nname = "a_b"\n')
+    proc = rvm1("run", path, "--out", tmp_path / "o", "--fmu", native_fmu_file)
+    assert proc.returncode == 2 and "a_b.csv" in proc.stderr
+
+
+@pytest.mark.parametrize("where", ["import", "output"])
+def test_a_raising_user_controller_fails_only_its_run(native_fmu_file, tmp_path, where):
+    """A module raising at import (not ImportError), or an output function raising in the
+    sampled-loop check: a clean per-run error; the other run and its files are kept."""
+    (tmp_path / "badctl.py").write_text(textwrap.dedent('''
+        import numpy as np
+        import control as ct
+        if IMPORT_FAILS:
+            raise RuntimeError("broken at import")
+        def factory(model, **_):
+            def out(t, x, u, params):
+                raise ZeroDivisionError("output function broken")
+            from rvm1.controllers.signals import INPUTS
+            return ct.nlsys(None, out, inputs=INPUTS.names, outputs=[f"tau[{i}]" for i in range(1, 6)],
+                            dt=True, name="bad")
+    ''').replace("IMPORT_FAILS", str(where == "import")))
+    path = scenario(tmp_path, '[[run]]\nname = "good"\n[[run]]\nname = "bad"\n'
+                              'controller = "badctl:factory"\n')
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-c", CLI, "run", str(path), "--out", str(out), "--fmu",
+                           str(native_fmu_file), "--quiet"], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert "good: ok" in proc.stdout
+    bad = next(line for line in proc.stdout.splitlines() if line.startswith("bad:"))
+    assert "error" in bad and ("broken at import" in bad or "output function broken" in bad)
+    assert (out / "good.csv").is_file()
+
+
+def test_interrupted_run_keeps_finished_runs_and_says_so(native_fmu_file, tmp_path):
+    import signal
+    import time
+    runs = "".join(f'[[run]]\nname = "r{i}"\n' for i in range(3))
+    path = scenario(tmp_path, runs, duration=1.5)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-c", CLI, "run", str(path), "--out", str(out),
+                             "--fmu", str(native_fmu_file), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = proc.stdout.readline()                # the first run finished
+    assert first.startswith("r0: ok"), first + proc.stderr.read()
+    time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    rest, err = proc.communicate(timeout=120)
+    if "r2:" in rest:
+        pytest.skip("the runs finished before the interrupt arrived")
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "kept" in err
+    assert (out / "r0.csv").is_file()
+    names = [r["name"] for r in json.loads((out / "summary.json").read_text())["runs"]]
+    assert names[0] == "r0" and "r2" not in names
+
+
+def test_a_failed_step_keeps_the_samples_and_the_fmu_message(native_fmu_file):
+    """The FMU's own refusal reaches the run's message; samples before it are kept."""
+    from rvm1.scenarios.loop import run
+    from rvm1.scenarios.plants import FMUPlant
+    from rvm1.scenarios.spec import RunSpec
+
+    spec = RunSpec(name="blow", fmu="native", duration=0.05, step=2e-4, h_max=1e-12)
+    with FMUPlant(native_fmu_file) as plant:
+        result = run(spec, plant)
+    assert result.status == "error"
+    assert "substeps" in result.message              # the FMU's words, not only a status
+    assert result.time.size >= 1 and all(k in result.signals for k in ("q[1]", "tau[1]"))
+
+
+def test_non_finite_controller_torque_is_reported_as_such(native_fmu_file, tmp_path, monkeypatch):
+    from rvm1.scenarios.loop import run
+    from rvm1.scenarios.plants import FMUPlant
+    from rvm1.scenarios.spec import RunSpec
+
+    (tmp_path / "nanctl.py").write_text(textwrap.dedent('''
+        import numpy as np
+        import control as ct
+        from rvm1.controllers.signals import INPUTS
+        def factory(model, **_):
+            def out(t, x, u, params):
+                return np.full(5, np.nan) if t > 0.01 else np.zeros(5)
+            return ct.nlsys(None, out, inputs=INPUTS.names,
+                            outputs=[f"tau[{i}]" for i in range(1, 6)], dt=True, name="nan")
+    '''))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = RunSpec(name="nan", fmu="native", duration=0.05, step=2e-4, controller="nanctl:factory",
+                   check_step=False)
+    with FMUPlant(native_fmu_file) as plant:
+        result = run(spec, plant)
+    assert result.status == "diverged"
+    assert "torque tau[1]" in result.message and "not finite" in result.message
+    assert "error 0 rad" not in result.message
+
+
+# --------------------------------------------------------------------------- sweep journal
+
+
+def test_journal_torn_at_any_byte_keeps_complete_rows_and_appends_cleanly(tmp_path):
+    from rvm1.scenarios.sweep_table import TableWriter, read_rows
+
+    columns = ("run_index", "x", "status", "message")
+    rows = [{"run_index": i, "x": 0.1 * i, "status": "ok", "message": f"m,{i}"} for i in range(3)]
+    full = tmp_path / "full.csv"
+    writer = TableWriter(full, columns)
+    writer.write(rows)
+    writer.close()
+    data = full.read_bytes()
+    header_end = data.index(b"\n") + 1
+    for cut in range(header_end, len(data) + 1):
+        path = tmp_path / f"cut{cut}.csv"
+        path.write_bytes(data[:cut])
+        _, got = read_rows(path)
+        complete = data[:cut].count(b"\n") - 1        # rows whose newline survived
+        assert [int(r["run_index"]) for r in got] == list(range(complete)), cut
+        writer = TableWriter(path, columns)          # resume: append the missing rows
+        writer.write(rows[complete:])
+        writer.close()
+        assert read_rows(path)[1] == read_rows(full)[1], cut
