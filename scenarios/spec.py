@@ -120,6 +120,10 @@ def _positive(spec, name):
         raise ScenarioError(f"{name}: expected a finite number > 0, got {value!r}")
 
 
+#: Most samples (duration / step) of one run: its signals are held in memory.
+MAX_SAMPLES = 2_000_000
+
+
 def check_spec(spec: RunSpec) -> None:
     """Raise :class:`ScenarioError` naming the field of the first invalid value."""
     for name in ("duration", "step", "move_time", "h_max", "divergence_limit", "settle_floor"):
@@ -131,6 +135,10 @@ def check_spec(spec: RunSpec) -> None:
     if spec.step > spec.duration:
         raise ScenarioError(f"step: {spec.step} s is longer than the duration {spec.duration} s")
     n = spec.duration / spec.step
+    if n > MAX_SAMPLES:
+        raise ScenarioError(f"duration: {spec.duration} s at step {spec.step} s is {n:.3g} samples; "
+                            f"a run holds at most {MAX_SAMPLES} (about 1 GB of signals): "
+                            "shorten the duration or lengthen the step")
     if abs(n - round(n)) > 1e-6 * max(1.0, n):
         raise ScenarioError(f"duration: {spec.duration} s is not a whole number of steps of "
                             f"{spec.step} s")

@@ -242,6 +242,10 @@ def _cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 0:
         print(f"rvm1 sweep: --workers must be >= 0, got {args.workers}", file=sys.stderr)
         return 2
+    if args.batch_size is not None and args.batch_size < 1:
+        # 0 or fewer runs per task would run nothing and still report success
+        print(f"rvm1 sweep: --batch-size must be >= 1, got {args.batch_size}", file=sys.stderr)
+        return 2
     out = args.out or str(Path("sweeps") / Path(args.file).stem)
     try:
         workers = (os.cpu_count() or 1) if args.workers is None else args.workers

@@ -83,6 +83,8 @@ GROUPS = {
 _NOT_PERTURBABLE = ("q0[", "qd0[")
 #: FMU kinds the runner builds and finds itself (``rvm1.scenarios.runner.FMU_KINDS``).
 _FMU_KINDS = ("python", "native")
+#: Most runs a sweep may hold (its points and rows are held in memory).
+MAX_RUNS = 1_000_000
 _SWEEP_KEYS = ("scenario", "run", "name", "seed", "samples", "design", "metrics",
                "duration", "step", "fmu")
 _PERTURB_KEYS = ("target", "links", "relative", "absolute", "distribution", "share")
@@ -224,9 +226,11 @@ class _Reader:
             self.fail(key, f"expected a number > 0, got {value!r}")
         return float(value)
 
-    def integer(self, value, key, minimum):
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            self.fail(key, f"expected an integer >= {minimum}, got {value!r}")
+    def integer(self, value, key, minimum, maximum=None):
+        if (isinstance(value, bool) or not isinstance(value, int) or value < minimum
+                or (maximum is not None and value > maximum)):
+            bound = f"in [{minimum}, {maximum}]" if maximum is not None else f">= {minimum}"
+            self.fail(key, f"expected an integer {bound}, got {value!r}")
         return value
 
     def string(self, value, key, choices=None):
@@ -267,7 +271,7 @@ def loads_sweep(text: str, path: str | Path) -> Sweep:
         r.fail("sweep.scenario", f"expected an existing scenario file, {scenario} does not exist")
     run = r.string(top["run"], "sweep.run") if "run" in top else None
     name = r.string(top.get("name", path.stem), "sweep.name")
-    samples = r.integer(top.get("samples", 1), "sweep.samples", 1)
+    samples = r.integer(top.get("samples", 1), "sweep.samples", 1, MAX_RUNS)
     design = r.string(top.get("design", "product"), "sweep.design", ("product", "zip"))
     overrides = {}
     for key in ("duration", "step"):
@@ -326,9 +330,12 @@ def loads_sweep(text: str, path: str | Path) -> Sweep:
     if samples > 1 and not perturbations:
         r.fail("sweep.samples", f"samples = {samples} needs at least one [[perturb]] entry "
                "(without perturbations every sample would be the same run)")
-    return Sweep(path=path, name=name, scenario=scenario, run=run, seed=seed, samples=samples,
-                 design=design, grid=grid, perturbations=perturbations, metrics=metrics,
-                 overrides=overrides)
+    sweep = Sweep(path=path, name=name, scenario=scenario, run=run, seed=seed, samples=samples,
+                  design=design, grid=grid, perturbations=perturbations, metrics=metrics,
+                  overrides=overrides)
+    if sweep.n_runs > MAX_RUNS:
+        r.fail("sweep", f"{sweep.n_runs} runs (grid points x samples); at most {MAX_RUNS}")
+    return sweep
 
 
 def _perturbation(r: _Reader, entry, index: int) -> Perturbation:

@@ -139,6 +139,8 @@ def default_batch_size(n_runs: int, workers: int) -> int:
 
 def make_batches(jobs: Iterable, batch_size: int) -> list:
     """Group ``(index, fmu_path, job)`` into ``(fmu_path, [(index, job), ...])`` batches."""
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     by_fmu: dict[str, list] = {}
     for index, fmu, job in jobs:
         by_fmu.setdefault(fmu, []).append((index, job))

@@ -590,3 +590,41 @@ def test_journal_torn_at_any_byte_keeps_complete_rows_and_appends_cleanly(tmp_pa
         writer.write(rows[complete:])
         writer.close()
         assert read_rows(path)[1] == read_rows(full)[1], cut
+
+
+# --------------------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["fk", "--q", "nan", "0", "0", "0", "0"], "--q"),
+    (["fk", "--q", "inf", "0", "0", "0", "0"], "--q"),
+    (["dynamics", "--q", "0", "0", "0", "0", "0", "--qd", "0", "inf", "0", "0", "0"], "--qd"),
+    (["ik", "--position", "0.15", "nan", "0", "--rpy", "180", "0", "45"], "--position")])
+def test_non_finite_numbers_on_the_command_line_are_refused_naming_the_option(argv, named):
+    proc = rvm1(*argv)
+    assert proc.returncode != 0 and named in proc.stderr and "finite" in proc.stderr
+    assert "Traceback" not in proc.stderr and "nan" not in proc.stdout.lower()
+
+
+def test_huge_duration_is_refused_before_allocating(tmp_path):
+    from rvm1.scenarios.config import load_scenario
+    from rvm1.scenarios.spec import MAX_SAMPLES, ScenarioError
+
+    path = tmp_path / "huge.toml"
+    path.write_text('duration = 1e9\nstep = 1e-4\n[[run]]\nname = "a"\n')
+    with pytest.raises(ScenarioError, match=rf"huge\.toml.*duration.*at most {MAX_SAMPLES}"):
+        load_scenario(path)
+
+
+def test_huge_sweep_samples_and_zero_batch_size_are_refused(tmp_path):
+    from rvm1.scenarios.sweep_design import MAX_RUNS, SweepError, load_sweep
+
+    path = tmp_path / "sw.toml"
+    path.write_text('[sweep]\nscenario = "PAPER"\nsamples = 1000000000000\nseed = 1\n'
+                    '[[perturb]]\ntarget = "m[2]"\nrelative = 0.1\n'.replace(
+                        "PAPER", str(Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml")))
+    with pytest.raises(SweepError, match=rf"sweep\.samples.*{MAX_RUNS}"):
+        load_sweep(path)
+    proc = rvm1("sweep", Path(__file__).resolve().parents[1] / "scenarios" / "gains.toml",
+                "--batch-size", "0", "--out", tmp_path / "o")
+    assert proc.returncode == 2 and "--batch-size" in proc.stderr

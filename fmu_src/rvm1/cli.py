@@ -18,10 +18,19 @@ from . import __version__
 _COMMAND_MODULES = ["rvm1.cli", "rvm1.fmu_build", "rvm1.scenarios.cli", "rvm1.scenarios.sweep"]
 
 
+def _finite(values, name, unit):
+    """``values`` as floats, refusing NaN and infinities (they would print as invalid JSON)."""
+    arr = np.array(values, dtype=float)
+    bad = [str(v) for v in values if not np.isfinite(float(v))]
+    if bad:
+        raise SystemExit(f"rvm1: --{name} expects finite numbers ({unit}), got {', '.join(bad)}")
+    return arr
+
+
 def _deg_vector(values, name):
     if len(values) != 5:
         raise SystemExit(f"rvm1: --{name} expects 5 values (degrees), got {len(values)}")
-    return np.radians(np.array(values, dtype=float))
+    return np.radians(_finite(values, name, "degrees"))
 
 
 def _load_robot(params):
@@ -66,7 +75,8 @@ def _cmd_fk(args):
 def _cmd_ik(args):
     from .kinematics import UnreachableError, inverse_all, pose
     robot = _load_robot(args.params)
-    target = pose(np.array(args.position, dtype=float), np.radians(args.rpy))
+    target = pose(_finite(args.position, "position", "m"),
+                  np.radians(_finite(args.rpy, "rpy", "degrees")))
     try:
         solutions = inverse_all(robot, target, project=args.project)
     except UnreachableError as exc:
