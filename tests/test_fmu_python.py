@@ -215,6 +215,13 @@ def test_solid_fmu_differs_from_default_only_in_start_values(fmus):
     assert start_solid["Ixx[3]"] != start_cad["Ixx[3]"]
 
 
+def test_fmu_documents_its_external_dependencies(fmus):
+    """FMI 2.0 section 2.3: documentation/externalDependencies.txt names what the host needs."""
+    with zipfile.ZipFile(fmus["cad"]) as z:
+        text = z.read("documentation/externalDependencies.txt").decode("utf-8")
+    assert "numpy" in text and "libpython" in text
+
+
 def test_default_file_names_follow_the_project_convention():
     assert fmu_filename("python") == "RVM1Plant.fmu"
     assert fmu_filename("python", 2, "solid") == "RVM1Plant_solid.fmu"
@@ -511,11 +518,13 @@ def test_instances_failed_in_initialization_free_without_crash(unzipped):
     assert proc.stdout.split()[-1] == "ok"
 
 
-def test_step_after_terminate_is_refused(plant_factory):
+def test_set_and_step_after_terminate_are_refused(plant_factory):
     plant = plant_factory().start()
     plant.fmu.terminate()
+    with pytest.raises(FMUError, match="not allowed after fmi2Terminate"):
+        plant.set_real(TAU, np.zeros(5))
     with pytest.raises(FMUError, match="DISCARD"):
-        plant.step(np.zeros(5), 1e-3)
+        plant.do_step(0.0, 1e-3)
     assert "exitInitializationMode" in plant.log_text()
 
 
