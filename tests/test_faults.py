@@ -321,7 +321,7 @@ def test_c_host_preloading_libpython_runs_instances_of_the_python_fmu(folders, t
     if libpython is None or shutil.which("cc") is None:
         pytest.skip("needs a shared libpython and a C compiler")
     exe = tmp_path / "pythonfmu_host"
-    subprocess.run(["cc", "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", f"-I{fmi_header_dir()}",
+    subprocess.run(["cc", "-std=c99", "-O1", "-Wall", "-Wextra", "-Wpedantic", "-Werror", f"-I{fmi_header_dir()}",
                     str(HERE / "c_host" / "pythonfmu_host.c"), "-o", str(exe), "-ldl"],
                    check=True, capture_output=True, text=True)
     folder = folders["python"]

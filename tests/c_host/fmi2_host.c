@@ -19,6 +19,7 @@
 #include <unistd.h>
 
 #include "fmi2Functions.h"
+#include "host_logger.h"
 
 typedef struct {
     fmi2InstantiateTYPE *instantiate;
@@ -39,19 +40,6 @@ typedef struct {
     fmi2DeSerializeFMUstateTYPE *deserialize;
 } Api;
 
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...)
-{
-    va_list args;
-    (void)env;
-    fprintf(stderr, "LOG %d %s [%s]: ", (int)status, category, name);
-    va_start(args, message);
-    vfprintf(stderr, message, args);
-    va_end(args);
-    fputc('\n', stderr);
-}
-
-static const fmi2CallbackFunctions CALLBACKS = {logger, calloc, free, NULL, NULL};
 
 static int load(void *lib, const char *name, void **slot)
 {

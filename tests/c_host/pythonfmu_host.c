@@ -11,20 +11,8 @@
 #include <stdlib.h>
 
 #include "fmi2Functions.h"
+#include "host_logger.h"
 
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...)
-{
-    va_list args;
-    (void)env;
-    fprintf(stderr, "LOG %d %s [%s]: ", (int)status, category, name);
-    va_start(args, message);
-    vfprintf(stderr, message, args);
-    va_end(args);
-    fputc('\n', stderr);
-}
-
-static const fmi2CallbackFunctions CALLBACKS = {logger, calloc, free, NULL, NULL};
 
 static int fail(const char *what, long instance)
 {
@@ -32,7 +20,10 @@ static int fail(const char *what, long instance)
     return 1;
 }
 
-#define SYM(type, name) type *name = (type *)dlsym(lib, #name)
+/* through a void * lvalue: ISO C has no object-to-function pointer cast (as in fmi2_host.c) */
+#define SYM(type, name) \
+    type *name;         \
+    *(void **)&name = dlsym(lib, #name)
 
 int main(int argc, char **argv)
 {
