@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -168,7 +169,12 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
     prepared = backend.prepare(sweep, expand(sweep))
     columns = (INDEX,) + sweep.input_columns + tuple(metrics) + TAIL_COLUMNS
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass                            # writable, checked before any run
+    except OSError as exc:
+        raise SweepError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
     table = out / TABLE_NAME
     existing = _check_resume(table, columns, prepared, resume)
     done = {int(r[INDEX]) for r in existing}

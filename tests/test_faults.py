@@ -628,3 +628,48 @@ def test_huge_sweep_samples_and_zero_batch_size_are_refused(tmp_path):
     proc = rvm1("sweep", Path(__file__).resolve().parents[1] / "scenarios" / "gains.toml",
                 "--batch-size", "0", "--out", tmp_path / "o")
     assert proc.returncode == 2 and "--batch-size" in proc.stderr
+
+
+@pytest.mark.parametrize("command", ["build", "sweep"])
+def test_unwritable_out_of_build_and_sweep_is_a_clean_error(tmp_path, command):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    args = (["build"] if command == "build" else
+            ["sweep", Path(__file__).resolve().parents[1] / "scenarios" / "gains.toml",
+             "--workers", "0"])
+    proc = rvm1(*args, "--out", blocker / "sub")
+    assert proc.returncode != 0 and "--out" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+def test_sweep_killed_mid_run_resumes_without_redoing_finished_runs(tmp_path):
+    """SIGKILL while the serial sweep journals; --resume runs only what is missing."""
+    import signal
+    import time
+    from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows
+
+    paper = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+    sweep = tmp_path / "k.toml"
+    sweep.write_text(f'[sweep]\nscenario = "{paper}"\nrun = "cad"\nduration = 0.3\n'
+                     '[grid]\nkp_scale = [0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3]\n')
+    out = tmp_path / "out"
+    table = out / TABLE_NAME
+    proc = subprocess.Popen([sys.executable, "-c", CLI, "sweep", str(sweep), "--out", str(out),
+                             "--workers", "0", "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if table.is_file() and table.read_bytes().count(b"\n") >= 3:   # header + 2 runs
+            break
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before the kill")
+    _, before = read_rows(table)
+    assert 2 <= len(before) < 8
+    done = rvm1("sweep", sweep, "--out", out, "--workers", "0", "--resume", "--quiet")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"{8 - len(before)} run now" in done.stdout
+    _, after = read_rows(table)
+    assert sorted(int(r["run_index"]) for r in after) == list(range(8))

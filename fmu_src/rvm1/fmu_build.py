@@ -194,6 +194,9 @@ def _cmd_build(args) -> int:
                                            fmi_version=version))
     except ParameterError as exc:
         raise SystemExit(f"rvm1 build: {exc}") from None
+    except OSError as exc:
+        raise SystemExit(f"rvm1 build: --out {args.out}: cannot write there "
+                         f"({exc.strerror or exc})") from None
     return 0
 
 
