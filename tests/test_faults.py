@@ -527,14 +527,24 @@ def test_interrupted_run_keeps_finished_runs_and_says_so(native_fmu_file, tmp_pa
     assert names[0] == "r0" and "r2" not in names
 
 
-def test_a_failed_step_keeps_the_samples_and_the_fmu_message(native_fmu_file):
-    """The FMU's own refusal reaches the run's message; samples before it are kept."""
+@pytest.fixture(scope="session")
+def fmu_files(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run_fmus")
+    return {"python": build_python_fmu("cad", out),
+            "native": build_native_fmu("cad", out, fmi_version=2),
+            "native3": build_native_fmu("cad", out, fmi_version=3)}
+
+
+@pytest.mark.parametrize("kind", ["python", "native", "native3"])
+def test_a_failed_step_keeps_the_samples_and_the_fmu_message(fmu_files, kind):
+    """The FMU's own refusal reaches the run's message (pythonfmu only logs with loggingOn,
+    which FMUPlant sets for it); samples before it are kept."""
     from rvm1.scenarios.loop import run
     from rvm1.scenarios.plants import FMUPlant
     from rvm1.scenarios.spec import RunSpec
 
     spec = RunSpec(name="blow", fmu="native", duration=0.05, step=2e-4, h_max=1e-12)
-    with FMUPlant(native_fmu_file) as plant:
+    with FMUPlant(fmu_files[kind]) as plant:
         result = run(spec, plant)
     assert result.status == "error"
     assert "substeps" in result.message              # the FMU's words, not only a status
