@@ -1,0 +1,291 @@
+"""Faults of the runner, the CLI and the sweeps: bad folders, files, options, interrupts, kills.
+
+Commands run as fresh ``rvm1`` processes (an interrupt or a kill hits only them); the
+FMU-level faults are in ``tests/test_faults.py``. Each test names the defect it guards.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from rvm1.fmu_build import build_python_fmu
+from rvm1.native_build import build_native_fmu
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# --------------------------------------------------------------------------- CLI and runner
+
+CLI = "import sys; from rvm1.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def scenario(tmp_path, runs: str, duration=0.02, name="s.toml") -> Path:
+    """A short scenario file on the native FMU with the given ``[[run]]`` tables."""
+    path = tmp_path / name
+    path.write_text(f'fmu = "native"\nduration = {duration}\nstep = 2e-4\n'
+                    f'q0_deg = [0, 60, -70, 10, 0]\n{runs}')
+    return path
+
+
+def rvm1(*args, timeout=300, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", CLI, *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, cwd=cwd)
+
+
+@pytest.fixture(scope="session")
+def native_fmu_file(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli_fmu")
+    return build_native_fmu("cad", out, fmi_version=2)
+
+
+def test_unwritable_out_is_refused_before_any_run(native_fmu_file, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    path = scenario(tmp_path, '[[run]]\nname = "a"\n')
+    proc = rvm1("run", path, "--out", blocker / "sub", "--fmu", native_fmu_file, "--quiet")
+    assert proc.returncode == 2
+    assert "--out" in proc.stderr and "a: " not in proc.stdout
+
+
+def test_earlier_results_are_refused_or_replaced_never_mixed(native_fmu_file, tmp_path):
+    out = tmp_path / "out"
+    first = scenario(tmp_path, '[[run]]\nname = "old"\n[[run]]\nname = "kept"\n', name="1.toml")
+    assert rvm1("run", first, "--out", out, "--fmu", native_fmu_file, "--quiet").returncode == 0
+    second = scenario(tmp_path, '[[run]]\nname = "new"\n', name="2.toml")
+    refused_run = rvm1("run", second, "--out", out, "--fmu", native_fmu_file, "--quiet")
+    assert refused_run.returncode == 2 and "--overwrite" in refused_run.stderr
+    assert (out / "old.csv").is_file()                       # untouched
+    assert rvm1("run", second, "--out", out, "--fmu", native_fmu_file, "--quiet",
+                "--overwrite").returncode == 0
+    assert sorted(p.name for p in out.glob("*.csv")) == ["new.csv"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert [r["name"] for r in summary["runs"]] == ["new"]
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    proc = rvm1("run", second, "--out", foreign, "--fmu", native_fmu_file, "--overwrite")
+    assert proc.returncode == 2 and (foreign / "notes.txt").is_file()
+
+
+def test_run_names_sharing_a_file_are_refused(native_fmu_file, tmp_path):
+    path = scenario(tmp_path, '[[run]]\nname = "a b"\n[[run]]\nname = "a_b"\n')
+    proc = rvm1("run", path, "--out", tmp_path / "o", "--fmu", native_fmu_file)
+    assert proc.returncode == 2 and "a_b.csv" in proc.stderr
+
+
+@pytest.mark.parametrize("where", ["import", "output"])
+def test_a_raising_user_controller_fails_only_its_run(native_fmu_file, tmp_path, where):
+    """A module raising at import (not ImportError), or an output function raising in the
+    sampled-loop check: a clean per-run error; the other run and its files are kept."""
+    (tmp_path / "badctl.py").write_text(textwrap.dedent('''
+        import numpy as np
+        import control as ct
+        if IMPORT_FAILS:
+            raise RuntimeError("broken at import")
+        def factory(model, **_):
+            def out(t, x, u, params):
+                raise ZeroDivisionError("output function broken")
+            from rvm1.controllers.signals import INPUTS
+            return ct.nlsys(None, out, inputs=INPUTS.names, outputs=[f"tau[{i}]" for i in range(1, 6)],
+                            dt=True, name="bad")
+    ''').replace("IMPORT_FAILS", str(where == "import")))
+    path = scenario(tmp_path, '[[run]]\nname = "good"\n[[run]]\nname = "bad"\n'
+                              'controller = "badctl:factory"\n')
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-c", CLI, "run", str(path), "--out", str(out), "--fmu",
+                           str(native_fmu_file), "--quiet"], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert "good: ok" in proc.stdout
+    bad = next(line for line in proc.stdout.splitlines() if line.startswith("bad:"))
+    assert "error" in bad and ("broken at import" in bad or "output function broken" in bad)
+    assert (out / "good.csv").is_file()
+
+
+def test_interrupted_run_keeps_finished_runs_and_says_so(native_fmu_file, tmp_path):
+    import signal
+    import time
+    runs = "".join(f'[[run]]\nname = "r{i}"\n' for i in range(3))
+    path = scenario(tmp_path, runs, duration=1.5)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-c", CLI, "run", str(path), "--out", str(out),
+                             "--fmu", str(native_fmu_file), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = proc.stdout.readline()                # the first run finished
+    assert first.startswith("r0: ok"), first + proc.stderr.read()
+    time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    rest, err = proc.communicate(timeout=120)
+    if "r2:" in rest:
+        pytest.skip("the runs finished before the interrupt arrived")
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "kept" in err
+    assert (out / "r0.csv").is_file()
+    names = [r["name"] for r in json.loads((out / "summary.json").read_text())["runs"]]
+    assert names[0] == "r0" and "r2" not in names
+
+
+@pytest.fixture(scope="session")
+def fmu_files(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run_fmus")
+    return {"python": build_python_fmu("cad", out),
+            "native": build_native_fmu("cad", out, fmi_version=2),
+            "native3": build_native_fmu("cad", out, fmi_version=3)}
+
+
+@pytest.mark.parametrize("kind", ["python", "native", "native3"])
+def test_a_failed_step_keeps_the_samples_and_the_fmu_message(fmu_files, kind):
+    """The FMU's own refusal reaches the run's message (pythonfmu only logs with loggingOn,
+    which FMUPlant sets for it); samples before it are kept."""
+    from rvm1.scenarios.loop import run
+    from rvm1.scenarios.plants import FMUPlant
+    from rvm1.scenarios.spec import RunSpec
+
+    spec = RunSpec(name="blow", fmu="native", duration=0.05, step=2e-4, h_max=1e-12)
+    with FMUPlant(fmu_files[kind]) as plant:
+        result = run(spec, plant)
+    assert result.status == "error"
+    assert "substeps" in result.message              # the FMU's words, not only a status
+    assert result.time.size >= 1 and all(k in result.signals for k in ("q[1]", "tau[1]"))
+
+
+def test_non_finite_controller_torque_is_reported_as_such(native_fmu_file, tmp_path, monkeypatch):
+    from rvm1.scenarios.loop import run
+    from rvm1.scenarios.plants import FMUPlant
+    from rvm1.scenarios.spec import RunSpec
+
+    (tmp_path / "nanctl.py").write_text(textwrap.dedent('''
+        import numpy as np
+        import control as ct
+        from rvm1.controllers.signals import INPUTS
+        def factory(model, **_):
+            def out(t, x, u, params):
+                return np.full(5, np.nan) if t > 0.01 else np.zeros(5)
+            return ct.nlsys(None, out, inputs=INPUTS.names,
+                            outputs=[f"tau[{i}]" for i in range(1, 6)], dt=True, name="nan")
+    '''))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = RunSpec(name="nan", fmu="native", duration=0.05, step=2e-4, controller="nanctl:factory",
+                   check_step=False)
+    with FMUPlant(native_fmu_file) as plant:
+        result = run(spec, plant)
+    assert result.status == "diverged"
+    assert "torque tau[1]" in result.message and "not finite" in result.message
+    assert "error 0 rad" not in result.message
+
+
+# --------------------------------------------------------------------------- sweep journal
+
+
+def test_journal_torn_at_any_byte_keeps_complete_rows_and_appends_cleanly(tmp_path):
+    from rvm1.scenarios.sweep_table import TableWriter, read_rows
+
+    columns = ("run_index", "x", "status", "message")
+    rows = [{"run_index": i, "x": 0.1 * i, "status": "ok", "message": f"m,{i}"} for i in range(3)]
+    full = tmp_path / "full.csv"
+    writer = TableWriter(full, columns)
+    writer.write(rows)
+    writer.close()
+    data = full.read_bytes()
+    header_end = data.index(b"\n") + 1
+    for cut in range(header_end, len(data) + 1):
+        path = tmp_path / f"cut{cut}.csv"
+        path.write_bytes(data[:cut])
+        _, got = read_rows(path)
+        complete = data[:cut].count(b"\n") - 1        # rows whose newline survived
+        assert [int(r["run_index"]) for r in got] == list(range(complete)), cut
+        writer = TableWriter(path, columns)          # resume: append the missing rows
+        writer.write(rows[complete:])
+        writer.close()
+        assert read_rows(path)[1] == read_rows(full)[1], cut
+
+
+# --------------------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["fk", "--q", "nan", "0", "0", "0", "0"], "--q"),
+    (["fk", "--q", "inf", "0", "0", "0", "0"], "--q"),
+    (["dynamics", "--q", "0", "0", "0", "0", "0", "--qd", "0", "inf", "0", "0", "0"], "--qd"),
+    (["ik", "--position", "0.15", "nan", "0", "--rpy", "180", "0", "45"], "--position")])
+def test_non_finite_numbers_on_the_command_line_are_refused_naming_the_option(argv, named):
+    proc = rvm1(*argv)
+    assert proc.returncode != 0 and named in proc.stderr and "finite" in proc.stderr
+    assert "Traceback" not in proc.stderr and "nan" not in proc.stdout.lower()
+
+
+def test_huge_duration_is_refused_before_allocating(tmp_path):
+    from rvm1.scenarios.config import load_scenario
+    from rvm1.scenarios.spec import MAX_SAMPLES, ScenarioError
+
+    path = tmp_path / "huge.toml"
+    path.write_text('duration = 1e9\nstep = 1e-4\n[[run]]\nname = "a"\n')
+    with pytest.raises(ScenarioError, match=rf"huge\.toml.*duration.*at most {MAX_SAMPLES}"):
+        load_scenario(path)
+
+
+def test_huge_sweep_samples_and_zero_batch_size_are_refused(tmp_path):
+    from rvm1.scenarios.sweep_design import MAX_RUNS, SweepError, load_sweep
+
+    path = tmp_path / "sw.toml"
+    path.write_text('[sweep]\nscenario = "PAPER"\nsamples = 1000000000000\nseed = 1\n'
+                    '[[perturb]]\ntarget = "m[2]"\nrelative = 0.1\n'.replace(
+                        "PAPER", str(ROOT / "scenarios" / "paper.toml")))
+    with pytest.raises(SweepError, match=rf"sweep\.samples.*{MAX_RUNS}"):
+        load_sweep(path)
+    proc = rvm1("sweep", ROOT / "scenarios" / "gains.toml",
+                "--batch-size", "0", "--out", tmp_path / "o")
+    assert proc.returncode == 2 and "--batch-size" in proc.stderr
+
+
+@pytest.mark.parametrize("command", ["build", "sweep"])
+def test_unwritable_out_of_build_and_sweep_is_a_clean_error(tmp_path, command):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    args = (["build"] if command == "build" else
+            ["sweep", ROOT / "scenarios" / "gains.toml",
+             "--workers", "0"])
+    proc = rvm1(*args, "--out", blocker / "sub")
+    assert proc.returncode != 0 and "--out" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+def test_sweep_killed_mid_run_resumes_without_redoing_finished_runs(tmp_path):
+    """SIGKILL while the serial sweep journals; --resume runs only what is missing."""
+    import signal
+    import time
+    from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows
+
+    paper = ROOT / "scenarios" / "paper.toml"
+    sweep = tmp_path / "k.toml"
+    sweep.write_text(f'[sweep]\nscenario = "{paper}"\nrun = "cad"\nduration = 0.3\n'
+                     '[grid]\nkp_scale = [0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3]\n')
+    out = tmp_path / "out"
+    table = out / TABLE_NAME
+    proc = subprocess.Popen([sys.executable, "-c", CLI, "sweep", str(sweep), "--out", str(out),
+                             "--workers", "0", "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if table.is_file() and table.read_bytes().count(b"\n") >= 3:   # header + 2 runs
+            break
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before the kill")
+    _, before = read_rows(table)
+    assert 2 <= len(before) < 8
+    done = rvm1("sweep", sweep, "--out", out, "--workers", "0", "--resume", "--quiet")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"{8 - len(before)} run now" in done.stdout
+    _, after = read_rows(table)
+    assert sorted(int(r["run_index"]) for r in after) == list(range(8))
