@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -191,7 +192,12 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
     prepared = backend.prepare(sweep, expand(sweep))
     columns = (INDEX,) + sweep.input_columns + tuple(metrics) + TAIL_COLUMNS
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass                            # writable, checked before any run
+    except OSError as exc:
+        raise SweepError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
     table = out / TABLE_NAME
     existing = _check_resume(table, columns, prepared, resume)
     done = {int(r[INDEX]) for r in existing}
@@ -274,6 +280,10 @@ def _print_dashboard(client) -> None:
 def _cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 0:
         print(f"rvm1 sweep: --workers must be >= 0, got {args.workers}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.batch_size is not None and args.batch_size < 1:
+        # 0 or fewer runs per task would run nothing and still report success
+        print(f"rvm1 sweep: --batch-size must be >= 1, got {args.batch_size}", file=sys.stderr)
         return EXIT_USAGE
     out = args.out or str(Path("sweeps") / Path(args.file).stem)
     try:

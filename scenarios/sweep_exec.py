@@ -146,6 +146,8 @@ def default_batch_size(n_runs: int, workers: int) -> int:
 
 def make_batches(jobs: Iterable, batch_size: int) -> list:
     """Group ``(index, fmu_path, job)`` into ``(fmu_path, [(index, job), ...])`` batches."""
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     by_fmu: dict[str, list] = {}
     for index, fmu, job in jobs:
         by_fmu.setdefault(fmu, []).append((index, job))
@@ -182,7 +184,8 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
     if workers < 0:
         raise ValueError(f"workers must be >= 0, got {workers}")
     if scheduler is None and workers == 0:
-        for fmu, batch in make_batches(jobs, batch_size or len(jobs) or 1):
+        # one run per batch by default: each finished run reaches the journal at once
+        for fmu, batch in make_batches(jobs, batch_size or 1):
             on_rows(run_batch(backend, fmu, batch))
         return
 

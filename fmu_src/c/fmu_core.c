@@ -14,6 +14,12 @@
 #define STATE_MAGIC 0x524d3153u /* "RM1S" */
 #define MESSAGE_SIZE 1024
 
+/* An FMU state: the data first (the host's pointer is a pointer to it), then the link. */
+typedef struct {
+    FmuData d;
+    FmuStateLink link;
+} FmuState;
+
 static const char *const CATEGORY_NAMES[] = {"logStatusError", "logStatusWarning", "logCalls"};
 #define N_CATEGORIES ((int)(sizeof CATEGORY_NAMES / sizeof CATEGORY_NAMES[0]))
 
@@ -113,14 +119,42 @@ FmuInstance *fmu_instantiate(const char *name, const char *token, FmuEmit *emit,
     inst->host_env = host_env;
     inst->host_fn = host_fn;
     inst->log_mask = logging_on ? LOG_ALL : (LOG_ERROR | LOG_WARNING);
+    inst->states.next = inst->states.prev = &inst->states;
     reset_data(&inst->d);
     fmu_log(inst, FMU_OK, LOG_CALLS, "%s: instance '%s' created", fn, name);
     return inst;
 }
 
+static FmuState *state_of(FmuStateLink *link)
+{
+    return (FmuState *)(void *)((char *)link - offsetof(FmuState, link));
+}
+
+/* A new FMU state of inst, linked into its list; NULL when out of memory. */
+static FmuData *new_state(FmuInstance *inst)
+{
+    FmuState *s = (FmuState *)malloc(sizeof *s);
+    if (s == NULL) return NULL;
+    s->link.next = inst->states.next;
+    s->link.prev = &inst->states;
+    inst->states.next->prev = &s->link;
+    inst->states.next = &s->link;
+    return &s->d;
+}
+
+static void free_state(FmuData *d)
+{
+    FmuState *s = (FmuState *)(void *)d;
+    s->link.prev->next = s->link.next;
+    s->link.next->prev = s->link.prev;
+    free(s);
+}
+
 void fmu_free(FmuInstance *inst)
 {
     if (inst == NULL) return;
+    /* FMI 2.0 and 3.0: freeing the instance frees all it allocated, states included */
+    while (inst->states.next != &inst->states) free_state(&state_of(inst->states.next)->d);
     free(inst->name);
     free(inst);
 }
@@ -383,7 +417,7 @@ FmuStatus fmu_get_state(FmuInstance *inst, const char *fn, void **state)
     copy = (FmuData *)*state;
     if (copy != NULL && !valid_data(copy))
         return fail(inst, fn, "*FMUState is not NULL and not an FMU state of this FMU");
-    if (copy == NULL && (copy = (FmuData *)malloc(sizeof *copy)) == NULL)
+    if (copy == NULL && (copy = new_state(inst)) == NULL)
         return fail(inst, fn, "out of memory");
     *copy = inst->d;
     *state = copy;
@@ -403,7 +437,9 @@ FmuStatus fmu_free_state(FmuInstance *inst, const char *fn, void **state)
 {
     if (fmu_check(inst, fn, CALL_FMU_STATE)) return FMU_ERROR;
     if (state == NULL) return fail(inst, fn, "FMUState pointer is NULL");
-    free(*state);
+    if (*state != NULL && !valid_data((const FmuData *)*state))
+        return fail(inst, fn, "not an FMU state of this FMU");
+    if (*state != NULL) free_state((FmuData *)*state);
     *state = NULL;
     return FMU_OK;
 }
@@ -447,7 +483,7 @@ FmuStatus fmu_deserialize(FmuInstance *inst, const char *fn, const unsigned char
     if (!valid_data(&data))
         return fail(inst, fn, "serialized state is corrupt or from another FMU (magic, size or token differ)");
     /* always a new state (FMI 2.0 and 3.0): *state is an output here */
-    if ((*state = malloc(sizeof data)) == NULL) return fail(inst, fn, "out of memory");
+    if ((*state = new_state(inst)) == NULL) return fail(inst, fn, "out of memory");
     memcpy(*state, &data, sizeof data);
     return FMU_OK;
 }

@@ -10,6 +10,38 @@
 
 #include <stddef.h>
 
+/* Internal linkage across the C files of one FMU. RVM1_NAME gives every non-static name
+ * the importer's FMI2_FUNCTION_PREFIX (or FMI3_FUNCTION_PREFIX), as fmi2Functions.h does
+ * for the FMI functions, so source FMUs compiled with different prefixes (cad and solid,
+ * FMI 2 and 3) link into one binary; RVM1_INTERNAL keeps them out of a shared library's
+ * exports even when the importer compiles without -fvisibility=hidden. */
+#if defined FMI2_FUNCTION_PREFIX
+#define RVM1_PREFIX FMI2_FUNCTION_PREFIX
+#elif defined FMI3_FUNCTION_PREFIX
+#define RVM1_PREFIX FMI3_FUNCTION_PREFIX
+#endif
+#ifdef RVM1_PREFIX
+#define RVM1_PASTE_(a, b) a##b
+#define RVM1_PASTE(a, b) RVM1_PASTE_(a, b)
+#define RVM1_NAME(name) RVM1_PASTE(RVM1_PREFIX, name)
+#else
+#define RVM1_NAME(name) name
+#endif
+#if defined __GNUC__ && !defined _WIN32 && !defined __CYGWIN__
+#define RVM1_INTERNAL __attribute__((visibility("hidden")))
+#else
+#define RVM1_INTERNAL
+#endif
+
+#define model_setup RVM1_NAME(model_setup)
+#define model_outputs RVM1_NAME(model_outputs)
+#define model_step RVM1_NAME(model_step)
+#define model_qdd RVM1_NAME(model_qdd)
+#define model_params RVM1_NAME(model_params)
+#define model_gravity RVM1_NAME(model_gravity)
+#define model_mass_matrix RVM1_NAME(model_mass_matrix)
+#define model_inverse_dynamics RVM1_NAME(model_inverse_dynamics)
+
 #define RVM1_NJ 5
 
 /* Parameters as the dynamics use them: payload already merged into link 5. */
@@ -39,26 +71,26 @@ typedef struct {
 #define MODEL_DIVERGED (-2)  /* the state would have become non-finite: step not taken */
 
 /* Validate the parameter values, build the effective parameters, set q = q0, qd = qd0. */
-int model_setup(ModelData *m, const double *values, char *msg, size_t len);
+RVM1_INTERNAL int model_setup(ModelData *m, const double *values, char *msg, size_t len);
 
 /* Write the outputs q, qd, p, rpy, G into values, from the state. */
-int model_outputs(const ModelData *m, double *values, char *msg, size_t len);
+RVM1_INTERNAL int model_outputs(const ModelData *m, double *values, char *msg, size_t len);
 /* Write the output qdd into values, from the state and the inputs (a forward dynamics). */
-int model_qdd(const ModelData *m, double *values, char *msg, size_t len);
+RVM1_INTERNAL int model_qdd(const ModelData *m, double *values, char *msg, size_t len);
 
 /* Advance the state over one communication step h [s] with the inputs held. */
-int model_step(ModelData *m, const double *values, double h, char *msg, size_t len);
+RVM1_INTERNAL int model_step(ModelData *m, const double *values, double h, char *msg, size_t len);
 
 /* Model terms of a parameter set, for controllers and the native API (control.h,
  * native_api.c). model_params validates values (indexed by value reference; only the
  * parameters are read) and builds p; returns MODEL_OK or MODEL_BAD_INPUT with msg. */
-int model_params(Rvm1Params *p, const double *values, char *msg, size_t len);
+RVM1_INTERNAL int model_params(Rvm1Params *p, const double *values, char *msg, size_t len);
 /* G(q) [N.m]. */
-void model_gravity(const Rvm1Params *p, const double q[RVM1_NJ], double G[RVM1_NJ]);
+RVM1_INTERNAL void model_gravity(const Rvm1Params *p, const double q[RVM1_NJ], double G[RVM1_NJ]);
 /* M(q) [kg.m2], row-major RVM1_NJ x RVM1_NJ. */
-void model_mass_matrix(const Rvm1Params *p, const double q[RVM1_NJ], double M[RVM1_NJ * RVM1_NJ]);
+RVM1_INTERNAL void model_mass_matrix(const Rvm1Params *p, const double q[RVM1_NJ], double M[RVM1_NJ * RVM1_NJ]);
 /* tau = M(q) qdd + C(q, qd) qd + G(q) + friction(qd) [N.m]. */
-void model_inverse_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],
+RVM1_INTERNAL void model_inverse_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],
                             const double qdd[RVM1_NJ], double tau[RVM1_NJ]);
 
 #endif

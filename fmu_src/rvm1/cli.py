@@ -41,11 +41,21 @@ class UsageError(Exception):
     """Bad input found before anything ran; :func:`main` prints it and exits with 2."""
 
 
+def _finite(values, name, unit):
+    """``values`` as floats, refusing NaN and infinities (they would print as invalid JSON)."""
+    import numpy as np
+    arr = np.array(values, dtype=float)
+    bad = [str(v) for v in values if not np.isfinite(float(v))]
+    if bad:
+        raise UsageError(f"--{name} expects finite numbers ({unit}), got {', '.join(bad)}")
+    return arr
+
+
 def _deg_vector(values, name):
     import numpy as np
     if len(values) != 5:
         raise UsageError(f"--{name} expects 5 values (degrees), got {len(values)}")
-    return np.radians(np.array(values, dtype=float))
+    return np.radians(_finite(values, name, "degrees"))
 
 
 def _load_robot(params):
@@ -92,7 +102,8 @@ def _cmd_ik(args):
     import numpy as np
     from .kinematics import UnreachableError, inverse_all, pose
     robot = _load_robot(args.params)
-    target = pose(np.array(args.position, dtype=float), np.radians(args.rpy))
+    target = pose(_finite(args.position, "position", "m"),
+                  np.radians(_finite(args.rpy, "rpy", "degrees")))
     try:
         solutions = inverse_all(robot, target, project=args.project)
     except UnreachableError as exc:
