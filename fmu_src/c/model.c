@@ -520,7 +520,7 @@ int model_outputs(const ModelData *m, double *values, char *msg, size_t len)
         values[VR_p[i]] = tool[i];
         values[VR_rpy[i]] = rpy[i];
     }
-    return status;
+    return MODEL_OK;
 }
 
 int model_qdd(const ModelData *m, double *values, char *msg, size_t len)
