@@ -1,0 +1,334 @@
+"""Identification of a parameter set from joint data: base parameters, then a consistent set.
+
+1. **Base parameters** (:mod:`rvm1.base_parameters`) by least squares on the stacked base
+   regressor ``W pi_base = tau`` of filtered data (:mod:`rvm1.identification_data`):
+   ordinary (OLS), then weighted (WLS, Gautier's scheme: each joint's rows divided by
+   that joint's residual standard deviation from OLS). Standard deviations from the
+   covariance ``sigma² (WᵀW)⁻¹``, inflated by the residuals' integrated autocorrelation
+   time (the smoothing filter correlates neighbouring samples).
+2. **Excitation check**: the condition number of W with unit-norm columns; above
+   ``max_condition`` the data are refused, naming the base parameters that span the
+   weak directions (the right singular vectors of the small singular values).
+3. **Physically consistent full set**: each link's 10 parameters are written through
+   the log-Cholesky factor of its pseudo-inertia ``J = [[Sigma, h], [hᵀ, m]]``
+   (Rucker & Wensing 2022): ``J = U Uᵀ`` with ``U`` upper triangular with a positive
+   diagonal, 10 unconstrained numbers per link. Any such J is positive definite, which
+   is exactly a positive mass and a positive-definite inertia satisfying the strict
+   triangle inequalities. Friction coefficients are squares of free numbers (>= 0).
+   ``scipy.optimize.least_squares`` minimises
+   ``|R (K pi - pi_base_hat)|² + lambda² |(pi - pi_prior) / s|²``, R the Cholesky factor of
+   the base estimate's information matrix (the first term equals the torque residual up
+   to a constant) and the second a weak pull towards a prior set (default ``cad``) that
+   only decides the directions the torques do not determine. Standard deviations of the
+   full set from the linearised posterior ``(Aᵀ A)⁻¹``, ``A = [R K; lambda diag(1/s)]``;
+   a value whose standard deviation is mostly the prior's is flagged as set by the prior.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+from scipy.optimize import least_squares
+
+from .base_parameters import BaseParameters, base_parameters
+from .identification_data import DataError, Filtered, JointData, filtered
+from .parameters import Robot
+from .regressor import (N_LINK_PARAMS, N_PARAMS, parameters_from_robot, regressor,
+                        robot_from_parameters)
+
+__all__ = ["BaseEstimate", "Identification", "estimate_base", "excitation",
+           "consistent_parameters", "identify", "predict", "stack"]
+
+N = 5
+#: Default limit on the column-normalised condition number of the base regressor.
+MAX_CONDITION = 1e3
+#: Scale floors of the prior term per parameter kind (kg, kg·m, kg·m², friction).
+_SCALE_FLOOR = {"m": 0.1, "mc": 0.01, "I": 1e-3, "f": 0.01}
+
+
+@dataclass
+class BaseEstimate:
+    """A least-squares estimate of the base parameters.
+
+    Attributes
+    ----------
+    value, sd : ndarray, shape (r,)
+        Estimate and standard deviation (units of :data:`rvm1.regressor.PARAMETER_UNITS`).
+    cov : ndarray, shape (r, r)
+    method : str
+        ``"ols"`` or ``"wls"``.
+    residual_rms : ndarray, shape (5,)
+        RMS torque residual per joint [N·m].
+    """
+
+    value: np.ndarray
+    sd: np.ndarray
+    cov: np.ndarray
+    method: str
+    residual_rms: np.ndarray
+
+
+def stack(robot: Robot, base: BaseParameters, f: Filtered, coulomb_velocity=None):
+    """Base regressor and torques of filtered data: W (5K, r), y (5K,) (joint-major rows)."""
+    Y = base.reduce(regressor(robot, f.q, f.qd, f.qdd, coulomb_velocity))
+    return Y.transpose(1, 0, 2).reshape(-1, base.n_base), f.tau.T.reshape(-1)
+
+
+def _autocorrelation_time(r, max_lag):
+    """1 + 2 sum of the autocorrelation of r up to max_lag (>= 1)."""
+    r = r - r.mean()
+    var = r @ r
+    if var == 0:
+        return 1.0
+    rho = [r[:-k] @ r[k:] / var for k in range(1, min(max_lag, len(r) - 1) + 1)]
+    return max(1.0, 1.0 + 2.0 * float(np.sum(rho)))
+
+
+def estimate_base(W, y, method: str = "wls", correlation_lag: int = 0) -> BaseEstimate:
+    """OLS or WLS estimate of the base parameters (module doc).
+
+    Parameters
+    ----------
+    W : ndarray, shape (5K, r)
+        Stacked base regressor, joint-major rows (joint 1's K rows first).
+    y : ndarray, shape (5K,)
+        Torques in the same order [N·m].
+    method : {"ols", "wls"}
+    correlation_lag : int
+        Largest lag [samples] over which residuals are taken as correlated (the filter
+        window); 0 treats them as independent.
+    """
+    if method not in ("ols", "wls"):
+        raise ValueError(f"method: expected 'ols' or 'wls', got {method!r}")
+    rows, r = W.shape
+    K = rows // N
+    pi, *_ = np.linalg.lstsq(W, y, rcond=None)
+    res = (y - W @ pi).reshape(N, K)
+    weights = np.ones(N)
+    if method == "wls":
+        sigma_j = np.sqrt(np.sum(res ** 2, axis=1) / max(K - r / N, 1.0))
+        weights = 1.0 / np.where(sigma_j > 0, sigma_j, sigma_j[sigma_j > 0].min()
+                                 if np.any(sigma_j > 0) else 1.0)
+        w = np.repeat(weights, K)
+        pi, *_ = np.linalg.lstsq(W * w[:, None], y * w, rcond=None)
+        res = (y - W @ pi).reshape(N, K)
+    wres = res * weights[:, None]
+    s2 = float(np.sum(wres ** 2) / max(rows - r, 1))
+    inflation = max(_autocorrelation_time(wres[j], correlation_lag) for j in range(N)) \
+        if correlation_lag else 1.0
+    Ww = W * np.repeat(weights, K)[:, None]
+    cov = s2 * inflation * np.linalg.pinv(Ww.T @ Ww)
+    return BaseEstimate(pi, np.sqrt(np.diag(cov)), cov, method,
+                        np.sqrt(np.mean(res ** 2, axis=1)))
+
+
+def excitation(W, base: BaseParameters, max_condition: float = MAX_CONDITION):
+    """Condition number of W with unit columns, and the base parameters of weak directions.
+
+    Returns
+    -------
+    cond : float
+    weak : list of str
+        Base parameters (``"b7 = YZ2"``) with a large share (> 0.3 in magnitude) in a
+        right singular vector whose singular value is below ``s_max / max_condition``.
+    """
+    norms = np.linalg.norm(W, axis=0)
+    if np.any(norms == 0):
+        return np.inf, [f"b{k + 1} = {base.names[k]} (never excited)"
+                        for k in np.flatnonzero(norms == 0)]
+    _, s, Vt = np.linalg.svd(W / norms, full_matrices=False)
+    cond = float(s[0] / s[-1])
+    weak = []
+    for k in np.flatnonzero(s < s[0] / max_condition):
+        for j in np.flatnonzero(np.abs(Vt[k]) > 0.3):
+            label = f"b{j + 1} = {base.names[j]}"
+            if label not in weak:
+                weak.append(label)
+    return cond, weak
+
+
+# ---------------------------------------------------------------- consistent set
+
+def _theta_from_link(block):
+    """Log-Cholesky numbers (10) of one link's parameters (m, h, iota about the origin)."""
+    m, h = block[0], block[1:4]
+    xx, xy, yy, xz, yz, zz = block[4:]
+    I_o = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+    Sigma = 0.5 * np.trace(I_o) * np.eye(3) - I_o
+    J = np.zeros((4, 4))
+    J[:3, :3], J[:3, 3], J[3, :3], J[3, 3] = Sigma, h, h, m
+    P = np.eye(4)[::-1]
+    U = P @ np.linalg.cholesky(P @ J @ P) @ P          # J = U Uᵀ, U upper triangular
+    e_alpha = U[3, 3]
+    U = U / e_alpha
+    return np.array([np.log(e_alpha), *np.log(np.diag(U)[:3]), U[0, 1], U[1, 2], U[0, 2],
+                     *U[:3, 3]])
+
+
+def _link_from_theta(theta):
+    # the clip only keeps trial steps of the solver finite (e^±50 is far beyond any link)
+    alpha, d1, d2, d3 = np.clip(theta[:4], -50.0, 50.0)
+    s12, s23, s13, t1, t2, t3 = theta[4:]
+    U = np.exp(alpha) * np.array([[np.exp(d1), s12, s13, t1], [0, np.exp(d2), s23, t2],
+                                  [0, 0, np.exp(d3), t3], [0, 0, 0, 1.0]])
+    J = U @ U.T
+    Sigma, h, m = J[:3, :3], J[:3, 3], J[3, 3]
+    I_o = np.trace(Sigma) * np.eye(3) - Sigma
+    return np.array([m, *h, I_o[0, 0], I_o[0, 1], I_o[1, 1], I_o[0, 2], I_o[1, 2], I_o[2, 2]])
+
+
+def _pi_from_x(x):
+    pi = np.empty(N_PARAMS)
+    for i in range(N):
+        pi[N_LINK_PARAMS * i:N_LINK_PARAMS * (i + 1)] = _link_from_theta(x[N_LINK_PARAMS * i:
+                                                                          N_LINK_PARAMS * (i + 1)])
+    pi[N * N_LINK_PARAMS:] = x[N * N_LINK_PARAMS:] ** 2        # friction >= 0
+    return pi
+
+
+def _pi_jacobian(x, eps=1e-6):
+    """d pi / d x, shape (60, 60): per-link central differences (block diagonal)."""
+    D = np.zeros((N_PARAMS, N_PARAMS))
+    for i in range(N):
+        sl = slice(N_LINK_PARAMS * i, N_LINK_PARAMS * (i + 1))
+        theta = x[sl]
+        for k in range(N_LINK_PARAMS):
+            step = np.zeros(N_LINK_PARAMS)
+            step[k] = eps
+            D[sl, N_LINK_PARAMS * i + k] = (_link_from_theta(theta + step)
+                                            - _link_from_theta(theta - step)) / (2 * eps)
+    D[N * N_LINK_PARAMS:, N * N_LINK_PARAMS:] = np.diag(2 * x[N * N_LINK_PARAMS:])
+    return D
+
+
+def _prior_scale(pi_prior):
+    kinds = ["m"] + ["mc"] * 3 + ["I"] * 6
+    floor = np.array([_SCALE_FLOOR[k] for k in kinds * N] + [_SCALE_FLOOR["f"]] * 2 * N)
+    return np.maximum(np.abs(pi_prior), floor)
+
+
+def consistent_parameters(base: BaseParameters, est: BaseEstimate, prior: Robot,
+                          prior_weight: float = 1e-3):
+    """The physically consistent full parameter vector closest to the base estimate.
+
+    Returns
+    -------
+    pi : ndarray, shape (60,)
+    cov : ndarray, shape (60, 60)
+        Linearised posterior covariance.
+    prior_share : ndarray, shape (60,)
+        Posterior over prior standard deviation per parameter: near 1 where the torques
+        say nothing and the prior decides.
+    """
+    pi_prior = parameters_from_robot(prior)
+    s = _prior_scale(pi_prior)
+    info = np.linalg.pinv(est.cov)
+    R = scipy.linalg.cholesky(0.5 * (info + info.T) + 1e-12 * np.trace(info) / len(info)
+                              * np.eye(len(info)))
+    x0 = np.concatenate([_theta_from_link(pi_prior[N_LINK_PARAMS * i:N_LINK_PARAMS * (i + 1)])
+                         for i in range(N)] + [np.sqrt(np.maximum(pi_prior[N * N_LINK_PARAMS:],
+                                                                  1e-4))])
+    A = np.vstack([R @ base.K, np.diag(prior_weight / s)])
+    target = np.concatenate([R @ est.value, prior_weight * pi_prior / s])
+
+    def residual(x):
+        return A @ _pi_from_x(x) - target
+
+    def jacobian(x):
+        return A @ _pi_jacobian(x)
+
+    # Levenberg-Marquardt: unconstrained, which the parameterisation makes possible
+    sol = least_squares(residual, x0, jac=jacobian, method="lm", x_scale="jac",
+                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=5000)
+    pi = _pi_from_x(sol.x)
+    _, sv, Vt = np.linalg.svd(A, full_matrices=False)      # (AᵀA)⁻¹ without squaring cond(A)
+    cov = (Vt.T / sv ** 2) @ Vt
+    prior_share = np.sqrt(np.diag(cov)) / (s / prior_weight)
+    return pi, cov, prior_share
+
+
+# ---------------------------------------------------------------- top level
+
+@dataclass
+class Identification:
+    """The result of :func:`identify` (see the module doc for each step)."""
+
+    base: BaseParameters
+    ols: BaseEstimate
+    wls: BaseEstimate
+    condition_number: float
+    pi: np.ndarray
+    cov: np.ndarray
+    prior_share: np.ndarray
+    robot: Robot
+    n_samples: int
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def sd(self) -> np.ndarray:
+        """Standard deviation of each full parameter, shape (60,)."""
+        return np.sqrt(np.diag(self.cov))
+
+
+def identify(data: JointData, prior: Robot, *, window: float = 0.05, polyorder: int = 4,
+             torque_hold: bool = False, max_condition: float = MAX_CONDITION,
+             prior_weight: float = 1e-3, coulomb_velocity: float | None = None,
+             name: str = "identified") -> Identification:
+    """Identify a physically consistent parameter set from joint data.
+
+    Parameters
+    ----------
+    data : JointData
+        Checked joint data (:func:`rvm1.identification_data.read_csv`).
+    prior : Robot
+        Geometry, gravity and Coulomb velocity scale of the arm, and the prior for the
+        directions the torques do not determine.
+    window, polyorder, torque_hold
+        Filter settings (:func:`rvm1.identification_data.filtered`).
+    max_condition : float
+        Refuse data whose column-normalised base regressor is worse conditioned.
+    prior_weight : float
+        lambda of the prior term (module doc).
+    coulomb_velocity : float, optional
+        Velocity scale of the Coulomb term [rad/s]; default the prior's.
+
+    Raises
+    ------
+    DataError
+        Too few samples for the base parameters, or weak excitation (the message gives
+        the condition number and the base parameters left unidentifiable).
+    """
+    base = base_parameters(prior)
+    f = filtered(data, window, polyorder, torque_hold)
+    W, y = stack(prior, base, f, coulomb_velocity)
+    if len(f.t) < 3 * base.n_base:
+        raise DataError(f"{data.source}: too short: {len(f.t)} filtered samples for "
+                        f"{base.n_base} base parameters (need at least {3 * base.n_base})")
+    cond, weak = excitation(W, base, max_condition)
+    if not cond <= max_condition:
+        raise DataError(
+            f"{data.source}: weak excitation: the base regressor's condition number is "
+            f"{cond:.4g} (limit {max_condition:g}); left unidentifiable: {', '.join(weak)}. "
+            "Record a richer motion (e.g. `rvm1 excite`) moving every joint")
+    lag = int(round(window / data.dt))
+    ols = estimate_base(W, y, "ols", lag)
+    wls = estimate_base(W, y, "wls", lag)
+    v_c = prior.coulomb_velocity if coulomb_velocity is None else coulomb_velocity
+    template = prior if coulomb_velocity is None else prior.replace(coulomb_velocity=v_c)
+    pi, cov, share = consistent_parameters(base, wls, template, prior_weight)
+    robot = robot_from_parameters(
+        pi, template, name=name, provenance="identified",
+        description=f"identified from {data.source} ({len(data.t)} samples); base parameters "
+                    f"by WLS, full set physically consistent with prior {prior.name!r}")
+    return Identification(base, ols, wls, cond, pi, cov, share, robot, len(data.t),
+                          {"window": window, "polyorder": polyorder, "torque_hold": torque_hold,
+                           "prior": prior.name, "prior_weight": prior_weight,
+                           "coulomb_velocity": v_c})
+
+
+def predict(robot: Robot, f: Filtered) -> np.ndarray:
+    """Torques of a parameter set along filtered samples (K, 5) [N·m], via the regressor."""
+    return regressor(robot, f.q, f.qd, f.qdd) @ parameters_from_robot(robot)
+
