@@ -16,18 +16,17 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-from fmpy.fmi2 import defaultCallbacks as fmi2_default_callbacks
-from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
 import rvm1
-from rvm1 import dynamics, kinematics
-from rvm1.fmu_interface import BY_NAME, DEFAULT_EXPERIMENT, UNITS, VARIABLES, start_values, vrs
+from rvm1 import dynamics
+from rvm1.fmu_interface import (BY_NAME, DEFAULT_EXPERIMENT, OUTPUT_GROUPS, TIME_VR, UNITS,
+                                VARIABLES, outputs, start_values, vrs)
 from rvm1.integrate import advance
-from rvm1.native_build import (CFLAGS, REFERENCE_DURATION, TIME_VR, NativeBuildError,
+from rvm1.native_build import (CFLAGS, REFERENCE_DURATION, NativeBuildError,
                                build_native_fmu, fmi_header_dir, reference_run)
 from rvm1.parameters import ParameterError
+from rvm1.scenarios.host import FMUError, FMUHost
 
 SETS = ("cad", "solid")
 VERSIONS = (2, 3)
@@ -74,68 +73,39 @@ def c_host(tmp_path_factory):
     return exe
 
 
-class Plant:
-    """One instance of a native FMU through fmpy, FMI 2 or 3 alike; log messages in ``log``."""
+class Plant(FMUHost):
+    """One instance of a native FMU in the rvm1 host, with the tests' clock ``t``.
+
+    ``log`` holds ``(status, message, category)``; raw fmpy calls for fault injection go
+    through ``plant.fmu`` (they raise fmpy's ``FMICallException``).
+    """
 
     def __init__(self, folder: Path, version: int, name: str = "plant"):
+        super().__init__(folder, name)
+        assert self.fmi_version == version
         self.version = version
-        self.md = read_model_description(str(folder))
-        self.log: list[tuple[int, str]] = []
-        cls = FMU2Slave if version == 2 else FMU3Slave
-        guid = self.md.guid if version == 2 else self.md.instantiationToken
-        self.fmu = cls(guid=guid, unzipDirectory=str(folder),
-                       modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-
-        def record(*args):
-            status, message = (args[2], args[4]) if version == 2 else (args[1], args[3])
-            self.log.append((int(status), message.decode()))
-
-        if version == 2:
-            self._cb = fmi2CallbackFunctions()
-            self._cb.logger = fmi2CallbackLoggerTYPE(record)
-            self._cb.allocateMemory = fmi2_default_callbacks.allocateMemory
-            self._cb.freeMemory = fmi2_default_callbacks.freeMemory
-            self.fmu.instantiate(callbacks=self._cb)
-        else:
-            self.fmu.instantiate(logMessage=record)
         self.t = 0.0
 
-    def set(self, vrs_, values):
-        f = self.fmu.setReal if self.version == 2 else self.fmu.setFloat64
-        f(list(vrs_), [float(v) for v in values])
-
-    def get(self, vrs_):
-        f = self.fmu.getReal if self.version == 2 else self.fmu.getFloat64
-        return np.array(f(list(vrs_)))
-
-    def enter_init(self):
-        if self.version == 2:
-            self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
+    set, get = FMUHost.set_real, FMUHost.get_real
 
     def initialize(self, **params):
-        self.enter_init()
-        if params:
-            self.set([BY_NAME[k].vr for k in params], params.values())
-        self.fmu.exitInitializationMode()
+        """Enter initialisation, set ``params`` there (as an importer may), exit it."""
+        self.enter_initialization()
+        self.set_values(params)
+        self.exit_initialization()
+
+    def enter_init(self):
+        self.enter_initialization()
 
     def step(self, h):
-        self.fmu.doStep(self.t, h)
+        self.do_step(self.t, h)
         self.t += h
 
     def free(self):
         self.fmu.freeInstance()
 
     def messages(self):
-        return "\n".join(m for _, m in self.log)
-
-
-def python_outputs(robot, q, qd, tau):
-    """The outputs the FMU promises, from the Python model."""
-    fr = kinematics.frames(robot, q)
-    return {"q": q, "qd": qd, "qdd": dynamics.forward_dynamics(robot, q, qd, tau),
-            "p": fr.tool[:3, 3], "rpy": kinematics.rpy_from_rotation(fr.tool[:3, :3]),
-            "G": dynamics.gravity(robot, q)}
+        return self.log_text()
 
 
 # ----------------------------------------------------------------- interface and build
@@ -296,6 +266,29 @@ def test_mass_matrix_coriolis_and_gravity_match_python_model(unzipped, params, r
             np.testing.assert_allclose(G, G_ref, rtol=0, atol=1e-12 * np.abs(G_ref).max())
 
 
+@pytest.mark.parametrize("params", SETS)
+def test_c_model_outputs_equal_the_python_outputs_function(unzipped, params, rng):
+    """model.c's model_outputs and rvm1.fmu_interface.outputs agree at random states."""
+    lib = ctypes.CDLL(str(binary_of(unzipped[params, 2], 2)))
+    fn = lib.rvm1_test_outputs
+    dp = ctypes.POINTER(ctypes.c_double)
+    fn.argtypes = [dp, dp, dp, ctypes.c_char_p, ctypes.c_size_t]
+    fn.restype = ctypes.c_int
+    base = rvm1.load(params)
+    friction = dict(payload=0.3, viscous=np.array([0.3, 0.2, 0.1, 0.05, 0.01]),
+                    coulomb=np.array([0.2, 0.3, 0.1, 0.05, 0.02]), coulomb_velocity=0.05)
+    for robot in (base, base.replace(**friction)):
+        for _ in range(100):
+            q, qd, tau = rng.uniform(-np.pi, np.pi, 5), rng.uniform(-3, 3, 5), rng.uniform(-5, 5, 5)
+            values = _values_array(robot)
+            values[vrs("tau")] = tau
+            assert fn(values.ctypes.data_as(dp), q.ctypes.data_as(dp), qd.ctypes.data_as(dp),
+                      None, 0) == 0
+            for group, ref in outputs(robot, q, qd, tau).items():
+                np.testing.assert_allclose(values[vrs(group)], ref, rtol=0,
+                                           atol=1e-12 * max(1.0, np.abs(ref).max()), err_msg=group)
+
+
 def test_test_entry_point_rejects_invalid_parameters_with_message(unzipped):
     lib = ctypes.CDLL(str(binary_of(unzipped["cad", 2], 2)))
     values = _values_array(rvm1.load("cad"))
@@ -335,12 +328,12 @@ def test_outputs_match_python_model_under_a_varying_torque(unzipped, version, va
     extra["h_max"] = h_max
     plant = Plant(unzipped[params, version], version)
     plant.initialize(**extra)
-    out_vrs = {k: vrs(k) for k in ("q", "qd", "qdd", "p", "rpy", "G")}
+    out_vrs = {k: vrs(k) for k in OUTPUT_GROUPS}
     worst = 0.0
     for k in range(200):
         tau = _torque_history(robot, k, q)
         plant.set(vrs("tau"), tau)
-        ref = python_outputs(robot, q, qd, tau)
+        ref = outputs(robot, q, qd, tau)
         for key, v in out_vrs.items():
             got = plant.get(v)
             worst = max(worst, np.abs(got - ref[key]).max() / max(1.0, np.abs(ref[key]).max()))
@@ -348,7 +341,7 @@ def test_outputs_match_python_model_under_a_varying_torque(unzipped, version, va
         q, qd = advance(robot, q, qd, tau, h, h_max)
     plant.free()
     assert worst < 1e-10
-    assert plant.log == []
+    assert not plant.log
 
 
 @pytest.mark.parametrize("h, h_max, n", [(0.01, 0.01, 1), (0.03, 0.01, 3), (0.012, 0.004, 3),
@@ -471,8 +464,11 @@ def test_illegal_calls_are_refused_with_a_message(unzipped, version):
     cases = []
 
     def refused(call, *args, expect):
-        with pytest.raises(FMICallException):
+        # raw fmpy calls raise FMICallException, the host's FMUError quoting the FMU
+        with pytest.raises((FMICallException, FMUError)) as info:
             call(*args)
+        if info.type is FMUError:
+            assert plant.log[-1][1] in str(info.value)
         cases.append((expect, plant.log[-1][1]))
 
     refused(plant.fmu.doStep, 0.0, 1e-4, expect="illegal call sequence")
@@ -496,7 +492,7 @@ def test_illegal_calls_are_refused_with_a_message(unzipped, version):
     cases.append(("not supported", plant.log[-1][1]))
     for expect, message in cases:
         assert expect in message, (expect, message)
-    assert all(status == 3 for status, _ in plant.log)
+    assert all(status == 3 for status, *_ in plant.log)
     plant.step(1e-4)                           # none of it broke the instance
     plant.fmu.terminate()
     refused(plant.fmu.doStep, plant.t, 1e-4, expect="Terminated")
@@ -592,7 +588,7 @@ def test_host_value_references_match_the_table():
 HOST_FALLS = {"cad": DEFAULT_EXPERIMENT["stopTime"], "solid": 0.3}
 
 
-@pytest.mark.parametrize("params", SETS)
+@pytest.mark.parametrize("params", [pytest.param("cad", marks=pytest.mark.slow), "solid"])
 def test_c_host_fall_matches_python_model(unzipped, c_host, params):
     folder = unzipped[params, 2]
     h = DEFAULT_EXPERIMENT["stepSize"]

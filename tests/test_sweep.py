@@ -22,6 +22,7 @@ import pytest
 from rvm1.fmu_interface import start_values
 from rvm1.parameters import load
 from rvm1.scenarios import sweep as sw
+from rvm1.scenarios import sweep_backend
 from rvm1.scenarios.sweep_design import GROUPS, SweepError, draw_sample, expand, load_sweep
 from rvm1.scenarios.sweep_report import ranks, sensitivity, spearman, standardized_regression
 from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows, write_table
@@ -295,6 +296,7 @@ def test_serial_sweep_writes_a_row_per_run_with_inputs_metrics_and_status(tmp_pa
     assert (tmp_path / "out" / "figures" / "histograms.png").is_file()
 
 
+@pytest.mark.slow
 def test_dask_sweep_gives_the_serial_table_row_for_row(tmp_path):
     path = write_sweep(tmp_path, MC)
     serial = sw.run_sweep(path, tmp_path / "serial", workers=0, backend=Toy(), progress=False)
@@ -306,6 +308,7 @@ def test_dask_sweep_gives_the_serial_table_row_for_row(tmp_path):
     assert len(hosts) == 2     # both worker processes took batches
 
 
+@pytest.mark.slow
 def test_a_failing_or_diverging_run_is_recorded_and_the_sweep_goes_on(tmp_path, local_cluster):
     path = write_sweep(tmp_path, '[grid]\nkp_scale = [1.0, 4.0]\nkd_scale = [1.0, 5.0]\n')
     result = sw.run_sweep(path, tmp_path / "out", scheduler=local_cluster.scheduler_address,
@@ -334,6 +337,7 @@ def test_invalid_perturbation_is_that_runs_recorded_error(tmp_path):
         assert "triangle inequality" in row["message"] and row["Ixx[3]"] != ""
 
 
+@pytest.mark.slow
 def test_killing_a_worker_mid_sweep_still_yields_every_row(tmp_path, local_cluster):
     from distributed import Client
     path = write_sweep(tmp_path, MC)
@@ -368,6 +372,7 @@ def test_killing_a_worker_mid_sweep_still_yields_every_row(tmp_path, local_clust
     assert all(not row["worker"].endswith(f":{killed['pid']}") for row in result.rows)
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_tables_and_another_seed_does_not(tmp_path):
     path = write_sweep(tmp_path, MC)
     other = write_sweep(tmp_path, MC.replace("seed = 7", "seed = 8"), "other.toml")
@@ -460,7 +465,7 @@ def plant_fmu(tmp_path_factory):
 def fmu_sweep(folder: Path, fmu: Path, extra: str = "") -> Path:
     """20 runs of 20 ms: 5 perturbed cad plants x K_P factor {1, 2} x step {0.1, 1} ms.
 
-    The 1 ms step is too long for the paper's K_D (MODEL_CARD §6): refused, recorded.
+    The 1 ms step is too long for the paper's K_D (docs/scenario.md): refused, recorded.
     """
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "fmu_sweep.toml"
@@ -493,6 +498,7 @@ def fmu_serial(tmp_path_factory, plant_fmu):
     return path, sw.run_sweep(path, folder / "serial", workers=0, progress=False)
 
 
+@pytest.mark.slow
 def test_fmu_sweep_on_two_local_workers_gives_the_serial_table(tmp_path, fmu_serial):
     path, serial = fmu_serial
     parallel = sw.run_sweep(path, tmp_path / "dask", workers=2, progress=False)
@@ -501,6 +507,7 @@ def test_fmu_sweep_on_two_local_workers_gives_the_serial_table(tmp_path, fmu_ser
     assert len({r["worker"] for r in parallel.rows if r["status"] == "ok"}) == 2
 
 
+@pytest.mark.slow     # the fmu_serial fixture builds an FMU and runs a sweep (~14 s)
 def test_fmu_sweep_records_refused_steps_with_their_inputs_and_runs_the_rest(fmu_serial):
     _, result = fmu_serial
     for row in result.rows:
@@ -515,12 +522,13 @@ def test_fmu_sweep_records_refused_steps_with_their_inputs_and_runs_the_rest(fmu
     assert result.failed == 10
 
 
+@pytest.mark.slow     # the fmu_serial fixture builds an FMU and runs a sweep (~14 s)
 def test_a_sweep_row_is_the_runner_run_of_its_perturbed_plant_and_gains(tmp_path, fmu_serial,
                                                                         plant_fmu):
     from rvm1.fmu_interface import robot_from_values
     from rvm1.parameters import to_toml
     from rvm1.scenarios.config import load_scenario
-    from rvm1.scenarios.runner import run
+    from rvm1.scenarios import run
 
     _, result = fmu_serial
     row = next(r for r in result.rows if r["kp_scale"] == "2.0" and r["step"] == "0.0001"
@@ -543,6 +551,7 @@ def test_a_sweep_row_is_the_runner_run_of_its_perturbed_plant_and_gains(tmp_path
     assert nominal.metrics["rms_joint_error"] != direct.metrics["rms_joint_error"]
 
 
+@pytest.mark.slow
 def test_rvm1_sweep_command_runs_serially_and_rejects_a_bad_file(tmp_path, plant_fmu, capsys):
     from rvm1.cli import main
     path = fmu_sweep(tmp_path, plant_fmu)
@@ -558,11 +567,12 @@ def test_rvm1_sweep_command_runs_serially_and_rejects_a_bad_file(tmp_path, plant
     assert not (tmp_path / "bad").exists()
 
 
+@pytest.mark.slow
 def test_pose_axis_moves_the_target_and_an_unreachable_one_is_a_recorded_error(tmp_path,
                                                                               plant_fmu):
     from rvm1.scenarios.config import load_scenario
     from rvm1.scenarios.references import Pose
-    from rvm1.scenarios.runner import run
+    from rvm1.scenarios import run
 
     path = tmp_path / "poses.toml"
     path.write_text(f'[sweep]\nscenario = "{PAPER}"\nrun = "solid"\nfmu = "{plant_fmu}"\n'
@@ -587,7 +597,8 @@ def test_shipped_sweep_files_describe_the_requested_studies():
     assert set(mc.perturbed_variables) == {v for group in GROUPS.values()
                                            for i in range(1, 6) for v in group(i)}
     assert {p.scale for p in mc.perturbations} == {0.1}
-    base = {k: v for k, v in start_values(load("cad")).items() if not k.startswith(sw._NOT_PLANT)}
+    base = {k: v for k, v in start_values(load("cad")).items()
+            if not k.startswith(sweep_backend._NOT_PLANT)}
     for point in expand(mc):          # all 200 perturbed plants are physically valid
         values, error = sw.plant_values(base, point.draws)
         assert error is None

@@ -48,7 +48,14 @@ N_JOINTS = 5
 
 
 class ParameterError(ValueError):
-    """A parameter file or value is invalid; the message names file, section and field."""
+    """A parameter file or value is invalid; the message names file, section and field.
+
+    ``field`` is that place as data (e.g. ``links.hand.mass``), or None.
+    """
+
+    def __init__(self, message: str, field: str | None = None):
+        super().__init__(message)
+        self.field = field
 
 
 def inertia_tensor(xx, yy, zz, xy, xz, yz) -> np.ndarray:
@@ -67,7 +74,7 @@ class Link:
     mass : float
         Mass [kg].
     com : ndarray, shape (3,)
-        Centre of mass in the link's own frame [m] (MODEL_CARD §2).
+        Centre of mass in the link's own frame [m] (docs/model.md, centres of mass).
     inertia : ndarray, shape (3, 3)
         Inertia tensor about the CoM, in the link frame axes [kg·m²].
     provenance : mapping
@@ -227,7 +234,7 @@ class _Reader:
         self.provenance: dict[str, str] = {}
 
     def fail(self, where: str, message: str):
-        raise ParameterError(f"{self.source}: [{where}]: {message}")
+        raise ParameterError(f"{self.source}: [{where}]: {message}", field=where)
 
     def keys(self, table: Any, where: str, required: tuple, optional: tuple = ()):
         if not isinstance(table, dict):
@@ -346,7 +353,7 @@ def _check_inertia(tensor: np.ndarray, place: str, fail) -> None:
 def validate(robot: Robot) -> None:
     """Check physical validity; raise :class:`ParameterError` naming source, link and field."""
     def fail(where, message):
-        raise ParameterError(f"{robot.source}: [{where}]: {message}")
+        raise ParameterError(f"{robot.source}: [{where}]: {message}", field=where)
 
     for key in _GEOMETRY_KEYS:
         value = getattr(robot, key)
@@ -367,12 +374,14 @@ def validate(robot: Robot) -> None:
         if np.shape(link.inertia) != (3, 3) or not np.all(np.isfinite(link.inertia)):
             fail(f"{where}.inertia", "expected a finite 3x3 tensor")
         _check_inertia(np.asarray(link.inertia), f"{where}.inertia", fail)
-    for key, shape in (("gravity", (3,)), ("viscous", (N_JOINTS,)), ("coulomb", (N_JOINTS,))):
+    for key, where, shape in (("gravity", "gravity", (3,)), ("viscous", "friction.viscous", (N_JOINTS,)),
+                              ("coulomb", "friction.coulomb", (N_JOINTS,))):
         value = np.asarray(getattr(robot, key))
         if value.shape != shape or not np.all(np.isfinite(value)):
-            fail(key, f"expected {shape[0]} finite numbers, got {value!r}")
-    if np.any(robot.viscous < 0) or np.any(robot.coulomb < 0):
-        fail("friction", "friction coefficients must be >= 0")
+            fail(where, f"expected {shape[0]} finite numbers, got {value!r}")
+    for key in ("viscous", "coulomb"):
+        if np.any(getattr(robot, key) < 0):
+            fail(f"friction.{key}", "friction coefficients must be >= 0")
     if not math.isfinite(robot.coulomb_velocity) or robot.coulomb_velocity <= 0:
         fail("friction.coulomb_velocity", f"must be > 0 rad/s, got {robot.coulomb_velocity}")
     if not math.isfinite(robot.payload) or robot.payload < 0:
@@ -451,8 +460,8 @@ def centroidal_inertia_from_cad(mass: float, inertia_at_point, point, com,
     origin : array_like, shape (3,)
         Origin of ``C`` in the link frame [m].
     products : {"tensor", "integral"}
-        ``"tensor"``: off-diagonal entries are tensor entries (``-∫xy dm``), as MODEL_CARD
-        §4a reads Table II; ``"integral"``: they are products of inertia ``∫xy dm``, as some
+        ``"tensor"``: off-diagonal entries are tensor entries (``-∫xy dm``), as docs/model.md
+        reads Table II; ``"integral"``: they are products of inertia ``∫xy dm``, as some
         CAD tools print them, and are negated.
 
     Returns
