@@ -138,8 +138,11 @@ def excitation(W, base: BaseParameters, max_condition: float = MAX_CONDITION):
     if np.any(norms == 0):
         return np.inf, [f"b{k + 1} = {base.names[k]} (never excited)"
                         for k in np.flatnonzero(norms == 0)]
-    _, s, Vt = np.linalg.svd(W / norms, full_matrices=False)
-    cond = float(s[0] / s[-1])
+    Wn = W / norms
+    ev, V = np.linalg.eigh(Wn.T @ Wn)           # squared singular values, ascending
+    s = np.sqrt(np.maximum(ev, 0.0))[::-1]
+    Vt = V[:, ::-1].T
+    cond = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
     weak = []
     for k in np.flatnonzero(s < s[0] / max_condition):
         for j in np.flatnonzero(np.abs(Vt[k]) > 0.3):
