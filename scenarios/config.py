@@ -14,7 +14,9 @@ run (``controller_params``, ``initial`` and ``final`` are merged key by key). Wi
 ``controller_params``  table of factory keyword parameters (gains as lists)
 ``controller_model``   the controller's parameter set; ``"plant"`` = the plant's
 ``initial``/``final``  tables ``position = [x, y, z]`` [m], ``rpy_deg = [r, p, y]``
-``reference``          ``"quintic"``, ``"cartesian"``, ``"step"``
+``reference``          ``"quintic"``, ``"cartesian"``, ``"step"``, ``"fourier"``
+``fourier``            table of the ``"fourier"`` reference: ``frequency`` [Hz],
+                       ``offset`` [rad], ``a``, ``b`` [rad/s] (``rvm1 excite`` writes it)
 ``move_time``          [s]; ``start`` [s]; ``duration`` [s]; ``step`` [s]; ``h_max`` [s]
 ``elbow``              ``"up"`` or ``"down"``
 ``q0_deg``             plant initial joint angles [deg] (default: IK of ``initial``)
@@ -47,7 +49,7 @@ _STR = ("name", "fmu", "plant_params", "controller", "controller_model", "refere
 _NUM = ("move_time", "start", "duration", "step", "h_max", "settle_fraction")
 _DEG = {"settle_floor_deg": "settle_floor", "divergence_limit_deg": "divergence_limit"}
 _TABLES = ("controller_params", "initial", "final")
-RUN_KEYS = _STR + _NUM + tuple(_DEG) + _TABLES + ("q0_deg", "check_step")
+RUN_KEYS = _STR + _NUM + tuple(_DEG) + _TABLES + ("q0_deg", "check_step", "fourier")
 _POSE_KEYS = ("position", "rpy_deg")
 
 
@@ -186,6 +188,8 @@ def _spec(d, where, base_dir) -> RunSpec:
             raise ScenarioError(f"{where}: controller_params: expected a table, got "
                                 f"{d['controller_params']!r}")
         kwargs["controller_params"] = dict(d["controller_params"])
+    if "fourier" in d:      # checked with the spec (rvm1.excitation.FourierTrajectory)
+        kwargs["fourier"] = d["fourier"]
     for key in ("initial", "final"):
         if key in d:
             kwargs[key] = _pose(d[key], where, key)

@@ -136,7 +136,7 @@ def _prepare(spec: RunSpec):
     t = spec.step * np.arange(n + 1)
     try:
         ref = reference(plant_robot, spec.reference, spec.initial, spec.final, t, spec.start,
-                        spec.move_time, spec.elbow)
+                        spec.move_time, spec.elbow, fourier=spec.fourier)
     except UnreachableError as exc:
         raise ScenarioError(f"reference: {exc}") from None
     q0 = ref.q_initial if spec.q0 is None else np.asarray(spec.q0, dtype=float)

@@ -10,7 +10,11 @@ Kinds (``RunSpec.reference``):
   orientation is projected onto the nearest reachable one; the end poses must be
   reachable), velocities and accelerations by second-order finite differences;
 * ``"step"`` - the final pose's joint angles from ``start`` on (the plant still starts
-  at the initial pose).
+  at the initial pose);
+* ``"fourier"`` - an excitation trajectory for identification, a finite Fourier series
+  per joint (:class:`rvm1.excitation.FourierTrajectory`, from the run's ``[fourier]``
+  table) started at ``start`` and held at its t = 0 value before; the poses are unused
+  and the plant starts at rest at the series' t = 0 angles.
 """
 
 from __future__ import annotations
@@ -20,13 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rvm1.excitation import FourierTrajectory
 from rvm1.kinematics import UnreachableError, inverse, pose, wrap_angle
 from rvm1.parameters import Robot
 
 __all__ = ["Pose", "REFERENCE_KINDS", "Reference", "pose_joints", "quintic_scaling",
            "reference"]
 
-REFERENCE_KINDS = ("quintic", "cartesian", "step")
+REFERENCE_KINDS = ("quintic", "cartesian", "step", "fourier")
 
 
 @dataclass(frozen=True)
@@ -95,13 +100,19 @@ def _rotation(w):
 
 
 def reference(robot: Robot, kind: str, initial: Pose, final: Pose, t, start: float,
-              move_time: float, elbow: str = "up") -> Reference:
+              move_time: float, elbow: str = "up", fourier: dict | None = None) -> Reference:
     """The joint reference of ``kind`` from ``initial`` to ``final`` on the grid ``t`` [s].
 
     The final angles are unwrapped towards the initial ones, so no joint turns more than
-    half a revolution. Raises UnreachableError (naming the pose) or ValueError.
+    half a revolution. ``fourier`` is the series table of the ``"fourier"`` kind. Raises
+    UnreachableError (naming the pose) or ValueError.
     """
     t = np.asarray(t, dtype=float)
+    if kind == "fourier":
+        q, qd, qdd = FourierTrajectory.from_table(fourier).evaluate(np.maximum(t - start, 0.0))
+        before = t < start
+        qd[before] = qdd[before] = 0.0
+        return Reference(t, q, qd, qdd, q[0].copy(), q[-1].copy())
     q_i = pose_joints(robot, initial, elbow, "initial pose")
     q_f = q_i + wrap_angle(pose_joints(robot, final, elbow, "final pose") - q_i)
     if kind == "quintic":

@@ -16,6 +16,8 @@ import numpy as np
 from rvm1.controllers.signals import N
 from rvm1.fmu_interface import DEFAULT_H_MAX
 
+from rvm1.excitation import FourierTrajectory
+
 from .references import REFERENCE_KINDS, Pose
 
 __all__ = ["ScenarioError", "SampledLoopError", "RunSpec", "check_spec", "JOINT_NAMES"]
@@ -59,7 +61,11 @@ class RunSpec:
         Tool poses: position [m], roll-pitch-yaw [deg]. The plant starts at rest at the
         initial pose (IK, branch ``elbow``) unless ``q0`` is given.
     reference : str
-        ``"quintic"``, ``"cartesian"`` or ``"step"`` (:mod:`rvm1.scenarios.references`).
+        ``"quintic"``, ``"cartesian"``, ``"step"`` or ``"fourier"``
+        (:mod:`rvm1.scenarios.references`).
+    fourier : dict or None
+        The ``"fourier"`` reference's series (:meth:`rvm1.excitation.FourierTrajectory.to_table`,
+        SI), e.g. written by ``rvm1 excite``.
     move_time : float
         Duration of the motion [s] (quintic / cartesian).
     start : float
@@ -106,6 +112,7 @@ class RunSpec:
     settle_floor: float = 1e-3
     divergence_limit: float = math.pi
     check_step: bool = True
+    fourier: dict | None = None
     source: str = ""
 
     def replace(self, **changes) -> "RunSpec":
@@ -154,3 +161,11 @@ def check_spec(spec: RunSpec) -> None:
             raise ScenarioError(f"q0: expected 5 finite numbers [rad], got {spec.q0!r}")
     if not isinstance(spec.controller_params, dict):
         raise ScenarioError(f"controller_params: expected a table, got {spec.controller_params!r}")
+    if spec.reference == "fourier" or spec.fourier is not None:
+        if spec.fourier is None:
+            raise ScenarioError("fourier: reference \"fourier\" needs a [fourier] table "
+                                "(frequency, offset, a, b; see `rvm1 excite`)")
+        try:
+            FourierTrajectory.from_table(spec.fourier)
+        except ValueError as exc:
+            raise ScenarioError(str(exc)) from None

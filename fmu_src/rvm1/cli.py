@@ -15,7 +15,7 @@ import numpy as np
 from . import __version__
 
 #: Modules that add subcommands (each has ``register(subparsers)``).
-_COMMAND_MODULES = ["rvm1.cli", "rvm1.fmu_build", "rvm1.robot_description",
+_COMMAND_MODULES = ["rvm1.cli", "rvm1.fmu_build", "rvm1.identify_cli", "rvm1.robot_description",
                     "rvm1.scenarios.cli", "rvm1.scenarios.replay", "rvm1.scenarios.sweep"]
 
 

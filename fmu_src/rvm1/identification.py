@@ -34,12 +34,12 @@ from scipy.optimize import least_squares
 
 from .base_parameters import BaseParameters, base_parameters
 from .identification_data import DataError, Filtered, JointData, filtered
-from .parameters import Robot
-from .regressor import (N_LINK_PARAMS, N_PARAMS, parameters_from_robot, regressor,
+from .parameters import LINK_NAMES, Robot
+from .regressor import (N_LINK_PARAMS, N_PARAMS, link_blocks, parameters_from_robot, regressor,
                         robot_from_parameters)
 
 __all__ = ["BaseEstimate", "Identification", "estimate_base", "excitation",
-           "consistent_parameters", "identify", "predict", "stack"]
+           "consistent_parameters", "identify", "predict", "stack", "value_uncertainty"]
 
 N = 5
 #: Default limit on the column-normalised condition number of the base regressor.
@@ -335,3 +335,48 @@ def predict(robot: Robot, f: Filtered) -> np.ndarray:
     """Torques of a parameter set along filtered samples (K, 5) [N·m], via the regressor."""
     return regressor(robot, f.q, f.qd, f.qdd) @ parameters_from_robot(robot)
 
+
+
+def _link_values(block):
+    """mass, com (3), centroidal entries xx yy zz xy xz yz of one link's 10 parameters."""
+    (m, c, Ic), = link_blocks(np.concatenate([block, np.zeros(N_PARAMS - N_LINK_PARAMS)]))[:1]
+    return np.array([m, *c, Ic[0, 0], Ic[1, 1], Ic[2, 2], Ic[0, 1], Ic[0, 2], Ic[1, 2]])
+
+
+_VALUE_KEYS = ("mass", "com", "com", "com", "inertia.xx", "inertia.yy", "inertia.zz",
+               "inertia.xy", "inertia.xz", "inertia.yz")
+
+
+def value_uncertainty(result: Identification):
+    """Standard deviations of the parameter-file values and whether the prior sets them.
+
+    Returns
+    -------
+    sd : dict
+        ``{"links.<name>.mass": sd, "links.<name>.com": "sd_x, sd_y, sd_z" ...}``, floats
+        (a string of three for the CoM); first-order propagation of the posterior
+        covariance through (m, m c, I_o) -> (m, c, I_c).
+    from_prior : dict
+        Same keys: True where the posterior standard deviation is more than half the
+        prior's (the torques leave the value to the prior).
+    """
+    s_prior = np.sqrt(np.diag(result.cov)) / np.maximum(result.prior_share, 1e-300)
+    sd, from_prior = {}, {}
+    for i, name in enumerate(LINK_NAMES):
+        sl = slice(N_LINK_PARAMS * i, N_LINK_PARAMS * (i + 1))
+        block = result.pi[sl]
+        J = np.empty((10, N_LINK_PARAMS))
+        for k in range(N_LINK_PARAMS):
+            h = 1e-7 * max(abs(block[k]), 1e-3)
+            e = np.zeros(N_LINK_PARAMS)
+            e[k] = h
+            J[:, k] = (_link_values(block + e) - _link_values(block - e)) / (2 * h)
+        post = np.sqrt(np.maximum(np.diag(J @ result.cov[sl, sl] @ J.T), 0.0))
+        prior = np.sqrt(np.diag((J * s_prior[sl] ** 2) @ J.T))
+        share = post / np.where(prior > 0, prior, 1.0)
+        for key in dict.fromkeys(_VALUE_KEYS):
+            idx = [k for k, kk in enumerate(_VALUE_KEYS) if kk == key]
+            full = f"links.{name}.{key}"
+            sd[full] = ", ".join(f"{post[k]:.3g}" for k in idx) if len(idx) > 1 else float(post[idx[0]])
+            from_prior[full] = bool(np.all(share[idx] > 0.5))
+    return sd, from_prior

@@ -2,7 +2,8 @@
 
 A parameter set is plain data (a frozen :class:`Robot`), read from a TOML file in which
 every number carries its provenance (``paper``, ``manual``, ``reconstructed``,
-``assumed``, or ``user`` for a user's own values). The shipped sets are ``cad`` (the
+``assumed``, ``user`` for a user's own values, or ``identified`` for values estimated from
+joint data by ``rvm1 identify``, with their uncertainty in the note). The shipped sets are ``cad`` (the
 paper's SolidWorks values, Table II) and ``solid`` (uniform boxes, paper eq. 41); see
 ``docs/model.md`` for where each value comes from.
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 from dataclasses import dataclass, field
 from importlib import resources
@@ -40,7 +42,7 @@ __all__ = [
 
 #: Links by index (1..5) and role; the paper's Spanish names are in docs/model.md.
 LINK_NAMES = ("waist", "upper_arm", "forearm", "wrist", "hand")
-PROVENANCES = ("paper", "manual", "reconstructed", "assumed", "user")
+PROVENANCES = ("paper", "manual", "reconstructed", "assumed", "user", "identified")
 SHIPPED_SETS = ("cad", "solid")
 _GEOMETRY_KEYS = ("a23", "a34", "S5", "p_z")
 _INERTIA_KEYS = ("xx", "yy", "zz", "xy", "xz", "yz")
@@ -394,8 +396,17 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
-def to_toml(robot: Robot) -> str:
-    """Write a set back as TOML text that :func:`loads` reads to an equal set."""
+def to_toml(robot: Robot, notes: Mapping[str, str] | None = None) -> str:
+    """Write a set back as TOML text that :func:`loads` reads to an equal set.
+
+    ``notes`` maps value keys (``"links.waist.mass"``, ``"links.hand.inertia.xx"``,
+    ``"friction.viscous"``) to the text of their ``note`` field.
+    """
+    notes = notes or {}
+
+    def n(key):
+        return f", note = {json.dumps(notes[key], ensure_ascii=False)}" if key in notes else ""
+
     lines = [f"name = {robot.name!r}".replace("'", '"')]
     if robot.description:
         lines.append(f"description = {robot.description!r}".replace("'", '"'))
@@ -412,19 +423,21 @@ def to_toml(robot: Robot) -> str:
     for link in robot.links:
         lp = link.provenance
         lines += ["", f"[links.{link.name}]",
-                  f'mass = {{ value = {_fmt(link.mass)}, provenance = "{lp.get("mass", "user")}" }}',
+                  f'mass = {{ value = {_fmt(link.mass)}, provenance = "{lp.get("mass", "user")}"'
+                  f'{n(f"links.{link.name}.mass")} }}',
                   f"com = {{ value = [{', '.join(map(_fmt, link.com))}], "
-                  f'provenance = "{lp.get("com", "user")}" }}',
+                  f'provenance = "{lp.get("com", "user")}"{n(f"links.{link.name}.com")} }}',
                   "", f"[links.{link.name}.inertia]"]
         idx = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
         for key in _INERTIA_KEYS:
             lines.append(f"{key} = {{ value = {_fmt(link.inertia[idx[key]])}, "
-                         f'provenance = "{lp.get("inertia." + key, "user")}" }}')
+                         f'provenance = "{lp.get("inertia." + key, "user")}"'
+                         f'{n(f"links.{link.name}.inertia.{key}")} }}')
     lines += ["", "[friction]",
               f"viscous = {{ value = [{', '.join(map(_fmt, robot.viscous))}], "
-              f'provenance = "{prov("friction.viscous", "assumed")}" }}',
+              f'provenance = "{prov("friction.viscous", "assumed")}"{n("friction.viscous")} }}',
               f"coulomb = {{ value = [{', '.join(map(_fmt, robot.coulomb))}], "
-              f'provenance = "{prov("friction.coulomb", "assumed")}" }}',
+              f'provenance = "{prov("friction.coulomb", "assumed")}"{n("friction.coulomb")} }}',
               f"coulomb_velocity = {{ value = {_fmt(robot.coulomb_velocity)}, "
               f'provenance = "{prov("friction.coulomb_velocity", "assumed")}" }}',
               "", "[payload]",

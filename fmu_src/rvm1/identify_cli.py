@@ -1,0 +1,205 @@
+"""``rvm1 excite`` (an excitation scenario) and ``rvm1 identify DATA.csv`` (a parameter set).
+
+The commands' output files are written atomically (temporary file, then rename).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["register", "excite_scenario_text", "identified_toml", "write_atomic"]
+
+#: Default excitation limits [deg, deg/s, deg/s²] about the paper's initial pose.
+DEFAULT_CENTRE_DEG = (0.0, 69.0, -72.0, 3.0, 0.0)
+DEFAULT_RANGE_DEG = (60.0, 25.0, 30.0, 45.0, 90.0)
+DEFAULT_QD_DEG = (90.0,) * 5
+DEFAULT_QDD_DEG = (450.0,) * 5
+
+
+def write_atomic(path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _list(values):
+    return "[" + ", ".join(repr(float(v)) for v in values) + "]"
+
+
+def _short(values):
+    return "[" + ", ".join(f"{float(v):.6g}" for v in values) + "]"
+
+
+def excite_scenario_text(traj, cond: float, params: str = "cad", periods: int = 2,
+                         start: float = 0.5, step: float = 1e-4, limits=None) -> str:
+    """A scenario file that runs ``traj`` (a FourierTrajectory) on the plant FMU."""
+    duration = start + periods * traj.period
+    duration = round(duration / step) * step
+    lines = [
+        "# Excitation trajectory for identification, written by `rvm1 excite`: a finite",
+        "# Fourier series per joint (rvm1.excitation), starting and ending at rest.",
+        f"# Condition number of the column-normalised base regressor over a period: {cond:.4g}",
+    ]
+    if limits is not None:
+        lines += [f"# limits: centre {_short(np.degrees(limits.centre))} deg, half range "
+                  f"{_short(np.degrees(limits.half_range))} deg,",
+                  f"#   |qd| <= {_short(np.degrees(limits.qd_max))} deg/s, "
+                  f"|qdd| <= {_short(np.degrees(limits.qdd_max))} deg/s²"]
+    lines += [
+        "# Run it: rvm1 run excite.toml --out results/excite (CSV of q, qd, tau per run).",
+        f'title = "Excitation for identification, {periods} periods of {traj.period:g} s"',
+        'fmu = "native"',
+        f'plant_params = "{params}"',
+        'controller = "computed_torque"',
+        'controller_model = "plant"',
+        'reference = "fourier"',
+        f"start = {start!r}",
+        f"duration = {duration!r}",
+        f"step = {step!r}",
+        "",
+        "[fourier]",
+        f"frequency = {traj.frequency!r}        # base frequency [Hz]",
+        f"offset = {_list(traj.offset)}   # [rad]",
+        "a = [" + ", ".join(_list(r) for r in traj.a) + "]   # [rad/s]",
+        "b = [" + ", ".join(_list(r) for r in traj.b) + "]   # [rad/s]",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def identified_toml(result) -> str:
+    """TOML text of an :class:`~rvm1.identification.Identification`, rvm1's parameter format.
+
+    Each link value carries provenance ``identified`` and a note with its standard
+    deviation; values the torques do not determine say they follow the prior. The base
+    parameters, their regrouping and their WLS estimates are appended as comments.
+    """
+    from .identification import value_uncertainty
+    from .parameters import to_toml
+    from .regressor import PARAMETER_NAMES, PARAMETER_UNITS
+
+    sd_values, from_prior = value_uncertainty(result)
+    notes = {}
+    for key, sd in sd_values.items():
+        prior = from_prior[key]
+        text = sd if isinstance(sd, str) else f"{sd:.3g}"
+        notes[key] = (f"set by the prior {result.settings['prior']!r}: torques do not determine it"
+                      if prior else f"sd {text} (1 sigma)")
+    for kind, offset in (("viscous", 50), ("coulomb", 55)):
+        sds = result.sd[offset:offset + 5]
+        notes[f"friction.{kind}"] = "sd " + ", ".join(f"{s:.3g}" for s in sds) + " (1 sigma)"
+    text = to_toml(result.robot, notes=notes)
+    w = result.wls
+    lines = ["", "# ---- identification record (rvm1 identify) ----",
+             f"# samples {result.n_samples}; condition number {result.condition_number:.4g}; "
+             f"filter {result.settings}",
+             "# torque residual RMS per joint [N·m]: "
+             + ", ".join(f"{x:.4g}" for x in w.residual_rms),
+             "# base parameters (WLS estimate ± 1 sigma), pi_base = K pi:"]
+    for k, formula in enumerate(result.base.formulas()):
+        unit = PARAMETER_UNITS[PARAMETER_NAMES.index(result.base.names[k])]
+        lines.append(f"#   {formula}  =  {w.value[k]:.6g} ± {w.sd[k]:.2g} {unit}")
+    return text + "\n".join(lines) + "\n"
+
+
+def _cmd_excite(args) -> int:
+    from .excitation import Limits, optimise
+    from .parameters import ParameterError, load
+
+    try:
+        robot = load(args.params)
+    except ParameterError as exc:
+        print(f"rvm1 excite: {exc}", file=sys.stderr)
+        return 2
+    limits = Limits(np.radians(args.centre_deg), np.radians(args.range_deg),
+                    np.radians(args.qd_max_deg), np.radians(args.qdd_max_deg))
+    for name in ("half_range", "qd_max", "qdd_max"):
+        if not np.all(getattr(limits, name) > 0):
+            print(f"rvm1 excite: --{name.replace('_', '-')}: every limit must be > 0",
+                  file=sys.stderr)
+            return 2
+    print(f"optimising {args.harmonics} harmonics of {args.frequency:g} Hz ...", file=sys.stderr)
+    traj, cond = optimise(robot, limits, args.frequency, args.harmonics, maxiter=args.maxiter,
+                          seed=args.seed)
+    write_atomic(args.out, excite_scenario_text(traj, cond, args.params, args.periods,
+                                                limits=limits))
+    print(f"wrote {args.out}: condition number {cond:.4g}, period {traj.period:g} s, "
+          f"{args.periods} periods")
+    return 0
+
+
+def _cmd_identify(args) -> int:
+    from .identification import identify
+    from .identification_data import DataError, read_csv
+    from .parameters import ParameterError, load, loads
+
+    try:
+        prior = load(args.prior)
+        data = read_csv(args.data)
+        result = identify(data, prior, window=args.window, polyorder=args.polyorder,
+                          torque_hold=args.torque_held, max_condition=args.max_condition,
+                          prior_weight=args.prior_weight, coulomb_velocity=args.coulomb_velocity,
+                          name=args.name or Path(args.out).stem)
+        text = identified_toml(result)
+        load_check = loads(text, str(args.out))      # the file must load as it will be read
+    except (DataError, ParameterError) as exc:
+        print(f"rvm1 identify: {exc}", file=sys.stderr)
+        return 2
+    write_atomic(args.out, text)
+    print(f"wrote {args.out} ({load_check.name}): condition number "
+          f"{result.condition_number:.4g}, {result.base.n_base} base parameters, torque "
+          "residual RMS " + ", ".join(f"{x:.3g}" for x in result.wls.residual_rms) + " N·m")
+    return 0
+
+
+def register(sub):
+    """The ``excite`` and ``identify`` subcommands."""
+    p = sub.add_parser("excite", help="optimise an excitation trajectory, write its scenario")
+    p.add_argument("--out", required=True, help="scenario TOML to write, e.g. excite.toml")
+    p.add_argument("--params", default="cad", help="parameter set (geometry; plant of the run)")
+    p.add_argument("--frequency", type=float, default=0.2, help="base frequency [Hz]")
+    p.add_argument("--harmonics", type=int, default=5, help="harmonics per joint (>= 2)")
+    p.add_argument("--periods", type=int, default=2, help="periods in the scenario")
+    p.add_argument("--centre-deg", nargs=5, type=float, default=DEFAULT_CENTRE_DEG,
+                   metavar="DEG", help="centre of each joint's range [deg]")
+    p.add_argument("--range-deg", nargs=5, type=float, default=DEFAULT_RANGE_DEG,
+                   metavar="DEG", help="half range about the centre [deg]")
+    p.add_argument("--qd-max-deg", nargs=5, type=float, default=DEFAULT_QD_DEG,
+                   metavar="DEG/S", help="velocity limits [deg/s]")
+    p.add_argument("--qdd-max-deg", nargs=5, type=float, default=DEFAULT_QDD_DEG,
+                   metavar="DEG/S2", help="acceleration limits [deg/s²]")
+    p.add_argument("--maxiter", type=int, default=40, help="optimiser iterations")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random start")
+    p.set_defaults(func=_cmd_excite)
+
+    p = sub.add_parser("identify", help="identify a parameter set from joint data (CSV)")
+    p.add_argument("data", help="CSV with columns t, q1..q5, [qd1..qd5], tau1..tau5 (SI)")
+    p.add_argument("--out", required=True, help="parameter TOML to write")
+    p.add_argument("--name", help="set name (default: the output file's stem)")
+    p.add_argument("--prior", default="cad",
+                   help="geometry and prior for what torques cannot determine (cad, solid, TOML)")
+    p.add_argument("--window", type=float, default=0.05, help="Savitzky-Golay window [s]")
+    p.add_argument("--polyorder", type=int, default=4, help="Savitzky-Golay degree")
+    p.add_argument("--torque-held", action="store_true",
+                   help="tau is a command held from each sample to the next (zero-order hold)")
+    p.add_argument("--max-condition", type=float, default=1e3,
+                   help="refuse data whose base regressor is worse conditioned")
+    p.add_argument("--prior-weight", type=float, default=1e-3, help="weight of the prior term")
+    p.add_argument("--coulomb-velocity", type=float,
+                   help="velocity scale of the Coulomb term [rad/s] (default: the prior's)")
+    p.set_defaults(func=_cmd_identify)
+
