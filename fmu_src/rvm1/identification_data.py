@@ -124,8 +124,8 @@ def check(data: JointData, min_samples: int = 50) -> None:
         if bad.size:
             r, j = bad[0]
             column = name if name == "t" else f"{name}{j + 1}"
-            raise DataError(f"{src}: non-finite value {arr[r, j]!r} in column {column} at data "
-                            f"row {r + 1} (t = {data.t[r]!r}); {len(bad)} non-finite value(s) "
+            raise DataError(f"{src}: non-finite value {float(arr[r, j])!r} in column {column} at "
+                            f"data row {r + 1} (t = {float(data.t[r])!r}); {len(bad)} non-finite value(s) "
                             f"in {name}")
     dt = np.diff(data.t)
     if np.any(dt <= 0):
