@@ -35,8 +35,8 @@ from scipy.optimize import least_squares
 from .base_parameters import BaseParameters, base_parameters
 from .identification_data import DataError, Filtered, JointData, filtered
 from .parameters import LINK_NAMES, Robot
-from .regressor import (N_LINK_PARAMS, N_PARAMS, link_blocks, parameters_from_robot, regressor,
-                        robot_from_parameters)
+from .regressor import (N_LINK_PARAMS, N_PARAMS, link_from_block, parameters_from_robot,
+                        regressor, robot_from_parameters)
 
 __all__ = ["BaseEstimate", "Identification", "estimate_base", "excitation",
            "consistent_parameters", "identify", "predict", "stack", "value_uncertainty"]
@@ -324,7 +324,7 @@ def identify(data: JointData, prior: Robot, *, window: float = 0.05, polyorder: 
     robot = robot_from_parameters(
         pi, template, name=name, provenance="identified",
         description=f"identified from {data.source} ({len(data.t)} samples); base parameters "
-                    f"by WLS, full set physically consistent with prior {prior.name!r}")
+                    f"by WLS, full set physically consistent, prior set {prior.name}")
     return Identification(base, ols, wls, cond, pi, cov, share, robot, len(data.t),
                           {"window": window, "polyorder": polyorder, "torque_hold": torque_hold,
                            "prior": prior.name, "prior_weight": prior_weight,
@@ -339,7 +339,7 @@ def predict(robot: Robot, f: Filtered) -> np.ndarray:
 
 def _link_values(block):
     """mass, com (3), centroidal entries xx yy zz xy xz yz of one link's 10 parameters."""
-    (m, c, Ic), = link_blocks(np.concatenate([block, np.zeros(N_PARAMS - N_LINK_PARAMS)]))[:1]
+    m, c, Ic = link_from_block(block)
     return np.array([m, *c, Ic[0, 0], Ic[1, 1], Ic[2, 2], Ic[0, 1], Ic[0, 2], Ic[1, 2]])
 
 

@@ -44,6 +44,7 @@ __all__ = [
     "regressor",
     "parameters_from_robot",
     "link_blocks",
+    "link_from_block",
     "robot_from_parameters",
 ]
 
@@ -173,19 +174,20 @@ def parameters_from_robot(robot: Robot) -> np.ndarray:
     return pi
 
 
+def link_from_block(block) -> tuple:
+    """(m [kg], c [m], centroidal tensor in the link axes [kg·m²]) of one link's 10 values."""
+    m = block[0]
+    c = np.asarray(block[1:4], dtype=float) / m
+    I_o = np.zeros((3, 3))
+    for value, (a, b) in zip(block[4:], _IOTA_INDEX):
+        I_o[a, b] = I_o[b, a] = value
+    return m, c, I_o - m * (c @ c * np.eye(3) - np.outer(c, c))
+
+
 def link_blocks(pi) -> tuple:
-    """Per link (m, c [m], centroidal tensor in the link axes [kg·m²]) from pi (60,)."""
+    """Per link :func:`link_from_block` of pi (60,)."""
     pi = np.asarray(pi, dtype=float)
-    out = []
-    for i in range(N):
-        block = pi[N_LINK_PARAMS * i:N_LINK_PARAMS * (i + 1)]
-        m = block[0]
-        c = block[1:4] / m
-        I_o = np.zeros((3, 3))
-        for value, (a, b) in zip(block[4:], _IOTA_INDEX):
-            I_o[a, b] = I_o[b, a] = value
-        out.append((m, c, I_o - m * (c @ c * np.eye(3) - np.outer(c, c))))
-    return tuple(out)
+    return tuple(link_from_block(pi[N_LINK_PARAMS * i:N_LINK_PARAMS * (i + 1)]) for i in range(N))
 
 
 def robot_from_parameters(pi, template: Robot, name: str = "identified",
