@@ -82,7 +82,7 @@ def main(argv=None) -> int:
 
     t, q, qd, tau = simulate(spec)
     print(f"excitation run: {len(t)} samples over {t[-1]:.2f} s (native FMU, cad plant)")
-    clean = identify(JointData(t, q, tau, qd, source="noise-free"), cad, window=0.002,
+    clean = identify(JointData(t, q, tau, qd, source="noise-free"), cad, window=0.0006,
                      polyorder=4, torque_hold=True)
     rel, rel_norm, _, _ = base_errors(clean, cad)
     print(f"noise-free: condition number {clean.condition_number:.4g}; base parameters: max "

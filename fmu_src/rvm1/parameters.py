@@ -407,9 +407,10 @@ def to_toml(robot: Robot, notes: Mapping[str, str] | None = None) -> str:
     def n(key):
         return f", note = {json.dumps(notes[key], ensure_ascii=False)}" if key in notes else ""
 
-    lines = [f"name = {robot.name!r}".replace("'", '"')]
+    # a JSON string is a valid TOML basic string, whatever quotes or backslashes it holds
+    lines = [f"name = {json.dumps(robot.name, ensure_ascii=False)}"]
     if robot.description:
-        lines.append(f"description = {robot.description!r}".replace("'", '"'))
+        lines.append(f"description = {json.dumps(robot.description, ensure_ascii=False)}")
 
     def prov(key, default="user"):
         return robot.provenance.get(key, default)
