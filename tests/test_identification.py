@@ -194,3 +194,27 @@ def test_parameter_file_text_survives_quotes_and_backslashes():
     back = rvm1.parameters.loads(rvm1.parameters.to_toml(robot, notes={
         "links.waist.mass": 'sd 0.1 "kg"'}))
     assert back.name == robot.name and back.description == robot.description
+
+
+@pytest.mark.slow
+def test_noisy_identification_predicts_a_new_trajectory_within_10_percent_of_the_noise_floor(
+        excitation):
+    from rvm1.identification import predict
+    from rvm1.identification_data import filtered
+    cad, rng = load("cad"), np.random.default_rng(3)
+    step, sigma = 2 * np.pi / 409600, 0.05          # encoder quantisation [rad], torque noise [N·m]
+
+    def measured(traj, periods):
+        d = model_data(cad, traj, periods=periods, velocities=False)
+        return JointData(d.t, np.round(d.q / step) * step,
+                         d.tau + rng.normal(0, sigma, d.tau.shape), source="noisy")
+
+    result = identify(measured(excitation, 2), load("solid"), window=0.05, polyorder=3)
+    other = FourierTrajectory(0.3, excitation.offset, 0.6 * excitation.b[:, ::-1],
+                              -0.6 * excitation.a[:, ::-1])
+    check = measured(other, 1)
+    f = filtered(check, window=0.05, polyorder=3)
+    raw = check.tau[np.searchsorted(check.t, f.t)]
+    rms = np.sqrt(np.mean((raw - predict(result.robot, f)) ** 2))
+    assert rms < 1.1 * sigma
+    assert np.sqrt(np.mean((raw - predict(load("solid"), f)) ** 2)) > 1.1 * sigma   # the test can fail
