@@ -21,7 +21,7 @@
    to a constant) and the second a weak pull towards a prior set (default ``cad``) that
    only decides the directions the torques do not determine. Standard deviations of the
    full set from the linearised posterior ``(Aᵀ A)⁻¹``, ``A = [R K; lambda diag(1/s)]``;
-   a value whose standard deviation is mostly the prior's is flagged as set by the prior.
+   a value whose standard deviation exceeds its own scale is flagged as set by the prior.
 """
 
 from __future__ import annotations
@@ -357,8 +357,9 @@ def value_uncertainty(result: Identification):
         (a string of three for the CoM); first-order propagation of the posterior
         covariance through (m, m c, I_o) -> (m, c, I_c).
     from_prior : dict
-        Same keys: True where the posterior standard deviation is more than half the
-        prior's (the torques leave the value to the prior).
+        Same keys: True where the posterior standard deviation exceeds the value's own
+        scale ``s`` (the prior's standard deviation is ``s / lambda``): the torques leave
+        the value to the prior.
     """
     s_prior = np.sqrt(np.diag(result.cov)) / np.maximum(result.prior_share, 1e-300)
     sd, from_prior = {}, {}
@@ -378,5 +379,5 @@ def value_uncertainty(result: Identification):
             idx = [k for k, kk in enumerate(_VALUE_KEYS) if kk == key]
             full = f"links.{name}.{key}"
             sd[full] = ", ".join(f"{post[k]:.3g}" for k in idx) if len(idx) > 1 else float(post[idx[0]])
-            from_prior[full] = bool(np.all(share[idx] > 0.5))
+            from_prior[full] = bool(np.all(share[idx] > result.settings["prior_weight"]))
     return sd, from_prior

@@ -97,8 +97,8 @@ def identified_toml(result) -> str:
     for key, sd in sd_values.items():
         prior = from_prior[key]
         text = sd if isinstance(sd, str) else f"{sd:.3g}"
-        notes[key] = (f"set by the prior {result.settings['prior']!r}: torques do not determine it"
-                      if prior else f"sd {text} (1 sigma)")
+        notes[key] = (f"follows the prior {result.settings['prior']}: torques do not determine it "
+                      "(only base-parameter combinations)" if prior else f"sd {text} (1 sigma)")
     for kind, offset in (("viscous", 50), ("coulomb", 55)):
         sds = result.sd[offset:offset + 5]
         notes[f"friction.{kind}"] = "sd " + ", ".join(f"{s:.3g}" for s in sds) + " (1 sigma)"
