@@ -110,6 +110,14 @@ def test_known_regroupings_appear_in_the_formulas(base):
     assert {"m1", "mx1", "my1", "mz1", "XX1", "XY1", "YY1", "XZ1", "YZ1"} <= unidentifiable
     text = "\n".join(base.formulas())
     assert "ZZ1" in text and "fv1" in text
+    # a point mass at the elbow acts on link 2 like a first moment a23 m3 along x2 and an
+    # inertia a23² m3 about z2 (parallel axes); the YY2 of a link turning about z1 adds to ZZ1
+    K, row = base.K, {n: k for k, n in enumerate(base.names)}
+    col = {n: k for k, n in enumerate(PARAMETER_NAMES)}
+    a23 = rvm1.load("cad").a23
+    assert K[row["mx2"], col["m3"]] == pytest.approx(a23, rel=1e-9)
+    assert K[row["ZZ2"], col["m3"]] == pytest.approx(a23 ** 2, rel=1e-9)
+    assert K[row["ZZ1"], col["YY2"]] == pytest.approx(1.0, rel=1e-9)
     # friction parameters are their own base parameters
     for j in range(1, 6):
         assert f"fv{j}" in base.names and f"fc{j}" in base.names

@@ -90,7 +90,7 @@ class BaseParameters:
                     term = f"- {name}"
                 elif sym is not None:
                     sign = "-" if sym.startswith("-") else "+"
-                    term = f"{sign} {sym.lstrip('-')}·{name} ({coef:.{digits}g})"
+                    term = f"{sign} {sym.lstrip('-')}·{name} ({abs(coef):.{digits}g})"
                 else:
                     term = f"{'-' if coef < 0 else '+'} {abs(coef):.{digits}g}·{name}"
                 terms.append(term)

@@ -125,6 +125,10 @@ def _cmd_excite(args) -> int:
     except ParameterError as exc:
         print(f"rvm1 excite: {exc}", file=sys.stderr)
         return 2
+    if args.harmonics < 2 or not args.frequency > 0 or args.periods < 1:
+        print("rvm1 excite: --harmonics must be >= 2, --frequency > 0 Hz, --periods >= 1",
+              file=sys.stderr)
+        return 2
     limits = Limits(np.radians(args.centre_deg), np.radians(args.range_deg),
                     np.radians(args.qd_max_deg), np.radians(args.qdd_max_deg))
     for name in ("half_range", "qd_max", "qdd_max"):
