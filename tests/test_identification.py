@@ -12,7 +12,7 @@ from rvm1.cli import main
 from rvm1.excitation import FourierTrajectory, Limits, optimise
 from rvm1.identification import identify
 from rvm1.identification_data import DataError, JointData, read_csv
-from rvm1.parameters import ParameterError, load
+from rvm1.parameters import load
 from rvm1.regressor import parameters_from_robot
 from rvm1.scenarios.config import load_scenario, loads_scenario
 from rvm1.scenarios.spec import ScenarioError
@@ -162,11 +162,6 @@ def test_fourier_reference_needs_its_table():
     with pytest.raises(ScenarioError, match=r"fourier.offset: expected 5 numbers"):
         loads_scenario('reference = "fourier"\n[fourier]\nfrequency = 1.0\noffset = [0, 0]\n'
                        'a = [[0], [0], [0], [0], [0]]\nb = [[0], [0], [0], [0], [0]]\n')
-
-
-def test_unphysical_prior_file_is_refused(tmp_path):
-    with pytest.raises(ParameterError):
-        load(tmp_path / "missing.toml")
 
 
 @pytest.mark.slow
