@@ -32,6 +32,8 @@ COMMANDS = {
     "animate": ("rvm1.scenarios.replay", "3D replay (GIF) of a results folder of rvm1 run"),
     "export": ("rvm1.scenarios.export_cli",
                "export each run as a closed-loop FMU (FMI 2.0, 3.0) and an SSP 1.0 archive"),
+    "excite": ("rvm1.identify_cli", "optimise an excitation trajectory, write its scenario"),
+    "identify": ("rvm1.identify_cli", "identify a parameter set from joint data (CSV)"),
 }
 #: Exit codes.
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
