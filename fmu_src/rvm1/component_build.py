@@ -50,9 +50,14 @@ COMPONENT_UNITS = {
     "1/s2": ({"s": -2}, {}),
 }
 _HOOKS = """
-/* component.c's hooks behind fmu_core's names (not inside component.c itself) */
+/* component.c's hooks behind fmu_core's names (not inside component.c itself); model.h
+ * maps those names to prefixed ones first, hence the #undef */
 #include "component.h"
 #ifndef RVM1_COMPONENT_IMPL
+#undef model_setup
+#undef model_outputs
+#undef model_qdd
+#undef model_step
 #define ModelData ComponentData
 #define model_setup component_setup
 #define model_outputs component_outputs
