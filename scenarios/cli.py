@@ -42,10 +42,24 @@ def main_run(args) -> int:
         print(f"rvm1 run: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path("results") / Path(args.scenario).stem
-    files = write_results(results, out, title=scenario.title, source=str(args.scenario))
-    print(f"wrote {out}: {len(files['csv'])} CSV, {len(files['figures'])} figures, "
+    record_every = args.record_every or scenario.record_every
+    files = write_results(results, out, title=scenario.title, source=str(args.scenario),
+                          record_every=record_every)
+    print(f"wrote {out}: {len(files['csv'])} CSV, {len(files['npz'])} full-rate .npz, "
+          f"{len(files['figures'])} figures, "
           f"{files['summary_md'].name}, {files['summary_json'].name}")
     return 0 if all(r.status == "ok" for r in results) else 1
+
+
+def _whole_number(text: str) -> int:
+    import argparse
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
 
 
 def register(sub):
@@ -55,5 +69,8 @@ def register(sub):
     p.add_argument("--out", help="results folder (default results/<scenario name>)")
     p.add_argument("--fmu", help="plant FMU for every run: python, native or a path "
                                  "(overrides the file's fmu key)")
+    p.add_argument("--record-every", type=_whole_number, metavar="N",
+                   help="keep every N-th sample in the CSVs (default: the file's record_every, "
+                        "else samples 1 ms apart); the .npz files keep every sample")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main_run)

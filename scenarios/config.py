@@ -6,6 +6,8 @@ run (``controller_params``, ``initial`` and ``final`` are merged key by key). Wi
 
 =====================  ==========================================================
 ``title``              text for the summary (top level only)
+``record_every``       keep every N-th sample in the CSVs (top level only; default:
+                       samples 1 ms apart); the full-rate ``.npz`` keeps every sample
 ``name``               run label (default ``run<k>``)
 ``fmu``                ``"native"`` (default, C FMU), ``"python"`` (pythonfmu) or an FMU path
 ``plant_params``       plant parameter set (``cad``, ``solid`` or a TOML path)
@@ -52,10 +54,12 @@ _POSE_KEYS = ("position", "rpy_deg")
 
 
 class Scenario:
-    """A parsed scenario file: ``title``, ``path`` and ``runs`` (list of RunSpec)."""
+    """A parsed scenario file: ``title``, ``path``, ``runs`` (list of RunSpec) and
+    ``record_every`` (CSV decimation, None: the default)."""
 
-    def __init__(self, title, path, runs):
+    def __init__(self, title, path, runs, record_every=None):
         self.title, self.path, self.runs = title, path, runs
+        self.record_every = record_every
 
 
 def load_scenario(path) -> Scenario:
@@ -77,8 +81,13 @@ def loads_scenario(text: str, source: str = "<string>", base_dir=None) -> Scenar
     title = doc.pop("title", Path(source).stem)
     if not isinstance(title, str):
         raise ScenarioError(f"{source}: title: expected a string, got {title!r}")
+    record_every = doc.pop("record_every", None)
+    if record_every is not None and (isinstance(record_every, bool)
+                                     or not isinstance(record_every, int) or record_every < 1):
+        raise ScenarioError(f"{source}: record_every: expected a whole number >= 1 (keep every "
+                            f"N-th sample in the CSV), got {record_every!r}")
     runs = doc.pop("run", None)
-    _check_keys(doc, f"{source}: top level", extra=("title", "run"))
+    _check_keys(doc, f"{source}: top level", extra=("title", "run", "record_every"))
     if runs is None:
         runs = [{}]
     if not isinstance(runs, list) or not all(isinstance(r, dict) for r in runs) or not runs:
@@ -101,7 +110,7 @@ def loads_scenario(text: str, source: str = "<string>", base_dir=None) -> Scenar
                                 "names must be unique")
         names.add(spec.name)
         specs.append(spec)
-    return Scenario(title, source, specs)
+    return Scenario(title, source, specs, record_every)
 
 
 def _check_keys(table, where, extra=()):

@@ -1,12 +1,18 @@
-"""Results folder of a scenario: CSV per run, figures (paper Fig. 10, 12, 13), summaries.
+"""Results folder of a scenario: per-run data files, figures (paper Fig. 10, 12, 13), summaries.
 
 Files written into ``out``:
 
-* ``<run>.csv`` - column ``time`` [s] then every signal of :class:`RunResult` (SI units:
-  rad, rad/s, rad/s², m, N·m), one row per sample;
+* ``<run>.npz`` - every signal of :class:`RunResult` at every sample (full rate), plus
+  ``time``; read it back with :func:`read_npz`;
+* ``<run>.csv`` - the same columns for people, decimated: every ``record_every``-th sample
+  and the last one; the header gives each column's unit, ``q[1] [rad]`` (SI: rad, rad/s,
+  rad/s^2, m, N*m); :func:`read_csv` returns the columns by name without the unit;
 * ``fig10_joint_angles.png``, ``fig12_joint_errors_234.png``, ``fig12_joint_errors_all.png``,
   ``fig13_tool_error.png`` - every run overlaid and labelled (degrees and millimetres);
-* ``summary.json`` (machine-readable, NaN written as null) and ``summary.md``.
+* ``summary.json`` (machine-readable, NaN written as null) and ``summary.md``; their
+  metrics come from the full-rate data.
+
+Every file is written to a temporary name and renamed, so a reader never sees half a file.
 """
 
 from __future__ import annotations
@@ -14,40 +20,133 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import re
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from .metrics import METRIC_NAMES, RunResult
 
-__all__ = ["write_results", "write_csv", "read_csv", "csv_name", "summary_rows"]
+__all__ = ["write_results", "write_csv", "read_csv", "write_npz", "read_npz", "csv_name",
+           "npz_name", "signal_unit", "default_record_every", "summary_rows"]
 
 _JOINT_LABEL = ("φ1 (waist)", "θ2 (shoulder)", "θ3 (elbow)", "θ4 (wrist pitch)", "θ5 (wrist roll)")
+
+#: Unit of each signal group of :class:`RunResult` (SI, ASCII so any CSV reader shows it).
+_UNITS = {"time": "s", "q_ref": "rad", "qd_ref": "rad/s", "qdd_ref": "rad/s^2", "q": "rad",
+          "qd": "rad/s", "e": "rad", "tau": "N*m", "G": "N*m", "p_ref": "m", "p": "m",
+          "e_p": "m", "rpy": "rad"}
+_UNIT_SUFFIX = re.compile(r"^(.*?) \[[^\]]*\]$")
+
+
+def signal_unit(name: str) -> str:
+    """SI unit of a recorded signal, e.g. ``"q[1]"`` -> ``"rad"``; ``""`` if unknown."""
+    return _UNITS.get(name.split("[", 1)[0], "")
+
+
+def default_record_every(step: float) -> int:
+    """Decimation of the CSV for communication step ``step`` [s]: samples 1 ms apart or closer."""
+    return max(1, int(math.floor(1e-3 / step + 1e-9)))
+
+
+def _stem(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_")
 
 
 def csv_name(name: str) -> str:
     """File name of a run's CSV (the run name with unsafe characters replaced)."""
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") + ".csv"
+    return _stem(name) + ".csv"
 
 
-def write_csv(result: RunResult, path) -> Path:
-    """All time series of one run as CSV (``time`` first)."""
+def npz_name(name: str) -> str:
+    """File name of a run's full-rate ``.npz`` (next to its CSV)."""
+    return _stem(name) + ".npz"
+
+
+@contextmanager
+def _atomic(path: Path, mode: str = "w"):
+    """A file handle on a temporary name that becomes ``path`` once written completely."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with tmp.open(mode, **({} if "b" in mode else {"newline": "", "encoding": "utf-8"})) as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def decimated_rows(n_samples: int, record_every: int) -> np.ndarray:
+    """Sample indices kept in the CSV: ``0, N, 2N, ...`` and the last sample."""
+    if not (isinstance(record_every, int) and not isinstance(record_every, bool)
+            and record_every >= 1):
+        raise ValueError(f"record_every: expected a whole number >= 1, got {record_every!r}")
+    rows = np.arange(0, n_samples, record_every)
+    if n_samples and rows[-1] != n_samples - 1:
+        rows = np.append(rows, n_samples - 1)
+    return rows
+
+
+def write_csv(result: RunResult, path, record_every: int = 1) -> Path:
+    """The time series of one run as CSV (``time`` first), every ``record_every``-th sample.
+
+    The header names each column with its unit (``q[1] [rad]``); values are written with
+    17 significant digits, so a CSV sample equals the recorded one exactly.
+    """
     path = Path(path)
     names = list(result.signals)
-    data = np.column_stack([result.time] + [result.signals[n] for n in names])
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        fh.write(",".join(["time"] + names) + "\n")
+    rows = decimated_rows(result.time.size, record_every)
+    data = np.column_stack([result.time[rows]] + [result.signals[n][rows] for n in names])
+    header = [f"{n} [{signal_unit(n)}]" if signal_unit(n) else n for n in ["time"] + names]
+    with _atomic(path) as fh:
+        fh.write(",".join(header) + "\n")
         np.savetxt(fh, data, delimiter=",", fmt="%.17g")
     return path
 
 
 def read_csv(path) -> dict:
-    """A CSV written by :func:`write_csv` as ``{column: ndarray}``."""
+    """A CSV written by :func:`write_csv` as ``{column: ndarray}`` (names without units)."""
     with Path(path).open(encoding="utf-8") as fh:
         header = next(csv.reader(fh))
     data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return {name: data[:, k] for k, name in enumerate(header)}
+    names = [(_UNIT_SUFFIX.match(h) or [None, h])[1] for h in header]
+    return {name: data[:, k] for k, name in enumerate(names)}
+
+
+def write_npz(result: RunResult, path) -> Path:
+    """Every signal of one run at every sample as an uncompressed ``.npz``.
+
+    Keys: ``time`` and the signal names (``q[1]``, ``tau[3]``, ...), each shape (K,);
+    ``__units__`` holds ``"name=unit"`` strings, one per signal (see :func:`read_npz`).
+    """
+    path = Path(path)
+    arrays = {"time": result.time, **result.signals}
+    units = np.array([f"{n}={signal_unit(n)}" for n in arrays])
+    with _atomic(path, "wb") as fh:
+        np.savez(fh, __units__=units, **arrays)
+    return path
+
+
+def read_npz(path, with_units: bool = False):
+    """A run's full-rate file as ``{signal: ndarray (K,)}`` (``time`` first).
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``<run>.npz`` written by :func:`write_npz` (``rvm1 run`` writes one per run).
+    with_units : bool
+        Also return ``{signal: unit}``.
+
+    Returns
+    -------
+    dict, or (dict, dict) with ``with_units``
+    """
+    with np.load(path, allow_pickle=False) as z:
+        data = {k: z[k] for k in z.files if k != "__units__"}
+        units = dict(u.split("=", 1) for u in z["__units__"]) if "__units__" in z.files else {}
+    return (data, units) if with_units else data
 
 
 def _json_value(v):
@@ -72,6 +171,7 @@ def summary_rows(results) -> list[dict]:
                "controller": spec.controller if spec else None,
                "controller_model": (_set_name(spec.controller_model) or plant) if spec else None,
                "csv": csv_name(r.name) if r.time.size else None,
+               "npz": npz_name(r.name) if r.time.size else None,
                "wall_time_s": r.timing.get("total")}
         row.update({k: _json_value(r.metrics[k]) for k in METRIC_NAMES})
         rows.append(row)
@@ -124,8 +224,12 @@ def _figures(results, out: Path) -> list[Path]:
 
     def stacked(name, title, key, indices, scale, ylabel, reference=None):
         """One axis per signal index, every run overlaid (the paper's figure layout)."""
-        fig, axes = plt.subplots(len(indices), 1, figsize=(8, 2.2 * len(indices) + 1),
-                                 sharex=True)
+        # Fixed margins in inches instead of tight_layout: the layout pass measured every
+        # text box and took half the figures' time; these labels fit the margins below.
+        height = 2.2 * len(indices) + 1
+        fig, axes = plt.subplots(len(indices), 1, figsize=(8, height), sharex=True,
+                                 gridspec_kw=dict(left=0.11, right=0.98, top=1 - 0.4 / height,
+                                                  bottom=0.55 / height, hspace=0.12))
         for ax, i in zip(axes, indices):
             if reference:
                 ax.plot(done[0].time, done[0].signals[f"{reference}[{i + 1}]"] * scale, "k--",
@@ -137,9 +241,9 @@ def _figures(results, out: Path) -> list[Path]:
         axes[0].legend(fontsize=8)
         axes[0].set_title(title)
         axes[-1].set_xlabel("time [s]")
-        fig.tight_layout()
         path = out / name
-        fig.savefig(path, dpi=110)
+        with _atomic(path, "wb") as fh:
+            fig.savefig(fh, dpi=110, format="png", pil_kwargs={"compress_level": 1})
         plt.close(fig)
         paths.append(path)
 
@@ -157,19 +261,42 @@ def _figures(results, out: Path) -> list[Path]:
     return paths
 
 
-def write_results(results, out, title: str = "rvm1 scenario", source: str = "") -> dict:
-    """Write CSVs, figures and summaries of ``results`` into folder ``out``.
+def write_results(results, out, title: str = "rvm1 scenario", source: str = "",
+                  record_every: int | None = None) -> dict:
+    """Write data files, figures and summaries of ``results`` into folder ``out``.
 
-    Returns ``{"csv": [...], "figures": [...], "summary_md": path, "summary_json": path}``.
+    Parameters
+    ----------
+    results : list of RunResult
+    out : str or Path
+        Results folder (created if missing).
+    title, source : str
+        Summary title and the scenario file it came from.
+    record_every : int, optional
+        Keep every N-th sample in the CSVs (the ``.npz`` files keep all); default
+        :func:`default_record_every` of each run's step (samples 1 ms apart).
+
+    Returns
+    -------
+    dict
+        ``{"csv": [...], "npz": [...], "figures": [...], "summary_md": path,
+        "summary_json": path}``.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    csvs = [write_csv(r, out / csv_name(r.name)) for r in results if r.time.size]
+    done = [r for r in results if r.time.size]
+    npzs = [write_npz(r, out / npz_name(r.name)) for r in done]
+    csvs = [write_csv(r, out / csv_name(r.name),
+                      record_every or default_record_every(r.spec.step if r.spec else 1e-3))
+            for r in done]
     figures = _figures(results, out)
     rows = summary_rows(results)
     js = out / "summary.json"
-    js.write_text(json.dumps({"title": title, "scenario": source, "metric_names": list(METRIC_NAMES),
-                              "runs": rows}, indent=2, allow_nan=False), encoding="utf-8")
+    with _atomic(js) as fh:
+        fh.write(json.dumps({"title": title, "scenario": source,
+                             "metric_names": list(METRIC_NAMES), "runs": rows},
+                            indent=2, allow_nan=False))
     md = out / "summary.md"
-    md.write_text(_markdown(title, rows, source), encoding="utf-8")
-    return {"csv": csvs, "figures": figures, "summary_md": md, "summary_json": js}
+    with _atomic(md) as fh:
+        fh.write(_markdown(title, rows, source))
+    return {"csv": csvs, "npz": npzs, "figures": figures, "summary_md": md, "summary_json": js}

@@ -17,7 +17,7 @@ from rvm1.parameters import to_toml
 from rvm1.scenarios import METRIC_NAMES, FMUPlant, Pose, RunSpec, ScenarioError, run
 from rvm1.scenarios.config import load_scenario
 from rvm1.scenarios.references import reference
-from rvm1.scenarios.report import read_csv
+from rvm1.scenarios.report import read_csv, read_npz
 
 PAPER = "scenarios/paper.toml"
 
@@ -191,20 +191,25 @@ controller_params = { Kp = [9, 9, 9, 9, 9] }
 
 
 @pytest.mark.slow
-def test_rvm1_run_paper_writes_figures_csvs_and_summaries_that_match_the_data(fmu_file, tmp_path):
+def test_rvm1_run_paper_writes_figures_data_and_summaries_that_match_the_data(fmu_file, tmp_path):
     out = tmp_path / "paper"
     assert rvm1_main(["run", PAPER, "--out", str(out), "--fmu", str(fmu_file), "--quiet"]) == 0
     for name in ("fig10_joint_angles.png", "fig12_joint_errors_234.png",
                  "fig12_joint_errors_all.png", "fig13_tool_error.png", "summary.md",
-                 "summary.json", "cad.csv", "solid.csv"):
+                 "summary.json", "cad.csv", "solid.csv", "cad.npz", "solid.npz"):
         assert (out / name).stat().st_size > 1000, name
     summary = json.loads((out / "summary.json").read_text())
     assert [r["name"] for r in summary["runs"]] == ["cad", "solid"]
     md = (out / "summary.md").read_text()
     for row in summary["runs"]:
         assert row["status"] == "ok"
-        data = read_csv(out / row["csv"])
+        data = read_npz(out / row["npz"])
         assert data["time"][-1] == pytest.approx(1.5)
+        assert len(data["time"]) == 15001
+        # the CSV for people: one sample per millisecond (1501 rows), the same values
+        table = read_csv(out / row["csv"])
+        np.testing.assert_array_equal(table["time"], data["time"][::10])
+        np.testing.assert_array_equal(table["tau[2]"], data["tau[2]"][::10])
         E = np.column_stack([data[f"q_ref[{i}]"] - data[f"q[{i}]"] for i in range(1, 6)])
         EP = np.column_stack([data[f"p_ref[{k}]"] - data[f"p[{k}]"] for k in range(1, 4)])
         dist = np.sqrt((EP ** 2).sum(axis=1))
