@@ -18,12 +18,10 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import logging
 import os
 import sys
 import tempfile
 import time
-import warnings
 from pathlib import Path
 
 from rvm1.scenarios import sweep as sw
@@ -50,16 +48,14 @@ relative = 0.1
     return path
 
 
-def measure(path: Path, out: Path, workers: int, batch_size: int | None):
-    from distributed import LocalCluster
+def measure(path, out: Path, workers: int, batch_size: int | None):
+    """Wall time [s], per-run times [s] and cluster start-up [s] of one sweep."""
+    from rvm1.scenarios.sweep_exec import local_cluster
 
     cluster, startup = None, 0.0
     if workers:
         t0 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="Port .* is already in use")
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+        cluster = local_cluster(workers)
         startup = time.perf_counter() - t0
     try:
         result = sw.run_sweep(path, out, workers=0,

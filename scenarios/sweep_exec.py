@@ -25,7 +25,8 @@ import warnings
 from pathlib import Path
 from typing import Callable, Iterable, Protocol
 
-__all__ = ["Backend", "LOST", "run_batch", "make_batches", "execute", "default_batch_size"]
+__all__ = ["Backend", "LOST", "CLUSTER_CONFIG", "local_cluster", "run_batch", "make_batches",
+           "execute", "default_batch_size"]
 
 #: Message prefix of runs whose task was lost with its workers (``--resume`` re-runs them).
 LOST = "task lost"
@@ -133,8 +134,47 @@ def run_batch(backend: Backend, fmu, batch: list) -> list:
 
 
 def default_batch_size(n_runs: int, workers: int) -> int:
-    """About eight batches per worker (progress and load balance), at most 25 runs each."""
-    return max(1, min(25, math.ceil(n_runs / (8 * max(1, workers)))))
+    """About twenty batches per worker, at most 25 runs each.
+
+    A batch costs one task (a few ms of scheduling) and one FMU instantiation; the last
+    batches decide how long the faster worker waits for the slower one. With eight
+    batches per worker that wait was up to an eighth of the sweep; twenty keep it near
+    5 % while the task overhead stays well under 1 % of a run of the paper scenario.
+    """
+    return max(1, min(25, math.ceil(n_runs / (20 * max(1, workers)))))
+
+
+#: Dask settings of the local cluster (set while it starts; the nannies hand them to their
+#: workers). Every run is CPU-bound C and numpy: the statistical profiler (a stack sample
+#: every 10 ms in each worker) cost 13-18 % of a run, and the event-loop tick, system and
+#: memory monitors wake every process many times a second on cores the runs need.
+CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.profile.interval": "1s",
+    "distributed.worker.profile.cycle": "10s",
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
+def local_cluster(workers: int, timeout: float = 60.0):
+    """A local Dask cluster for sweeps: ``workers`` processes of one thread each.
+
+    One thread per process: each run holds the GIL in its Python loop, so threads of one
+    process would take turns. Settings :data:`CLUSTER_CONFIG`; no dashboard.
+    """
+    import dask
+    from distributed import LocalCluster
+
+    with warnings.catch_warnings(), dask.config.set(CLUSTER_CONFIG):
+        # The scheduler's HTTP endpoint moves to a free port if 8787 is taken (another
+        # cluster on this machine): harmless, as the sweep does not use it.
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None, silence_logs=logging.ERROR,
+                            timeout=timeout)
 
 
 def make_batches(jobs: Iterable, batch_size: int) -> list:
@@ -179,19 +219,13 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
             on_rows(run_batch(backend, fmu, batch))
         return
 
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, as_completed
     from distributed.client import FutureCancelledError
     from distributed.scheduler import KilledWorker
 
     cluster = None
     if scheduler is None:
-        with warnings.catch_warnings():
-            # The scheduler's HTTP endpoint moves to a free port if 8787 is taken (another
-            # cluster on this machine): harmless, as the sweep does not use it.
-            warnings.filterwarnings("ignore", message="Port .* is already in use")
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR,
-                                   timeout=timeout)
+        cluster = local_cluster(workers, timeout)
         client = Client(cluster, timeout=timeout)
     else:
         client = Client(scheduler, timeout=timeout)

@@ -272,14 +272,27 @@ def test_sensitivity_ranks_the_input_that_moves_the_metric(tmp_path):
 
 @pytest.fixture(scope="module")
 def local_cluster():
-    """One 2-worker LocalCluster (processes, 1 thread each) for the Dask tests."""
-    from distributed import LocalCluster
-    import logging
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR,
-                           timeout=CLUSTER_TIMEOUT)
+    """One 2-worker cluster of the sweeps' settings (processes, 1 thread each)."""
+    from rvm1.scenarios.sweep_exec import local_cluster
+    cluster = local_cluster(2, timeout=CLUSTER_TIMEOUT)
     yield cluster
     cluster.close(timeout=CLUSTER_TIMEOUT)
+
+
+@pytest.mark.slow
+def test_sweep_cluster_workers_run_without_the_profiler_one_thread_each(local_cluster):
+    from distributed import Client
+
+    import dask
+    from rvm1.scenarios.sweep_exec import CLUSTER_CONFIG
+
+    with Client(local_cluster, timeout=CLUSTER_TIMEOUT) as client:
+        seen = client.run(lambda: {k: dask.config.get(k) for k in CLUSTER_CONFIG})
+        threads = client.nthreads()
+    assert len(seen) == 2 and set(threads.values()) == {1}
+    for config in seen.values():
+        assert config["distributed.worker.profile.enabled"] is False
+        assert config == CLUSTER_CONFIG
 
 
 def test_serial_sweep_writes_a_row_per_run_with_inputs_metrics_and_status(tmp_path):
