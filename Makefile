@@ -25,6 +25,7 @@ run: fmu
 	$(VENV)/bin/rvm1 run scenarios/paper.toml --out results/paper
 
 bench: fmu
+	$(PY) -m pip install --quiet -e ".[bench]"
 	$(PY) benchmarks/bench_model.py
 	$(PY) benchmarks/bench_fmu.py
 	$(PY) benchmarks/bench_native.py
