@@ -147,8 +147,11 @@ def default_batch_size(n_runs: int, workers: int) -> int:
 #: Dask settings of the local cluster (set while it starts; the nannies hand them to their
 #: workers). Every run is CPU-bound C and numpy: the statistical profiler (a stack sample
 #: every 10 ms in each worker) cost 13-18 % of a run, and the event-loop tick, system and
-#: memory monitors wake every process many times a second on cores the runs need.
+#: memory monitors wake every process many times a second on cores the runs need. Workers
+#: import the runner (python-control, scipy: about 1.5 s of CPU) as they start, beside
+#: each other, rather than inside their first task.
 CLUSTER_CONFIG = {
+    "distributed.worker.preload": ["rvm1.scenarios.loop"],
     "distributed.worker.profile.enabled": False,
     "distributed.worker.profile.interval": "1s",
     "distributed.worker.profile.cycle": "10s",

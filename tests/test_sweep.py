@@ -288,8 +288,10 @@ def test_sweep_cluster_workers_run_without_the_profiler_one_thread_each(local_cl
 
     with Client(local_cluster, timeout=CLUSTER_TIMEOUT) as client:
         seen = client.run(lambda: {k: dask.config.get(k) for k in CLUSTER_CONFIG})
+        preloaded = client.run(lambda: "rvm1.scenarios.loop" in __import__("sys").modules)
         threads = client.nthreads()
     assert len(seen) == 2 and set(threads.values()) == {1}
+    assert set(preloaded.values()) == {True}    # the runner is imported before the first task
     for config in seen.values():
         assert config["distributed.worker.profile.enabled"] is False
         assert config == CLUSTER_CONFIG
