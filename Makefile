@@ -31,6 +31,7 @@ bench: fmu
 	$(PY) benchmarks/bench_native.py
 	$(PY) benchmarks/bench_scenarios.py
 	$(PY) benchmarks/bench_sweep.py
+	$(PY) benchmarks/bench_peers.py
 
 clean:
 	rm -rf build/*.fmu build/work results .pytest_cache
