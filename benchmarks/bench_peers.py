@@ -290,7 +290,7 @@ def part_montecarlo(samples: int) -> None:
         walls["2 workers"] = res2.wall_time_s
     bad = [r for r in res.rows + res2.rows if r["status"] not in ("ok",)]
 
-    spec, robot, kp, kd = paper_cad()
+    _, robot, kp, kd = paper_cad()
     robots = [robot_from_values(p.job[1]) if p.job[1] is not None else robot
               for p in prepared if p.error is None]
     base = prepared[0].job[0]
@@ -311,13 +311,17 @@ def part_montecarlo(samples: int) -> None:
         for k in range(0, len(models), chunk):
             rollout.rollout(models[k:k + chunk], datas, state0, control)
         mj[threads] = time.perf_counter() - t0
-    print(f"{'rvm1 sweep, serial':42s} {walls['serial']:8.2f} s")
+    per_step = sum(float(r["wall_time_s"]) for r in res.rows) / (len(res.rows) * n)
+    print(f"{'rvm1 sweep, serial':42s} {walls['serial']:8.2f} s  ({1e6 * per_step:.2f} us per "
+          "step inside a run)")
     print(f"{'rvm1 sweep, 2 local Dask workers':42s} {walls['2 workers']:8.2f} s  "
           f"({walls['serial'] / walls['2 workers']:.2f}x serial; cluster start {startup:.2f} s "
           "apart)")
     print(f"{'MuJoCo rollout, 1 thread':42s} {mj[1]:8.2f} s")
     print(f"{'MuJoCo rollout, 2 threads':42s} {mj[2]:8.2f} s  (models compiled in "
           f"{t_compile:.2f} s, apart)")
+    print("(rvm1's controller keeps the nominal cad model, so its G(q) is not the plant's; "
+          "MuJoCo's gravity compensation is the perturbed plant's own)")
     if bad:
         print(f"note: {len(bad)} rvm1 runs not ok, e.g. {bad[0]['status']}: {bad[0]['message']}")
     scale = 200 / samples

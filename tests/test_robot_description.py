@@ -203,14 +203,14 @@ def test_paper_scenario_in_mujoco_matches_rvm1_run(tmp_path):
     (the check can tell integrators apart)."""
     pytest.importorskip("mujoco")
     from rvm1.scenarios.config import load_scenario
-    from rvm1.scenarios.report import read_csv
+    from rvm1.scenarios.report import read_npz
 
     paper = "scenarios/paper.toml"
     proc = subprocess.run([sys.executable, "-m", "rvm1.cli", "run", paper, "--out",
                            str(tmp_path), "--quiet"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     for spec in load_scenario(paper).runs:
-        csv = read_csv(tmp_path / f"{spec.name}.csv")
+        csv = read_npz(tmp_path / f"{spec.name}.npz")   # every step (the CSV keeps 1 ms)
         e_rvm1 = np.column_stack([csv[f"e[{i + 1}]"] for i in range(5)])
         assert np.abs(e_rvm1).max() > 0.05          # the arm really moves and lags
         e_rk4 = simulate_paper_run_in_mujoco(spec, csv, "RK4")
