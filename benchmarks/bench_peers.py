@@ -219,9 +219,12 @@ def part_step(repeat: int) -> None:
     for label, t, traj in rows:
         dev = float(np.abs(traj - Q).max())
         print(f"{label:42s} {us(t):8.2f} {t / loop:19.2f}x {dev:21.3g}")
-    print(f"target: per step <= 5 us on the native loop, <= 10 us on the Python-controller "
-          f"path: {us(loop):.2f} us: "
-          f"{verdict(us(loop) <= 5)} (native), {verdict(us(loop) <= 10)} (Python path)")
+    path = getattr(res, "loop", "python")      # which loop the runner took for this run
+    if "loop_cpu" in res.timing:
+        print(f"{'rvm1 loop, CPU time':42s} {us(res.timing['loop_cpu']):8.2f}")
+    limit = 5 if path == "native" else 10
+    print(f"target: per step <= {limit} us on the {path} loop (native <= 5, Python-controller "
+          f"path <= 10): {us(loop):.2f} us: {verdict(us(loop) <= limit)}")
     print(f"target: >= 2x faster than MuJoCo rollout: {t_roll / loop:.2f}x: "
           f"{verdict(t_roll / loop >= 2)}")
     print("(MuJoCo's actuators recompute the PD torque at each RK4 stage, rvm1 holds it over "
