@@ -25,11 +25,13 @@ run: fmu
 	$(VENV)/bin/rvm1 run scenarios/paper.toml --out results/paper --overwrite
 
 bench: fmu
+	$(PY) -m pip install --quiet -e ".[bench]"
 	$(PY) benchmarks/bench_model.py
 	$(PY) benchmarks/bench_fmu.py
 	$(PY) benchmarks/bench_native.py
 	$(PY) benchmarks/bench_scenarios.py
 	$(PY) benchmarks/bench_sweep.py
+	$(PY) benchmarks/bench_peers.py
 
 clean:
 	rm -rf build/*.fmu build/work results .pytest_cache

@@ -27,7 +27,7 @@ def main_run(args) -> int:
     """
     from .config import load_scenario
     from .durable import prepare_results_dir
-    from .report import csv_name, write_csv, write_figures, write_summaries
+    from .report import csv_name, write_figures, write_run_files, write_summaries
     from .loop import run
     from .plants import FMUPlant, fmu_path
     from .spec import ScenarioError
@@ -51,7 +51,7 @@ def main_run(args) -> int:
                 result = run(spec, plants[spec.fmu], progress=not args.quiet)
                 results.append(result)
                 if result.time.size:
-                    write_csv(result, out / csv_name(result.name))
+                    write_run_files(result, out, args.record_every or scenario.record_every)
                 write_summaries(results, out, scenario.title, source)
                 print(_line(result))
         finally:
@@ -67,7 +67,8 @@ def main_run(args) -> int:
         return 130
     figures = write_figures(results, out, paper=is_paper_scenario(args.scenario))
     n_csv = sum(1 for r in results if r.time.size)
-    print(f"wrote {out}: {n_csv} CSV, {len(figures)} figures, summary.md, summary.json")
+    print(f"wrote {out}: {n_csv} CSV, {n_csv} full-rate .npz, {len(figures)} figures, "
+          "summary.md, summary.json")
     from .html_report import write_views
     views = write_views(out, animation=not args.no_animation)
     for key in ("animation", "page"):
@@ -99,6 +100,17 @@ def _check_file_names(names, file_name) -> None:
                                 f"{file_name(name)}; rename one")
 
 
+def _whole_number(text: str) -> int:
+    import argparse
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
 def register(sub):
     """The ``run`` subcommand."""
     p = add_verb(sub, "run")
@@ -114,4 +126,7 @@ def register(sub):
     p.add_argument("--overwrite", action="store_true",
                    help="replace earlier results in --out (otherwise a folder holding "
                         "results is refused)")
+    p.add_argument("--record-every", type=_whole_number, metavar="N",
+                   help="keep every N-th sample in the CSVs (default: the file's record_every, "
+                        "else samples 1 ms apart); the .npz files keep every sample")
     p.set_defaults(func=main_run)
