@@ -334,6 +334,12 @@ def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
     for k0 in range(0, n + 1, CHUNK):
         code, stop, message = native.run(k0, min(k0 + CHUNK, n + 1), spec.divergence_limit)
         if code == -1:
+            # keep what was recorded (rows up to the failed step; the state is never NaN)
+            missing = np.isnan(native.Y[:, 0])
+            recorded = int(missing.argmax()) if missing.any() else len(t)
+            bar.close()
+            result.time = t[:recorded].copy()
+            result.signals = _signals(native.Y[:recorded], native.TAU[:recorded], ref, recorded)
             raise RuntimeError(f"the plant step failed: {message}")
         if code == 2:
             failure = f" (then the plant step failed: {message})"
@@ -341,6 +347,10 @@ def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
             break
         bar.update(min(k0 + CHUNK, n) - bar.n)
     bar.close()
+    if stop is not None:
+        # the verdict in the Python loop's terms (a non-finite torque is named as such)
+        stop = _divergence(native.Y, native.TAU, ref.q, 0, stop[0] + 1,
+                           spec.divergence_limit) or (*stop, "error")
     result.timing.update(native_loop=time.perf_counter() - loop_start,
                          loop_cpu=time.process_time() - cpu_start)
     _finish(result, t, native.Y, native.TAU, ref, stop, spec, failure)

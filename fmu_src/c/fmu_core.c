@@ -273,7 +273,10 @@ static FmuStatus update_outputs(FmuInstance *inst, const char *fn, int want_qdd)
     }
     if (want_qdd) {
         if (model_qdd(&inst->d.model, inst->d.values, msg, sizeof msg) != MODEL_OK) {
-            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: cannot compute outputs: %s", fn, msg);
+            /* only qdd depends on the inputs: the other outputs stay readable */
+            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: qdd[1]..qdd[%d] (they depend on the inputs) "
+                    "cannot be computed: %s; the outputs that do not depend on the inputs "
+                    "stay readable", fn, RVM1_NJ, msg);
             return FMU_ERROR;
         }
         inst->d.outputs_valid = OUTPUTS_ALL;
