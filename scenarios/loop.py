@@ -12,6 +12,10 @@ Before the loop the sampled loop is checked (docs/scenario.md, the sampled-loop 
 configuration and ``K_v = -d tau / d qd`` from the controller's linearisation (``Kd``
 for the PD family). A step that fails it is refused with the numbers. A joint error
 beyond the spec's limit, or a non-finite value, stops the run as diverged.
+
+Over 400 lines on purpose: the Python loop and the native one (:mod:`.native_loop`) share
+the run's preparation, the divergence verdict and the recording of signals, so both give
+the same result object from one piece of code.
 """
 
 from __future__ import annotations

@@ -50,6 +50,10 @@ Perturbations apply to the plant parameter values of each run's base (its set, o
 ``numpy.random.default_rng([seed, s])``, so a sample does not depend on how many samples
 or grid points there are, and every grid point sees the same draws (common random
 numbers: differences between grid points are not sampling noise).
+
+Over 400 lines on purpose: this is the sweep file format whole (its key tables, the reader
+that names each bad field, the draws and the expansion), which the docstring above
+documents in one place.
 """
 
 from __future__ import annotations

@@ -8,6 +8,9 @@ paper's SolidWorks values, Table II) and ``solid`` (uniform boxes, paper eq. 41)
 ``docs/model.md`` for where each value comes from.
 
 All quantities are SI: metres, kilograms, kg·m², seconds, radians.
+
+Over 400 lines on purpose: the reader, the validation and the writer are one file format
+(the key tables and the reader's error places), so a change to the format stays in one file.
 """
 
 from __future__ import annotations
