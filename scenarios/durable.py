@@ -13,40 +13,16 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
-import tempfile
 from pathlib import Path
+
+from rvm1.atomic import atomic_write
 
 __all__ = ["MARKER", "atomic_write", "prepare_results_dir", "append_durably", "drop_torn_tail"]
 
 #: File that marks a folder as an rvm1 results folder (so ``overwrite`` may clear it).
 MARKER = ".rvm1-results"
-
-
-@contextlib.contextmanager
-def atomic_write(path, mode: str = "w", **kwargs):
-    """Open a temporary file next to ``path``; on success it replaces ``path`` atomically.
-
-    Use as ``with atomic_write(p) as fh: fh.write(...)``; ``mode`` is ``"w"`` or ``"wb"``
-    (text mode defaults to UTF-8). On an exception the temporary file is removed and
-    ``path`` is left as it was.
-    """
-    path = Path(path)
-    if "b" not in mode:
-        kwargs.setdefault("encoding", "utf-8")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, mode, **kwargs) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 def prepare_results_dir(out, overwrite: bool = False, what: str = "--out") -> Path:

@@ -1,9 +1,7 @@
 """Browser report: self-contained, and in a real (headless) Chromium the slider moves the arm
 to the run's pose at the slider's time and the cursor on every plot."""
 
-import json
 import shutil
-import subprocess
 import tempfile
 import time
 from pathlib import Path

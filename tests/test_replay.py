@@ -6,7 +6,6 @@ import sys
 import numpy as np
 import pytest
 
-import rvm1
 from rvm1.scenarios.replay import (ReplayError, arm_points, frame_indices, read_tracks,
                                    write_animation)
 

@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-import rvm1
 from rvm1.excitation import Limits, optimise
 from rvm1.identification import identify, predict
 from rvm1.identification_data import JointData, filtered
-from rvm1.identify_cli import identified_toml, write_atomic
+from rvm1.atomic import write_text_atomic
+from rvm1.identify_cli import identified_toml
 from rvm1.parameters import load
 from rvm1.regressor import parameters_from_robot
 from rvm1.scenarios import run
@@ -108,7 +108,7 @@ def main(argv=None) -> int:
         print(f"validation torque RMS error, {label:11s}: {rms:.4g} N·m = "
               f"{rms / TORQUE_SIGMA:.3f} x noise floor {TORQUE_SIGMA} N·m")
 
-    path = write_atomic(out / "identified_cad.toml", identified_toml(result))
+    path = write_text_atomic(out / "identified_cad.toml", identified_toml(result))
     identified = load(path)
     print(f"wrote {path}; it loads and passes rvm1's validation ({identified.name})")
     paper = load_scenario(ROOT / "scenarios" / "paper.toml").runs[0]

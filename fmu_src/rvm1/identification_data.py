@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import csv
 import difflib
-import math
 from dataclasses import dataclass
 from pathlib import Path
 

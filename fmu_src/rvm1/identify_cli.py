@@ -5,35 +5,20 @@ The commands' output files are written atomically (temporary file, then rename).
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["register", "excite_scenario_text", "identified_toml", "write_atomic"]
+from .atomic import write_text_atomic
+
+__all__ = ["register", "excite_scenario_text", "identified_toml"]
 
 #: Default excitation limits [deg, deg/s, deg/s²] about the paper's initial pose.
 DEFAULT_CENTRE_DEG = (0.0, 69.0, -72.0, 3.0, 0.0)
 DEFAULT_RANGE_DEG = (60.0, 25.0, 30.0, 45.0, 90.0)
 DEFAULT_QD_DEG = (90.0,) * 5
 DEFAULT_QDD_DEG = (450.0,) * 5
-
-
-def write_atomic(path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def _list(values):
@@ -139,7 +124,7 @@ def _cmd_excite(args) -> int:
     print(f"optimising {args.harmonics} harmonics of {args.frequency:g} Hz ...", file=sys.stderr)
     traj, cond = optimise(robot, limits, args.frequency, args.harmonics, maxiter=args.maxiter,
                           seed=args.seed)
-    write_atomic(args.out, excite_scenario_text(traj, cond, args.params, args.periods,
+    write_text_atomic(args.out, excite_scenario_text(traj, cond, args.params, args.periods,
                                                 limits=limits))
     print(f"wrote {args.out}: condition number {cond:.4g}, period {traj.period:g} s, "
           f"{args.periods} periods")
@@ -163,7 +148,7 @@ def _cmd_identify(args) -> int:
     except (DataError, ParameterError) as exc:
         print(f"rvm1 identify: {exc}", file=sys.stderr)
         return 2
-    write_atomic(args.out, text)
+    write_text_atomic(args.out, text)
     print(f"wrote {args.out} ({load_check.name}): condition number "
           f"{result.condition_number:.4g}, {result.base.n_base} base parameters, torque "
           "residual RMS " + ", ".join(f"{x:.3g}" for x in result.wls.residual_rms) + " N·m")

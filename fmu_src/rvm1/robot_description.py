@@ -247,10 +247,6 @@ def export(robot: Robot, fmt: str) -> str:
 
 
 def _cmd_export(args):
-    import os
-    import tempfile
-    from pathlib import Path
-
     from .parameters import ParameterError
     try:
         robot = load(args.params)
@@ -260,12 +256,8 @@ def _cmd_export(args):
     if args.out in (None, "-"):
         print(text, end="")
         return 0
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=out.name, suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.replace(tmp, out)
+    from .atomic import write_text_atomic
+    out = write_text_atomic(args.out, text)
     print(f"wrote {out} ({args.format.upper()}, set {robot.name})")
     return 0
 
