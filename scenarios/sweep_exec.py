@@ -82,7 +82,7 @@ def _error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}".strip()
 
 
-def run_batch(backend: Backend, fmu, batch: list) -> list:
+def run_batch(backend: Backend, fmu, batch: list, on_row: Callable[[dict], None] | None = None) -> list:
     """Run one batch on one FMU instance; never raises for a run's own failure.
 
     Parameters
@@ -92,6 +92,8 @@ def run_batch(backend: Backend, fmu, batch: list) -> list:
         FMU path (in-process) or its bytes (on a worker).
     batch : list of (int, job)
         Run indices and the backend's job descriptions.
+    on_row : callable, optional
+        Called with each run's row as soon as the run ends (the serial path journals it).
 
     Returns
     -------
@@ -125,6 +127,8 @@ def run_batch(backend: Backend, fmu, batch: list) -> list:
                 plant = None
         rows.append(dict(run=index, status=status, message=message, metrics=dict(metrics),
                          wall_time_s=time.perf_counter() - start, worker=worker))
+        if on_row is not None:
+            on_row(rows[-1])
     if plant is not None:
         try:
             backend.close_plant(plant)
@@ -227,9 +231,10 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
     if workers < 0:
         raise ValueError(f"workers must be >= 0, got {workers}")
     if scheduler is None and workers == 0:
-        # one run per batch by default: each finished run reaches the journal at once
-        for fmu, batch in make_batches(jobs, batch_size or 1):
-            on_rows(run_batch(backend, fmu, batch))
+        # one FMU instance for all runs on it (instantiating costs ~25 ms a run), and each
+        # finished run reaches the journal at once
+        for fmu, batch in make_batches(jobs, batch_size or max(1, len(jobs))):
+            run_batch(backend, fmu, batch, on_row=lambda row: on_rows([row]))
         return
 
     from distributed import Client, as_completed

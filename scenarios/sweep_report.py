@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rvm1.atomic import atomic_write
+
 from .sweep_table import INDEX, numeric_column
 
 #: Metrics (the first kept ones) drawn in the gain heat map.
@@ -116,6 +118,14 @@ def _fmt(x) -> str:
     return "—" if x is None or not math.isfinite(x) else f"{x:.4g}"
 
 
+def _fixed_margins(fig) -> None:
+    """Margins and gaps in inches for a grid of 4 x 3 in panels; tight_layout measured every
+    tick label of every panel and took a third of a sweep's figure time."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=0.75 / w, right=1 - 0.2 / w, bottom=0.6 / h, top=1 - 0.35 / h,
+                        wspace=0.45, hspace=0.55)
+
+
 def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
     import matplotlib
     matplotlib.use("Agg")
@@ -140,8 +150,9 @@ def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
         ax.set_ylabel("runs")
     for ax in list(axes.flat)[len(cols):]:
         ax.axis("off")
-    fig.tight_layout()
-    fig.savefig(folder / "histograms.png", dpi=90)
+    _fixed_margins(fig)
+    with atomic_write(folder / "histograms.png", "wb") as fh:
+        fig.savefig(fh, dpi=90, format="png", pil_kwargs={"compress_level": 1})
     plt.close(fig)
     made.append(("Metric distributions (ok runs)", "figures/histograms.png"))
 
@@ -156,8 +167,9 @@ def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
             ax.set_ylabel(m, fontsize=8)
         for ax in list(axes.flat)[len(pairs):]:
             ax.axis("off")
-        fig.tight_layout()
-        fig.savefig(folder / "scatter.png", dpi=90)
+        _fixed_margins(fig)
+        with atomic_write(folder / "scatter.png", "wb") as fh:
+            fig.savefig(fh, dpi=90, format="png", pil_kwargs={"compress_level": 1})
         plt.close(fig)
         made.append(("Each metric against its most influential input", "figures/scatter.png"))
 
@@ -198,7 +210,8 @@ def _heatmap(plt, ok, sweep, axes_xy, cols, folder):
     fig.suptitle("mean over samples and other axes; blank: no ok run or the metric is undefined (NaN,"
                  " e.g. not settled)", fontsize=8)
     fig.tight_layout()
-    fig.savefig(folder / "heatmap.png", dpi=90)
+    with atomic_write(folder / "heatmap.png", "wb") as fh:
+        fig.savefig(fh, dpi=90, format="png")
     plt.close(fig)
     return (f"Mean metric over the {ax_x} x {ax_y} grid", "figures/heatmap.png")
 
