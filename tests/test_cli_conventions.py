@@ -63,6 +63,7 @@ def test_every_option_of_every_verb_has_help_text():
             assert action.help and action.help.strip(), f"rvm1 {verb} {action.option_strings}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("verb", list(COMMANDS))
 def test_verb_help_exits_zero(verb):
     result = rvm1(verb, "--help")
@@ -76,6 +77,7 @@ def test_verb_help_exits_zero(verb):
                                   ["sweep", "no_such_sweep.toml"],
                                   ["build", "--params", "nope"],
                                   ["sweep", str(SCENARIOS / "gains.toml"), "--samples", "3"]])
+@pytest.mark.slow
 def test_usage_and_input_errors_exit_two_without_a_traceback(argv):
     result = rvm1(*argv)
     assert result.returncode == 2, result.stderr

@@ -126,6 +126,7 @@ def test_model_fmu_gives_gravity_and_inverse_dynamics_of_its_set(tmp_path):
                                atol=1e-10)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["quintic", "cartesian", "step"])
 def test_reference_fmu_holds_the_runners_samples_bit_for_bit(tmp_path, kind):
     spec = _spec(PAPER, "solid", duration=0.05, move_time=0.04, reference=kind, start=0.005)
@@ -144,6 +145,7 @@ def test_reference_fmu_holds_the_runners_samples_bit_for_bit(tmp_path, kind):
             host.do_step((len(t) - 1) * STEP, 1.5 * STEP)
 
 
+@pytest.mark.slow
 def test_short_export_validates_and_its_fmus_pass_fmpy_validation(short_export):
     _, files = short_export
     for fmu in [*files["closed_loop"].values(), *files["components"].values()]:

@@ -45,6 +45,7 @@ def native_fmu_file(tmp_path_factory):
     return build_native_fmu("cad", out, fmi_version=2)
 
 
+@pytest.mark.slow
 def test_unwritable_out_is_refused_before_any_run(native_fmu_file, tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
@@ -54,6 +55,7 @@ def test_unwritable_out_is_refused_before_any_run(native_fmu_file, tmp_path):
     assert "--out" in proc.stderr and "a: " not in proc.stdout
 
 
+@pytest.mark.slow
 def test_earlier_results_are_refused_or_replaced_never_mixed(native_fmu_file, tmp_path):
     out = tmp_path / "out"
     first = scenario(tmp_path, '[[run]]\nname = "old"\n[[run]]\nname = "kept"\n', name="1.toml")
@@ -74,12 +76,14 @@ def test_earlier_results_are_refused_or_replaced_never_mixed(native_fmu_file, tm
     assert proc.returncode == 2 and (foreign / "notes.txt").is_file()
 
 
+@pytest.mark.slow
 def test_run_names_sharing_a_file_are_refused(native_fmu_file, tmp_path):
     path = scenario(tmp_path, '[[run]]\nname = "a b"\n[[run]]\nname = "a_b"\n')
     proc = rvm1("run", path, "--out", tmp_path / "o", "--fmu", native_fmu_file)
     assert proc.returncode == 2 and "a_b.csv" in proc.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where", ["import", "output"])
 def test_a_raising_user_controller_fails_only_its_run(native_fmu_file, tmp_path, where):
     """A module raising at import (not ImportError), or an output function raising in the
@@ -110,6 +114,7 @@ def test_a_raising_user_controller_fails_only_its_run(native_fmu_file, tmp_path,
     assert (out / "good.csv").is_file()
 
 
+@pytest.mark.slow
 def test_interrupted_run_keeps_finished_runs_and_says_so(native_fmu_file, tmp_path):
     import signal
     import time
@@ -232,6 +237,7 @@ def test_huge_duration_is_refused_before_allocating(tmp_path):
         load_scenario(path)
 
 
+@pytest.mark.slow
 def test_huge_sweep_samples_and_zero_batch_size_are_refused(tmp_path):
     from rvm1.scenarios.sweep_design import MAX_RUNS, SweepError, load_sweep
 
@@ -246,6 +252,7 @@ def test_huge_sweep_samples_and_zero_batch_size_are_refused(tmp_path):
     assert proc.returncode == 2 and "--batch-size" in proc.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["build", "sweep"])
 def test_unwritable_out_of_build_and_sweep_is_a_clean_error(tmp_path, command):
     blocker = tmp_path / "file"

@@ -170,6 +170,7 @@ def test_fmu_contains_sources_and_reference_run(native_fmus, version):
     assert abs(data[-1, 2]) > 0.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("builder", ["cc", "fmpy-cmake"])
 @pytest.mark.parametrize("version", VERSIONS)
 def test_sources_in_the_fmu_compile_to_an_equivalent_binary(unzipped, version, builder, tmp_path):

@@ -236,6 +236,7 @@ def test_build_of_missing_parameter_file_names_it(tmp_path):
         build_python_fmu(params=tmp_path / "nosuch.toml", out_dir=tmp_path)
 
 
+@pytest.mark.slow
 def test_rvm1_build_command_writes_the_fmu_of_a_parameter_set(tmp_path):
     from rvm1.cli import main
     assert main(["build", "--params", "solid", "--out", str(tmp_path)]) == 0
@@ -508,6 +509,7 @@ _FAILED_INSTANCES = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_instances_failed_in_initialization_free_without_crash(unzipped):
     # pythonfmu releases the Python objects of a failed call twice (once at the failure,
     # once at fmi2FreeInstance); without the slave's compensation this child segfaults

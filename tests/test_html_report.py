@@ -25,6 +25,7 @@ def page(tmp_path_factory):
     return write_html_report(shared_paper_results(tmp_path_factory))
 
 
+@pytest.mark.slow
 def test_page_is_self_contained_and_small(page):
     text = page.read_text(encoding="utf-8")
     # no external resource: every script inline, no stylesheet or image links

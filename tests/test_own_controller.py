@@ -104,6 +104,7 @@ def test_a_module_that_fails_on_import_is_reported_with_its_error(tmp_path):
 EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
 
 
+@pytest.mark.slow
 def test_shipped_example_scenario_runs_with_its_own_controller_and_payload_set(monkeypatch,
                                                                                tmp_path):
     """docs/examples/own.toml: myctrl.py and payload.toml next to it, run from elsewhere.

@@ -61,6 +61,7 @@ def test_animate_writes_the_replay_of_a_results_folder(results_dir, tmp_path):
     assert out.stat().st_size > 1000 and "2 run(s)" in proc.stdout
 
 
+@pytest.mark.slow
 def test_animate_names_a_folder_that_is_not_a_results_folder(tmp_path):
     with pytest.raises(ReplayError, match="summary.json: not found"):
         read_tracks(tmp_path)
