@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Protocol
 
 __all__ = ["Backend", "LOST", "CLUSTER_CONFIG", "local_cluster", "run_batch", "make_batches",
-           "execute", "default_batch_size", "dashboard_available"]
+           "execute", "default_batch_size", "dashboard_available", "retain_freed_memory"]
 
 #: Message prefix of runs whose task was lost with its workers (``--resume`` re-runs them).
 LOST = "task lost"
@@ -78,6 +78,40 @@ def _local_fmu(fmu) -> str:
     return path
 
 
+#: glibc mallopt parameters (malloc.h) and the values set by :func:`retain_freed_memory`:
+#: freed heap memory kept up to 256 MiB, blocks up to 32 MiB (glibc's largest
+#: threshold; a run's arrays are well below) from the heap rather than their own mmap.
+_MALLOPT = ((-1, 256 << 20), (-3, 32 << 20))  # M_TRIM_THRESHOLD, M_MMAP_THRESHOLD
+_RETAINED: list = []
+
+
+def retain_freed_memory() -> bool:
+    """Keep the memory freed by one run in this process for the next (glibc only).
+
+    Every run of a sweep allocates and frees the same arrays (a few MB: recorded signals,
+    reference, metrics). glibc hands freed memory above 128 KiB back to the kernel, and
+    the next run faults it in again page by page: about 2000 page faults a run of the
+    Monte Carlo, 4-5 ms of its ~50 ms on a virtual machine. Set once per process (the
+    sweep's own process when serial, each worker otherwise); elsewhere a no-op.
+
+    Returns
+    -------
+    bool
+        Whether the settings are in effect (False: not glibc, or refused).
+    """
+    if not _RETAINED:
+        ok = False
+        try:
+            import ctypes
+            mallopt = ctypes.CDLL(None).mallopt
+            mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+            ok = all(mallopt(param, value) == 1 for param, value in _MALLOPT)
+        except (OSError, AttributeError):  # not glibc (macOS, Windows, musl)
+            pass
+        _RETAINED.append(ok)
+    return _RETAINED[0]
+
+
 def _error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}".strip()
 
@@ -100,6 +134,7 @@ def run_batch(backend: Backend, fmu, batch: list, on_row: Callable[[dict], None]
     list of dict
         Per run: ``run``, ``status``, ``message``, ``metrics``, ``wall_time_s``, ``worker``.
     """
+    retain_freed_memory()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     rows = []
     plant = None

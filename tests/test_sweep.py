@@ -302,6 +302,41 @@ def test_sweep_cluster_workers_run_without_the_profiler_one_thread_each(local_cl
         assert config == CLUSTER_CONFIG
 
 
+_FAULTS_OF_A_SECOND_RUN = """
+import resource, sys
+import numpy as np
+from rvm1.scenarios.sweep_exec import retain_freed_memory
+if sys.argv[1] == "retain" and not retain_freed_memory():
+    print("unsupported"); sys.exit()
+
+def run():  # a Monte Carlo run's allocations: recorded columns and a sample table
+    columns = [np.ones(15001) for _ in range(68)]
+    table = np.full((15001, 21), np.nan)
+    return sum(c[0] for c in columns) + table.shape[0]
+
+run()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+run()
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt: Linux only")
+def test_a_sweep_process_reuses_the_memory_freed_by_one_run_in_the_next():
+    import subprocess
+
+    def faults(mode):
+        out = subprocess.run([sys.executable, "-c", _FAULTS_OF_A_SECOND_RUN, mode],
+                             capture_output=True, text=True, check=True).stdout.strip()
+        if out == "unsupported":
+            pytest.skip("mallopt unavailable (not glibc)")
+        return int(out)
+
+    # 68 x 120 kB + 2.5 MB = 900 pages: glibc's defaults give each back and fault it again
+    assert faults("default") > 600
+    assert faults("retain") < 50
+
+
 def test_serial_sweep_writes_a_row_per_run_with_inputs_metrics_and_status(tmp_path):
     path = write_sweep(tmp_path, MC)
     result = sw.run_sweep(path, tmp_path / "out", workers=0, backend=Toy(), progress=False)
