@@ -268,7 +268,6 @@ def part_montecarlo(samples: int) -> None:
     from mujoco import rollout
 
     import mujoco
-    from rvm1.fmu_interface import robot_from_values
     from rvm1.scenarios import sweep as sw
     from rvm1.scenarios.sweep_backend import RunnerBackend
     from rvm1.scenarios.sweep_design import expand, load_sweep
@@ -294,7 +293,7 @@ def part_montecarlo(samples: int) -> None:
     bad = [r for r in res.rows + res2.rows if r["status"] not in ("ok",)]
 
     _, robot, kp, kd = paper_cad()
-    robots = [robot_from_values(p.job[1]) if p.job[1] is not None else robot
+    robots = [p.job[0].plant_params if p.job[1] is not None else robot
               for p in prepared if p.error is None]
     base = prepared[0].job[0]
     t_compile0 = time.perf_counter()

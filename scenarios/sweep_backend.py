@@ -3,7 +3,8 @@
 :class:`RunnerBackend` turns each point of an expanded sweep into a :class:`Prepared`
 run (its table inputs, FMU, the runner's ``RunSpec`` and perturbed plant values, or why
 it cannot run) on the submitting side, and runs it on a worker
-(:func:`rvm1.scenarios.loop.run` on a reused :class:`~rvm1.scenarios.plants.FMUPlant`).
+(:func:`rvm1.scenarios.loop.run`; runs on the Python loop reuse one
+:class:`~rvm1.scenarios.plants.FMUPlant` per batch).
 """
 
 from __future__ import annotations
@@ -41,12 +42,17 @@ def plant_values(base_values: dict, draws: dict) -> tuple:
         The :class:`rvm1.parameters.ParameterError` message if the perturbed set is not
         physically valid (e.g. an inertia tensor breaking the triangle inequality).
     """
+    values, _, error = _perturbed(base_values, draws)
+    return values, error
+
+
+def _perturbed(base_values: dict, draws: dict) -> tuple:
+    """:func:`plant_values` and the perturbed set (``Robot`` named "perturbed", or None)."""
     values = apply_sample(base_values, draws)
     try:
-        robot_from_values(values)
+        return values, robot_from_values(values, name="perturbed"), None
     except ParameterError as exc:
-        return values, f"invalid perturbed parameters: {exc}"
-    return values, None
+        return values, None, f"invalid perturbed parameters: {exc}"
 
 
 #: FMU start values that are not plant parameters (the scenario's initial state and
@@ -84,15 +90,15 @@ def _gains(spec, key: str, axis: str, sweep: Sweep) -> list:
 def _resample(sweep: Sweep, point: Point, nominal: dict, error: str):
     """Redraw a sample until its plant is physical (``physical = "resample"``).
 
-    Returns ``(point with the kept draws, values, None)``, or the first error noting
+    Returns ``(point with the kept draws, values, plant, None)``, or the first error noting
     that no attempt gave a physical plant.
     """
     for attempt in range(1, MAX_ATTEMPTS):
         draws = draw_sample(sweep, point.sample, attempt)
-        values, again = plant_values(nominal, draws)
+        values, robot, again = _perturbed(nominal, draws)
         if again is None:
-            return dataclasses.replace(point, draws=draws), values, None
-    return point, apply_sample(nominal, point.draws), \
+            return dataclasses.replace(point, draws=draws), values, robot, None
+    return point, apply_sample(nominal, point.draws), None, \
         f"{error} (and no physical plant in {MAX_ATTEMPTS} draws of this sample)"
 
 
@@ -108,9 +114,9 @@ def point_inputs(point: Point, values: dict) -> dict:
 class RunnerBackend:
     """The scenario runner (:func:`rvm1.scenarios.loop.run`) as a sweep backend.
 
-    A job is ``(spec, values)``: the runner's ``RunSpec`` with this run's gains, step and
-    duration, and the plant's FMU parameter values when they differ from a named set
-    (perturbed), else None. The controller keeps the base run's model (its nominal set
+    A job is ``(spec, values)``: the runner's ``RunSpec`` with this run's gains, step,
+    duration and plant (a perturbed plant as its checked ``Robot``), and the plant's FMU
+    parameter values when they differ from a named set (perturbed), else None. The controller keeps the base run's model (its nominal set
     when the base says "the plant's"): a perturbation is unknown to the controller, the
     point of a robustness study.
     """
@@ -175,10 +181,10 @@ class RunnerBackend:
             settings = point.settings
             spec, gains, fmu = bases[settings.get("run", wanted[0])]
             nominal = settings.get("params", spec.plant_params)
-            values, error = (set_values(nominal), None) if not point.draws else \
-                plant_values(set_values(nominal), point.draws)
+            values, robot, error = (set_values(nominal), None, None) if not point.draws else \
+                _perturbed(set_values(nominal), point.draws)
             if error is not None and sweep.physical == "resample":
-                point, values, error = _resample(sweep, point, set_values(nominal), error)
+                point, values, robot, error = _resample(sweep, point, set_values(nominal), error)
             params = dict(spec.controller_params)
             for axis, k in (("kp_scale", "Kp"), ("kd_scale", "Kd")):
                 if axis in settings:
@@ -189,8 +195,10 @@ class RunnerBackend:
                 for k, c in enumerate("xyz"):
                     position[k] = settings.get(f"{which}_{c}", position[k])
                 poses[which] = dataclasses.replace(getattr(spec, which), position=tuple(position))
+            # a perturbed plant travels as the set checked here (not rebuilt on the worker)
             spec = spec.replace(
-                plant_params=nominal, controller_params=params, **poses,
+                plant_params=nominal if robot is None else robot, controller_params=params,
+                **poses,
                 controller_model=spec.controller_model or nominal,
                 **{k: settings[k] for k in ("step", "duration") if k in settings})
             job = (spec, values if point.draws else None)
@@ -199,17 +207,42 @@ class RunnerBackend:
 
     # ------------------------------------------------------------------- worker side
     def open_plant(self, fmu_path: str):
-        from .plants import FMUPlant
-        return FMUPlant(fmu_path)
+        return _BatchPlant(fmu_path)
 
     def close_plant(self, plant) -> None:
         plant.close()
 
     def run(self, job, fmu_path: str, plant):
         from .loop import run
-        spec, values = job
-        spec = spec.replace(fmu=fmu_path)
-        if values is not None:
-            spec = spec.replace(plant_params=robot_from_values(values, name="perturbed"))
-        result = run(spec, plant=plant)
+        spec = job[0].replace(fmu=fmu_path)
+        if plant.instance is not None:
+            result = run(spec, plant=plant.instance)
+        else:
+            # the native loop steps the FMU's model core and needs no instance; a run on
+            # the Python loop opens its own, and the batch's later runs share one
+            result = run(spec)
+            if result.loop == "python":
+                plant.open()
         return result.status, result.message or "", result.metrics
+
+
+class _BatchPlant:
+    """The FMU instance a batch's runs share, opened when a run needs the Python loop.
+
+    Instantiating costs 10-50 ms (unpacking, loading, the model description), per batch
+    of about five Monte Carlo runs of ~50 ms: the native loop needs no instance at all.
+    """
+
+    def __init__(self, fmu_path: str):
+        self.path, self.instance = fmu_path, None
+
+    def open(self):
+        from .plants import FMUPlant
+        if self.instance is None:
+            self.instance = FMUPlant(self.path)
+        return self.instance
+
+    def close(self) -> None:
+        if self.instance is not None:
+            self.instance.close()
+            self.instance = None

@@ -587,6 +587,32 @@ def fmu_serial(tmp_path_factory, plant_fmu):
     return path, sw.run_sweep(path, folder / "serial", workers=0, progress=False)
 
 
+def test_native_loop_runs_open_no_fmu_instance_and_python_loop_runs_share_one(tmp_path,
+                                                                             plant_fmu):
+    from rvm1.native import library
+    if library() is None:
+        pytest.skip("no native library (C compiler) here")
+    backend = sweep_backend.RunnerBackend()
+    sweep = load_sweep(fmu_sweep(tmp_path, plant_fmu))
+    runs = [p for p in backend.prepare(sweep, expand(sweep)) if p.error is None][:2]
+    plant = backend.open_plant(runs[0].fmu)
+    native = [backend.run(p.job, p.fmu, plant) for p in runs]
+    assert plant.instance is None                   # the C loop stepped the model core
+    python = []
+    for p in runs:
+        spec, values = p.job
+        python.append(backend.run((spec.replace(loop="python"), values), p.fmu, plant))
+        if len(python) == 1:
+            first = plant.instance
+            assert first is not None                # opened for the runs after the first
+    assert plant.instance is first                  # and reused by them
+    backend.close_plant(plant)
+    assert plant.instance is None
+    for (status_n, _, m_n), (status_p, _, m_p) in zip(native, python):
+        assert status_n == status_p == "ok"
+        assert m_p["rms_joint_error"] == pytest.approx(m_n["rms_joint_error"], rel=1e-9)
+
+
 @pytest.mark.slow
 def test_fmu_sweep_on_two_local_workers_gives_the_serial_table(tmp_path, fmu_serial):
     path, serial = fmu_serial
