@@ -169,7 +169,7 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
     progress : bool
         Draw the progress bar on stderr.
     batch_size : int, optional
-        Runs per Dask task (one FMU instantiation per task).
+        Runs per Dask task (default: :func:`~rvm1.scenarios.sweep_exec.guided_batch_sizes`).
     client_hook : callable, optional
         Called with the Dask client once connected.
     summary : bool
@@ -319,8 +319,9 @@ def register(sub) -> None:
     p.add_argument("--resume", action="store_true",
                    help="keep the runs already in the output table, run only the missing ones")
     p.add_argument("--batch-size", type=int, default=None,
-                   help="runs per Dask task (each task instantiates the FMU once; default: "
-                   "about eight tasks per worker, at most 25 runs each)")
+                   help="runs per Dask task (a task's runs on the Python loop share one FMU "
+                   "instance; default: batches of at most 25 runs, shrinking to single runs "
+                   "at the end)")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar (there is none anyway when stderr is not a terminal)")
     p.set_defaults(func=_cmd_sweep)

@@ -1,8 +1,8 @@
 """Execution of sweep runs: serially in-process, or in batches on a Dask cluster.
 
-A *batch* is a list of ``(run index, job)`` pairs that share one FMU. Each batch task
-instantiates the FMU once and reuses it for all its runs (reset between runs), as an FMI
-master does. The FMU travels to the workers as bytes (scattered once to every worker);
+A *batch* is a list of ``(run index, job)`` pairs that share one FMU. Its runs on the
+Python loop share one instance of it (reset between runs), as an FMI master does; runs on
+the native loop step the FMU's model core and need none (the backend decides). The FMU travels to the workers as bytes (scattered once to every worker);
 each worker process writes it to a private temporary file keyed by its SHA-256, so no
 run needs a file that exists only on the submitting machine. Everything else a run
 needs travels inside the task.
@@ -26,7 +26,8 @@ from pathlib import Path
 from typing import Callable, Iterable, Protocol
 
 __all__ = ["Backend", "LOST", "CLUSTER_CONFIG", "local_cluster", "run_batch", "make_batches",
-           "execute", "default_batch_size", "dashboard_available", "retain_freed_memory"]
+           "execute", "MAX_BATCH", "guided_batch_sizes", "dashboard_available",
+           "retain_freed_memory", "dask_setup"]
 
 #: Message prefix of runs whose task was lost with its workers (``--resume`` re-runs them).
 LOST = "task lost"
@@ -46,10 +47,11 @@ class Backend(Protocol):
         raise ``SweepError`` for anything wrong with the sweep as a whole."""
 
     def open_plant(self, fmu_path: str):
-        """Instantiate the FMU at ``fmu_path`` once, for many runs."""
+        """The plant a batch's runs share (the FMU at ``fmu_path``, instantiated now or
+        when a run first needs it)."""
 
     def close_plant(self, plant) -> None:
-        """Free an instance made by :meth:`open_plant`."""
+        """Free what :meth:`open_plant` made."""
 
     def run(self, job, fmu_path: str, plant) -> tuple:
         """Run ``job`` on ``plant``; return ``(status, message, metrics dict)``."""
@@ -178,25 +180,53 @@ def dashboard_available() -> bool:
     return importlib.util.find_spec("bokeh") is not None
 
 
-def default_batch_size(n_runs: int, workers: int) -> int:
-    """About twenty batches per worker, at most 25 runs each.
+#: Most runs in one batch (one task; on the Python loop, one FMU instantiation).
+MAX_BATCH = 25
 
-    A batch costs one task (a few ms of scheduling) and one FMU instantiation; the last
-    batches decide how long the faster worker waits for the slower one. With eight
-    batches per worker that wait was up to an eighth of the sweep; twenty keep it near
-    5 % while the task overhead stays well under 1 % of a run of the paper scenario.
+
+def guided_batch_sizes(n_runs: int, workers: int) -> list:
+    """Batch sizes for ``n_runs`` runs on ``workers``: large first, single runs last.
+
+    Each batch takes ``1 / (4 workers)`` of the runs left (at most :data:`MAX_BATCH`, at
+    least 1): few tasks (their scheduling costs a few ms each), and the last ones are
+    single runs, so when the sweep ends a worker waits for at most about one run of
+    another rather than a whole batch (fixed batches of five Monte Carlo runs left
+    ~2 % of the sweep to that wait on two workers). 200 runs on 2 workers: 33 batches,
+    25, 22, 20, ..., 1.
     """
-    return max(1, min(25, math.ceil(n_runs / (20 * max(1, workers)))))
+    sizes, left, share = [], n_runs, 4 * max(1, workers)
+    while left > 0:
+        size = max(1, min(MAX_BATCH, math.ceil(left / share)))
+        sizes.append(size)
+        left -= size
+    return sizes
+
+
+def dask_setup(worker=None) -> None:
+    """Ready a Dask worker for runs as it starts (the local cluster's preload).
+
+    Imports the runner (python-control, scipy: about 1.5 s of CPU) and what its first run
+    would load (fmpy's model description reader, tqdm, the native library), and sets
+    :func:`retain_freed_memory`, beside the other workers rather than inside the first
+    task (a first run cost twice the others).
+    """
+    import fmpy.model_description  # noqa: F401 - import only
+    import tqdm  # noqa: F401 - import only
+
+    import rvm1.scenarios.loop  # noqa: F401 - import only
+    from rvm1.native import library
+
+    library()
+    retain_freed_memory()
 
 
 #: Dask settings of the local cluster (set while it starts; the nannies hand them to their
 #: workers). Every run is CPU-bound C and numpy: the statistical profiler (a stack sample
 #: every 10 ms in each worker) cost 13-18 % of a run, and the event-loop tick, system and
 #: memory monitors wake every process many times a second on cores the runs need. Workers
-#: import the runner (python-control, scipy: about 1.5 s of CPU) as they start, beside
-#: each other, rather than inside their first task.
+#: run :func:`dask_setup` (this module's, Dask calls it on preload) as they start.
 CLUSTER_CONFIG = {
-    "distributed.worker.preload": ["rvm1.scenarios.loop"],
+    "distributed.worker.preload": ["rvm1.scenarios.sweep_exec"],
     "distributed.worker.profile.enabled": False,
     "distributed.worker.profile.interval": "1s",
     "distributed.worker.profile.cycle": "10s",
@@ -226,17 +256,24 @@ def local_cluster(workers: int, timeout: float = 60.0):
                             silence_logs=logging.ERROR, timeout=timeout)
 
 
-def make_batches(jobs: Iterable, batch_size: int) -> list:
-    """Group ``(index, fmu_path, job)`` into ``(fmu_path, [(index, job), ...])`` batches."""
-    if batch_size < 1:
+def make_batches(jobs: Iterable, batch_size: int | None, workers: int = 1) -> list:
+    """Group ``(index, fmu_path, job)`` into ``(fmu_path, [(index, job), ...])`` batches.
+
+    ``batch_size`` runs each, or None: :func:`guided_batch_sizes` for ``workers``.
+    """
+    if batch_size is not None and batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     by_fmu: dict[str, list] = {}
     for index, fmu, job in jobs:
         by_fmu.setdefault(fmu, []).append((index, job))
     batches = []
     for fmu, items in by_fmu.items():
-        for k in range(0, len(items), batch_size):
-            batches.append((fmu, items[k:k + batch_size]))
+        sizes = ([batch_size] * math.ceil(len(items) / batch_size) if batch_size else
+                 guided_batch_sizes(len(items), workers))
+        k = 0
+        for size in sizes:
+            batches.append((fmu, items[k:k + size]))
+            k += size
     return batches
 
 
@@ -287,8 +324,8 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
             client_hook(client)
         n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"])
                         if scheduler else workers)
-        size = batch_size or default_batch_size(len(jobs), n_workers)
-        batches = make_batches(jobs, size)
+        # submitted in order, so Dask starts the large batches first, the single runs last
+        batches = make_batches(jobs, batch_size, n_workers)
         blobs = {}
         for fmu in {fmu for fmu, _ in batches}:
             data = Path(fmu).read_bytes()

@@ -19,6 +19,8 @@ from pathlib import Path
 import cloudpickle
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from rvm1.fmu_interface import start_values
 from rvm1.parameters import load
@@ -282,6 +284,22 @@ def local_cluster():
     cluster = local_cluster(2, timeout=CLUSTER_TIMEOUT)
     yield cluster
     cluster.close(timeout=CLUSTER_TIMEOUT)
+
+
+@given(n_runs=st.integers(0, 3000), workers=st.integers(1, 16))
+def test_guided_batches_cover_every_run_once_shrinking_to_single_runs(n_runs, workers):
+    from rvm1.scenarios.sweep_exec import MAX_BATCH, guided_batch_sizes, make_batches
+
+    sizes = guided_batch_sizes(n_runs, workers)
+    assert sum(sizes) == n_runs
+    assert all(1 <= b <= a <= MAX_BATCH for a, b in zip(sizes, sizes[1:]))
+    if n_runs:
+        assert sizes[-1] == 1 and sizes[0] <= max(1, math.ceil(n_runs / (4 * workers)))
+    jobs = [(i, "a.fmu" if i % 3 else "b.fmu", f"job{i}") for i in range(n_runs)]
+    batches = make_batches(jobs, None, workers)
+    for fmu in ("a.fmu", "b.fmu"):
+        ran = [i for f, batch in batches if f == fmu for i, _ in batch]
+        assert ran == [i for i, f, _ in jobs if f == fmu]     # each once, in order
 
 
 @pytest.mark.slow
