@@ -313,17 +313,21 @@ def part_montecarlo(samples: int) -> None:
         for k in range(0, len(models), chunk):
             rollout.rollout(models[k:k + chunk], datas, state0, control)
         mj[threads] = time.perf_counter() - t0
-    per_step = sum(float(r["wall_time_s"]) for r in res.rows) / (len(res.rows) * n)
-    print(f"{'rvm1 sweep, serial':42s} {walls['serial']:8.2f} s  ({1e6 * per_step:.2f} us per "
-          "step inside a run)")
+    per_run = sum(float(r["wall_time_s"]) for r in res.rows) / len(res.rows)
+    print(f"{'rvm1 sweep, serial':42s} {walls['serial']:8.2f} s  ({1e3 * per_run:.1f} ms a run "
+          f"with its setup and metrics: {1e6 * per_run / n:.2f} us per step)")
     print(f"{'rvm1 sweep, 2 local Dask workers':42s} {walls['2 workers']:8.2f} s  "
-          f"({walls['serial'] / walls['2 workers']:.2f}x serial; cluster start {startup:.2f} s "
-          "apart)")
+          f"({walls['serial'] / walls['2 workers']:.2f}x serial on the running cluster; its "
+          f"start {startup:.2f} s apart: {walls['2 workers'] + startup:.2f} s, "
+          f"{walls['serial'] / (walls['2 workers'] + startup):.2f}x, with it)")
     print(f"{'MuJoCo rollout, 1 thread':42s} {mj[1]:8.2f} s")
     print(f"{'MuJoCo rollout, 2 threads':42s} {mj[2]:8.2f} s  (models compiled in "
           f"{t_compile:.2f} s, apart)")
-    print("(rvm1's controller keeps the nominal cad model, so its G(q) is not the plant's; "
-          "MuJoCo's gravity compensation is the perturbed plant's own)")
+    print(f"(the same {len(robots)} plants, {n} RK4 steps of {base.step:g} s each; rvm1's times "
+          "include preparing the runs, recording every signal, the metrics and the journal, "
+          "MuJoCo's only the rollout. rvm1's controller keeps the nominal cad model, so its "
+          "G(q) is computed each step and is not the plant's; MuJoCo's gravity compensation "
+          f"is the perturbed plant's own.) Load average now {os.getloadavg()[0]:.2f}")
     if bad:
         print(f"note: {len(bad)} rvm1 runs not ok, e.g. {bad[0]['status']}: {bad[0]['message']}")
     scale = 200 / samples
