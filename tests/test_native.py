@@ -136,6 +136,27 @@ def test_native_loop_equals_the_python_loop_over_the_native_fmu(case):
             assert nat.metrics[key] == value, key
 
 
+@pytest.mark.slow     # compiles the library a second time (~3 s)
+def test_native_library_optimisation_gives_the_bits_of_the_fmus_flags(monkeypatch, tmp_path):
+    """-O3 (LIB_CFLAGS) reorders no floating-point operation: the loop's signals are the
+    bits of the same sources built with the FMUs' CFLAGS (-O2)."""
+    from rvm1.native_build import CFLAGS
+
+    assert native.LIB_CFLAGS != CFLAGS
+    specs = [RunSpec(duration=0.1, move_time=0.08, loop="native", **case) for case in CASES]
+    optimised = [run(spec) for spec in specs]
+    monkeypatch.setattr(native, "LIB_CFLAGS", CFLAGS)
+    monkeypatch.setattr(native, "build_dir", lambda: tmp_path)
+    monkeypatch.setattr(native, "_LIBRARY", {})
+    assert native.library_path().parent == tmp_path and not native.library_path().exists()
+    for spec, fast in zip(specs, optimised):
+        plain = run(spec)
+        assert plain.status == fast.status == "ok" and plain.loop == "native"
+        for key, value in fast.signals.items():
+            np.testing.assert_array_equal(plain.signals[key], value, err_msg=key)
+    assert native.library_path().exists()           # the -O2 library did run
+
+
 def test_pid_anti_windup_clamp_engages_in_the_native_loop():
     """With a tight clamp the integral torque saturates at the limit; both loops agree."""
     limit, kp, kd = 0.002, np.array(PAPER_KP), np.array(PAPER_KD)
