@@ -70,7 +70,9 @@ def main_run(args) -> int:
     print(f"wrote {out}: {n_csv} CSV, {n_csv} full-rate .npz, {len(figures)} figures, "
           "summary.md, summary.json")
     from .html_report import write_views
-    views = write_views(out, animation=not args.no_animation)
+    from .replay import tracks_from_results
+    views = write_views(out, animation=not args.no_animation,
+                        tracks=tracks_from_results(results))
     for key in ("animation", "page"):
         if views[key]:
             print(f"wrote {views[key]}")

@@ -23,31 +23,58 @@ import gzip
 import html
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 
-from .replay import Track, arm_points, frame_indices, read_tracks, view_box
+from rvm1.atomic import write_text_atomic
+
+from .replay import COLOURS, Track, arm_points, frame_indices, read_tracks, view_box
 
 __all__ = ["ReportError", "write_html_report", "write_views", "PAGE_NAME"]
 
 PAGE_NAME = "index.html"
 _DEG, _MM = 180 / math.pi, 1e3
 _JOINTS = ("φ1 waist", "θ2 shoulder", "θ3 elbow", "θ4 wrist pitch", "θ5 wrist roll")
-_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
 
 
 class ReportError(RuntimeError):
     """The report cannot be written (e.g. plotly is not installed); the message says how."""
 
 
-def _plotly_js() -> str:
+_GZIP_BASE64 = "H4sI"      # base64 of a gzip stream's first bytes
+
+
+def _packed_plotly_js() -> str:
+    """plotly.js gzip-compressed and base64-encoded, as the page's loader unpacks it.
+
+    Compressing 4.8 MB takes about 0.2 s, most of the page's time, and gives the same bytes
+    for a given plotly release: the result is kept in ``$XDG_CACHE_HOME/rvm1`` (default
+    ``~/.cache/rvm1``) under the plotly version; where that folder cannot be written the
+    page is still made, only slower.
+    """
     try:
+        import plotly
         from plotly.offline import get_plotlyjs
     except ImportError:
         raise ReportError("the browser report needs plotly.js from the plotly package: "
                           "pip install 'rvm1[report]' (or pip install plotly)") from None
-    return get_plotlyjs()
+    cache = (Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rvm1"
+             / f"plotly-{plotly.__version__}.js.gz.b64")
+    try:
+        packed = cache.read_text(encoding="ascii")
+        if packed.startswith(_GZIP_BASE64):
+            return packed
+    except (OSError, UnicodeDecodeError):
+        pass
+    packed = base64.b64encode(gzip.compress(get_plotlyjs().encode("utf-8"), 9, mtime=0)).decode("ascii")
+    try:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(cache, packed)
+    except OSError:
+        pass
+    return packed
 
 
 def _r(values, digits):
@@ -73,7 +100,7 @@ def _panels(tracks, key, indices, scale, unit, labels, stride, reference=None):
         if row == n - 1:
             layout[f"xaxis{ax}"]["title"] = {"text": "time [s]"}
         sources = [("reference", tracks[0], reference, "#777", "dash")] if reference else []
-        sources += [(t.name, t, key, _COLOURS[k % len(_COLOURS)], "solid")
+        sources += [(t.name, t, key, COLOURS[k % len(COLOURS)], "solid")
                     for k, t in enumerate(tracks)]
         for name, track, column, colour, dash in sources:
             sl = slice(None, None, stride)
@@ -91,7 +118,7 @@ def _arm(tracks: list[Track], idx):
     """3D figure of the arm at frame 0 and every frame's vertices, rounded to 0.1 mm."""
     first = tracks[0]
     shown = [("reference", first.robot, first.q_ref, "#999", 10, 0.35)]
-    shown += [(t.name, t.robot, t.q, _COLOURS[k % len(_COLOURS)], 6, 1.0)
+    shown += [(t.name, t.robot, t.q, COLOURS[k % len(COLOURS)], 6, 1.0)
               for k, t in enumerate(tracks)]
     frames = []   # frames[trace][frame] = [xs, ys, zs]
     for _, robot, Q, *_ in shown:
@@ -216,7 +243,7 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
     ReplayError
         If the folder is not a readable results folder.
     """
-    packed = base64.b64encode(gzip.compress(_plotly_js().encode("utf-8"), 9, mtime=0)).decode("ascii")
+    packed = _packed_plotly_js()
     folder = Path(results_dir)
     tracks = read_tracks(folder) if tracks is None else tracks
     summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
@@ -256,15 +283,15 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
         f"<script type='application/gzip+base64' id='plotly-gz'>{packed}</script>"
         f"<script>{_SCRIPT}{_LOADER}</script></body></html>")
     path = Path(out) if out else folder / PAGE_NAME
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(page, encoding="utf-8")
-    tmp.replace(path)
+    write_text_atomic(path, page)
     return path
 
 
-def write_views(results_dir, fps: float = 25.0, animation: bool = True) -> dict:
+def write_views(results_dir, fps: float = 25.0, animation: bool = True,
+                tracks: list[Track] | None = None) -> dict:
     """The 3D replay GIF (unless ``animation`` is false) and the browser report of a results
-    folder, each if it can be made.
+    folder, each if it can be made; ``tracks`` are the folder's runs if already at hand
+    (:func:`~rvm1.scenarios.replay.tracks_from_results`), else they are read from it.
 
     Returns ``{"animation": path or None, "page": path or None, "notes": [str]}``; a note
     says why a view was not written (no run with samples, plotly not installed).
@@ -273,7 +300,9 @@ def write_views(results_dir, fps: float = 25.0, animation: bool = True) -> dict:
     folder = Path(results_dir)
     views = {"animation": None, "page": None, "notes": []}
     try:
-        tracks = read_tracks(folder)
+        tracks = read_tracks(folder) if tracks is None else tracks
+        if not tracks:
+            raise ReplayError(f"{folder}: no run with samples to replay")
     except ReplayError as exc:
         views["notes"].append(f"no replay: {exc}")
         return views

@@ -2,15 +2,13 @@
 
 A results folder (``rvm1 run``) holds ``summary.json`` and one CSV per run; this module
 reads them back as :class:`Track` objects (joint angles over time plus the run's parameter
-set), draws the arm from :func:`rvm1.kinematics.frames` and writes ``replay.gif``
-through matplotlib's PillowWriter (Pillow comes with matplotlib), decimated to about
-``fps`` frames per simulated second. ``rvm1 animate RESULTS_DIR`` does it for earlier
+set), draws the arm from :func:`rvm1.kinematics.frames` with Pillow on a fixed
+orthographic view and writes ``replay.gif``, decimated to about ``fps`` frames per simulated second. ``rvm1 animate RESULTS_DIR`` does it for earlier
 results; the browser report (:mod:`rvm1.scenarios.html_report`) uses the same tracks.
 """
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 from dataclasses import dataclass
@@ -24,7 +22,7 @@ from rvm1.robot_description import WAIST_COLUMN
 
 from .report import read_csv
 
-__all__ = ["Track", "ReplayError", "read_tracks", "arm_points", "frame_indices", "view_box",
+__all__ = ["Track", "ReplayError", "read_tracks", "tracks_from_results", "projection", "COLOURS", "arm_points", "frame_indices", "view_box",
            "write_animation", "register"]
 
 N = 5
@@ -117,6 +115,19 @@ def read_tracks(results_dir) -> list[Track]:
     return tracks
 
 
+def tracks_from_results(results) -> list[Track]:
+    """The runs of ``results`` (:class:`~rvm1.scenarios.metrics.RunResult`) that have
+    samples, as tracks at full rate: what :func:`read_tracks` gives for their results
+    folder, without reading the files back."""
+    tracks = []
+    for r in results:
+        if r.time.size:
+            params = r.spec.plant_params
+            robot = params if isinstance(params, Robot) else load(params)
+            tracks.append(Track(r.name, robot, r.table()))
+    return tracks
+
+
 def arm_points(robot: Robot, q) -> np.ndarray:
     """Polyline of the arm at ``q`` in F [m], shape (6, 3).
 
@@ -150,69 +161,140 @@ def view_box(tracks, idx):
     return centre, float((cloud.max(axis=0) - cloud.min(axis=0)).max() / 2 + 0.03)
 
 
-def write_animation(tracks, path, fps: float = 25.0, dpi: int = 72) -> Path:
+#: Colours of the runs, in order (matplotlib's default cycle, as in the figures).
+COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
+_GHOST, _INK, _GRID, _PAPER = "#c8c8c8", "#222222", "#e2e2e2", "#ffffff"
+#: matplotlib's default 3D view (azimuth -60°, elevation 30°), so the replay looks like the figures.
+_AZIMUTH, _ELEVATION = math.radians(-60.0), math.radians(30.0)
+_SUPERSAMPLE = 2      # drawn at twice the size and reduced: smooth lines without a slow renderer
+
+
+def projection(centre, half: float, size: int):
+    """Orthographic camera on the view cube: world points [m], shape (K, 3) -> pixels (K, 2).
+
+    The cube of half-width ``half`` [m] around ``centre`` fits a ``size`` x ``size`` image;
+    pixel rows grow downwards, world z points up the image.
+    """
+    right = np.array([-math.sin(_AZIMUTH), math.cos(_AZIMUTH), 0.0])
+    toward_viewer = np.array([math.cos(_ELEVATION) * math.cos(_AZIMUTH),
+                              math.cos(_ELEVATION) * math.sin(_AZIMUTH), math.sin(_ELEVATION)])
+    up = np.cross(toward_viewer, right)
+    scale = 0.46 * size / (half * math.sqrt(3.0))       # the cube's diagonal fits
+    centre = np.asarray(centre, dtype=float)
+
+    def project(points) -> np.ndarray:
+        d = np.atleast_2d(np.asarray(points, dtype=float)) - centre
+        return np.column_stack([size / 2 + scale * (d @ right), size / 2 - scale * (d @ up)])
+
+    project.scale = scale            # pixels per metre, for the scale bar
+    return project
+
+
+def _frames(tracks, idx, size: int):
+    """The replay frames as RGB images of ``size`` x ``size`` pixels, one per sample of ``idx``."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    big = size * _SUPERSAMPLE
+    first = tracks[0]
+    centre, half = view_box(tracks, idx)
+    project = projection(centre, half, big)
+    font = ImageFont.load_default(size=12 * _SUPERSAMPLE)
+    s = _SUPERSAMPLE
+
+    # the scene that does not move: floor grid, frame F, scale bar, legend
+    scene = Image.new("RGB", (big, big), _PAPER)
+    draw = ImageDraw.Draw(scene)
+    floor = centre[2] - half
+    for a in np.linspace(-half, half, 7):
+        for line in (((centre[0] + a, centre[1] - half), (centre[0] + a, centre[1] + half)),
+                     ((centre[0] - half, centre[1] + a), (centre[0] + half, centre[1] + a))):
+            ends = project([(x, y, floor) for x, y in line])
+            draw.line([tuple(p) for p in ends], fill=_GRID, width=s)
+    axis = 0.05                                        # frame F's axes, 5 cm
+    o = project([(0, 0, 0)])[0]
+    for k, name in enumerate("xyz"):
+        tip = project([np.eye(3)[k] * axis])[0]
+        draw.line([tuple(o), tuple(tip)], fill=_INK, width=s)
+        draw.text(tuple(tip + (2 * s, -7 * s)), name, fill=_INK, font=font)
+    bar = 0.1 * project.scale                          # 0.1 m in the screen plane
+    y_bar = big - 14 * s
+    draw.line([(10 * s, y_bar), (10 * s + bar, y_bar)], fill=_INK, width=2 * s)
+    draw.text((10 * s, y_bar - 16 * s), "0.1 m", fill=_INK, font=font)
+    legend = [("reference", _GHOST)] + [(t.name, COLOURS[k % len(COLOURS)])
+                                        for k, t in enumerate(tracks)]
+    for k, (name, colour) in enumerate(legend):
+        y = (10 + 16 * k) * s
+        draw.line([(10 * s, y + 7 * s), (30 * s, y + 7 * s)], fill=colour, width=3 * s)
+        draw.text((36 * s, y), name, fill=_INK, font=font)
+
+    for sample in idx:
+        image = scene.copy()
+        draw = ImageDraw.Draw(image)
+        shown = [(first.robot, first.q_ref[sample], _GHOST, 8)]
+        shown += [(t.robot, t.q[min(sample, len(t.q) - 1)], COLOURS[k % len(COLOURS)], 3)
+                  for k, t in enumerate(tracks)]
+        for robot, q, colour, width in shown:
+            points = [tuple(p) for p in project(arm_points(robot, q))]
+            draw.line(points, fill=colour, width=width * s, joint="curve")
+            r = (width + 1) * s / 2 + s
+            for x, y in points:
+                draw.ellipse((x - r, y - r, x + r, y + r), fill=colour)
+        draw.text((big / 2, 8 * s), f"t = {first.time[sample]:.2f} s", fill=_INK, font=font,
+                  anchor="mt")
+        yield image.reduce(_SUPERSAMPLE)
+
+
+def write_animation(tracks, path, fps: float = 25.0, size: int = 400) -> Path:
     """Write the replay of ``tracks`` (runs overlaid, reference of the first as a ghost).
+
+    The arm is drawn with Pillow on a fixed orthographic view (matplotlib's default 3D
+    view angles, equal scales, frame F's axes and a 0.1 m scale bar): a few milliseconds
+    a frame, where matplotlib's 3D axes took about 70.
 
     Parameters
     ----------
     tracks : list of Track
     path : str or Path
-        Output ``.gif`` (Pillow), or ``.mp4`` where ffmpeg is on the PATH (written to a
-        temporary name and renamed when complete).
+        Output ``.gif``, or ``.mp4`` where ffmpeg is on the PATH; written to a temporary
+        name and renamed when complete.
     fps : float
-        Frames per simulated second (the GIF plays in real time).
-    dpi : int
-        Resolution of the 5 x 5 inch figure.
+        Frames per simulated second (the replay plays in real time).
+    size : int
+        Width and height of the frames [pixels].
     """
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.animation import FFMpegWriter, PillowWriter, writers
+    import shutil
+    import subprocess
 
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".gif", ".mp4"):
         raise ReplayError(f"{path}: the replay is written as .gif or .mp4, not {suffix or 'no suffix'}")
-    if suffix == ".mp4" and not writers.is_available("ffmpeg"):
+    ffmpeg = shutil.which("ffmpeg")
+    if suffix == ".mp4" and ffmpeg is None:
         raise ReplayError(f"{path}: an MP4 needs ffmpeg on the PATH (not found); write a .gif")
-    first = tracks[0]
-    idx = frame_indices(first.time, fps)
-    centre, half = view_box(tracks, idx)
-    fig = plt.figure(figsize=(5, 5))
-    ax = fig.add_subplot(projection="3d")
-    for axis, c in zip("xyz", centre):     # equal scales: the arm is not distorted
-        getattr(ax, f"set_{axis}lim")(c - half, c + half)
-    ax.set_box_aspect((1, 1, 1))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    ghost, = ax.plot([], [], [], "o-", color="0.4", alpha=0.3, lw=7, label="reference")
-    lines = [ax.plot([], [], [], marker, lw=3, alpha=0.8, label=t.name)[0]
-             for t, marker in zip(tracks, itertools.cycle(("o-", "s-", "^-", "d-")))]
-    ax.legend(loc="upper left", fontsize=8)
-    title = ax.set_title("")
-
-    def draw(k):
-        sample = idx[k]
-        shown = [(ghost, first.robot, first.q_ref[sample])]
-        shown += [(line, t.robot, t.q[min(sample, len(t.q) - 1)]) for line, t in zip(lines, tracks)]
-        for line, robot, q in shown:
-            p = arm_points(robot, q)
-            line.set_data(p[:, 0], p[:, 1])
-            line.set_3d_properties(p[:, 2])
-        title.set_text(f"t = {first.time[sample]:.2f} s")
-
+    size += size % 2                                     # H.264 wants even sides
+    idx = frame_indices(tracks[0].time, fps)
+    frames = _frames(tracks, idx, size)
     tmp = path.with_name(path.name + ".part" + suffix)
-    writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
     try:
-        # one draw per frame (FuncAnimation.save draws each frame twice)
-        with writer.saving(fig, tmp, dpi):
-            for k in range(len(idx)):
-                draw(k)
-                writer.grab_frame()
+        if suffix == ".gif":
+            # one adaptive palette for every frame: the scene's few colours, no dithering
+            palette = next(frames).quantize(colors=64, dither=0)
+            rest = [f.quantize(palette=palette, dither=0) for f in frames]
+            palette.save(tmp, save_all=True, append_images=rest, loop=0,
+                         duration=round(1000 / fps), optimize=False)
+        else:
+            cmd = [ffmpeg, "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
+                   "-s", f"{size}x{size}", "-r", f"{fps:g}", "-i", "-", "-pix_fmt", "yuv420p",
+                   "-f", "mp4", str(tmp)]
+            with subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
+                for frame in frames:
+                    proc.stdin.write(frame.tobytes())
+                _, err = proc.communicate()
+            if proc.returncode != 0:
+                raise ReplayError(f"{path}: ffmpeg failed: {err.decode(errors='replace').strip()}")
         tmp.replace(path)
     finally:
-        plt.close(fig)
         tmp.unlink(missing_ok=True)
     return path
 

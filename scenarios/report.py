@@ -206,40 +206,49 @@ def write_figures(results, out, paper: bool = False) -> list[Path]:
     reproduce.
     """
     out = Path(out)
+    done = [r for r in results if r.time.size]
+    if not done:
+        return []
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
-    done = [r for r in results if r.time.size]
-    paths = []
-    if not done:
-        return paths
     deg, mm = 180 / math.pi, 1e3
+    figures = {}     # axes count -> (figure, axes): matplotlib's axes and ticks cost more
+                     # to make than to draw, so figures of the same layout share them
 
     def stacked(name, title, key, indices, scale, ylabel, reference=None):
         """One axis per signal index, every run overlaid (the paper's figure layout)."""
-        # Fixed margins in inches instead of tight_layout: the layout pass measured every
-        # text box and took half the figures' time; these labels fit the margins below.
-        height = 2.2 * len(indices) + 1
-        fig, axes = plt.subplots(len(indices), 1, figsize=(8, height), sharex=True,
-                                 gridspec_kw=dict(left=0.11, right=0.98, top=1 - 0.4 / height,
-                                                  bottom=0.55 / height, hspace=0.12))
+        n = len(indices)
+        if n not in figures:
+            # Fixed margins in inches instead of tight_layout: the layout pass measured
+            # every text box and took half the figures' time; these labels fit the margins.
+            height = 2.2 * n + 1
+            fig = Figure(figsize=(8, height))
+            figures[n] = fig, fig.subplots(
+                n, 1, sharex=True, gridspec_kw=dict(left=0.11, right=0.98, top=1 - 0.4 / height,
+                                                    bottom=0.55 / height, hspace=0.12))
+        fig, axes = figures[n]
         for ax, i in zip(axes, indices):
+            for line in list(ax.lines):
+                line.remove()
+            ax.set_prop_cycle(None)        # every figure colours the runs alike
             if reference:
                 ax.plot(done[0].time, done[0].signals[f"{reference}[{i + 1}]"] * scale, "k--",
                         lw=1, label="reference")
             for r in done:
                 ax.plot(r.time, r.signals[f"{key}[{i + 1}]"] * scale, lw=1.2, label=r.name)
+            ax.relim()
+            ax.autoscale_view()
             ax.set_ylabel(ylabel(i))
-            ax.grid(alpha=0.3)
+            ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize=8)
         axes[0].set_title(title)
         axes[-1].set_xlabel("time [s]")
         path = out / name
         with atomic_write(path, "wb") as fh:
             fig.savefig(fh, dpi=110, format="png", pil_kwargs={"compress_level": 1})
-        plt.close(fig)
-        paths.append(path)
+        return path
 
     def joint_error_label(i):
         return f"e {_JOINT_LABEL[i].split()[0]} [deg]"
@@ -247,15 +256,16 @@ def write_figures(results, out, paper: bool = False) -> list[Path]:
     def cf(figure):   # only the paper's own scenario is compared with the paper's figures
         return f" (cf. paper Fig. {figure})" if paper else ""
 
-    stacked("fig10_joint_angles.png", "Joint angles" + cf(10), "q", range(5), deg,
-            lambda i: f"{_JOINT_LABEL[i]} [deg]", reference="q_ref")
-    stacked("fig12_joint_errors_234.png", "Joint errors θ2, θ3, θ4" + cf(12), "e",
-            (1, 2, 3), deg, joint_error_label)
-    stacked("fig12_joint_errors_all.png", "Joint errors, all joints", "e", range(5), deg,
-            joint_error_label)
-    stacked("fig13_tool_error.png", "Tool position error" + cf(13), "e_p", range(3),
-            mm, lambda k: f"e_{'xyz'[k]} [mm]")
-    return paths
+    return [
+        stacked("fig10_joint_angles.png", "Joint angles" + cf(10), "q", range(5), deg,
+                lambda i: f"{_JOINT_LABEL[i]} [deg]", reference="q_ref"),
+        stacked("fig12_joint_errors_all.png", "Joint errors, all joints", "e", range(5), deg,
+                joint_error_label),
+        stacked("fig12_joint_errors_234.png", "Joint errors θ2, θ3, θ4" + cf(12), "e",
+                (1, 2, 3), deg, joint_error_label),
+        stacked("fig13_tool_error.png", "Tool position error" + cf(13), "e_p", range(3),
+                mm, lambda k: f"e_{'xyz'[k]} [mm]"),
+    ]
 
 
 def write_summaries(results, out, title: str = "rvm1 scenario", source: str = "") -> tuple:

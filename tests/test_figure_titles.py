@@ -37,7 +37,9 @@ def test_own_scenario_figures_do_not_cite_the_paper(monkeypatch, result, tmp_pat
 
 def test_paper_scenario_figures_cite_the_paper_figures(monkeypatch, result, tmp_path):
     seen = titles(monkeypatch, result, tmp_path, paper=True)
-    assert [t for t in seen if "cf. paper Fig." in t] == [seen[0], seen[1], seen[3]]
+    citing = [t for t in seen if "cf. paper Fig." in t]
+    # the paper has Fig. 10, 12 and 13; the all-joints error figure is the project's own
+    assert len(citing) == 3 and set(seen) - set(citing) == {"Joint errors, all joints"}
 
 
 def test_only_the_shipped_paper_toml_is_the_paper_scenario(tmp_path):
