@@ -27,7 +27,7 @@ def main_run(args) -> int:
     """
     from .config import load_scenario
     from .durable import prepare_results_dir
-    from .report import csv_name, write_figures, write_run_files, write_summaries
+    from .report import csv_name, write_run_files, write_summaries
     from .loop import run
     from .plants import FMUPlant, fmu_path
     from .spec import ScenarioError
@@ -65,14 +65,12 @@ def main_run(args) -> int:
         print(f"rvm1 run: interrupted; {len(results)} of {len(runs)} runs finished{kept}",
               file=sys.stderr)
         return 130
-    figures = write_figures(results, out, paper=is_paper_scenario(args.scenario))
+    from .outputs import write_figures_and_views
+    views = write_figures_and_views(results, out, paper=is_paper_scenario(args.scenario),
+                                    animation=not args.no_animation)
     n_csv = sum(1 for r in results if r.time.size)
-    print(f"wrote {out}: {n_csv} CSV, {n_csv} full-rate .npz, {len(figures)} figures, "
+    print(f"wrote {out}: {n_csv} CSV, {n_csv} full-rate .npz, {len(views['figures'])} figures, "
           "summary.md, summary.json")
-    from .html_report import write_views
-    from .replay import tracks_from_results
-    views = write_views(out, animation=not args.no_animation,
-                        tracks=tracks_from_results(results))
     for key in ("animation", "page"):
         if views[key]:
             print(f"wrote {views[key]}")

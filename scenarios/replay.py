@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -56,12 +57,12 @@ class Track:
         """Sample times [s], shape (K,)."""
         return self.table["time"]
 
-    @property
+    @cached_property        # frames index them sample by sample: stacked once, not per sample
     def q(self) -> np.ndarray:
         """Joint angles [rad], shape (K, 5)."""
         return self.columns("q")
 
-    @property
+    @cached_property
     def q_ref(self) -> np.ndarray:
         """Reference joint angles [rad], shape (K, 5)."""
         return self.columns("q_ref")

@@ -29,7 +29,7 @@ import numpy as np
 from .durable import atomic_write
 from .metrics import METRIC_NAMES, RunResult
 
-__all__ = ["write_results", "write_run_files", "write_csv", "write_summaries", "write_figures",
+__all__ = ["FIGURE_NAMES", "write_results", "write_run_files", "write_csv", "write_summaries", "write_figures",
            "read_csv", "write_npz", "read_npz", "csv_name", "npz_name", "signal_unit",
            "default_record_every", "summary_rows"]
 
@@ -199,14 +199,22 @@ def _markdown(title, rows, source):
     return "\n".join(lines) + "\n"
 
 
-def write_figures(results, out, paper: bool = False) -> list[Path]:
+#: The figure files of a results folder, in the order :func:`write_figures` writes them.
+FIGURE_NAMES = ("fig10_joint_angles.png", "fig12_joint_errors_all.png",
+                "fig12_joint_errors_234.png", "fig13_tool_error.png")
+
+
+def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list[Path]:
     """The figures of every run with samples, overlaid; returns the files written.
 
     ``paper=True`` (the shipped ``paper.toml``) titles them with the paper figure they
-    reproduce.
+    reproduce; ``names`` (of :data:`FIGURE_NAMES`) selects the figures to write.
     """
     out = Path(out)
     done = [r for r in results if r.time.size]
+    unknown = set(names) - set(FIGURE_NAMES)
+    if unknown:
+        raise ValueError(f"names: no figure {sorted(unknown)}; the figures are {FIGURE_NAMES}")
     if not done:
         return []
     import matplotlib
@@ -219,6 +227,8 @@ def write_figures(results, out, paper: bool = False) -> list[Path]:
 
     def stacked(name, title, key, indices, scale, ylabel, reference=None):
         """One axis per signal index, every run overlaid (the paper's figure layout)."""
+        if name not in names:
+            return None
         n = len(indices)
         if n not in figures:
             # Fixed margins in inches instead of tight_layout: the layout pass measured
@@ -256,16 +266,17 @@ def write_figures(results, out, paper: bool = False) -> list[Path]:
     def cf(figure):   # only the paper's own scenario is compared with the paper's figures
         return f" (cf. paper Fig. {figure})" if paper else ""
 
-    return [
-        stacked("fig10_joint_angles.png", "Joint angles" + cf(10), "q", range(5), deg,
+    written = [
+        stacked(FIGURE_NAMES[0], "Joint angles" + cf(10), "q", range(5), deg,
                 lambda i: f"{_JOINT_LABEL[i]} [deg]", reference="q_ref"),
-        stacked("fig12_joint_errors_all.png", "Joint errors, all joints", "e", range(5), deg,
+        stacked(FIGURE_NAMES[1], "Joint errors, all joints", "e", range(5), deg,
                 joint_error_label),
-        stacked("fig12_joint_errors_234.png", "Joint errors θ2, θ3, θ4" + cf(12), "e",
+        stacked(FIGURE_NAMES[2], "Joint errors θ2, θ3, θ4" + cf(12), "e",
                 (1, 2, 3), deg, joint_error_label),
-        stacked("fig13_tool_error.png", "Tool position error" + cf(13), "e_p", range(3),
+        stacked(FIGURE_NAMES[3], "Tool position error" + cf(13), "e_p", range(3),
                 mm, lambda k: f"e_{'xyz'[k]} [mm]"),
     ]
+    return [path for path in written if path is not None]
 
 
 def write_summaries(results, out, title: str = "rvm1 scenario", source: str = "") -> tuple:

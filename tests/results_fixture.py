@@ -27,9 +27,14 @@ def paper_results(folder, step=5e-4):
 _SHARED = {}
 
 
+def shared_paper_run(tmp_path_factory):
+    """One :func:`paper_results` (folder, results) per test session (the replay, report and
+    outputs tests read it; a test that changes files copies the folder first)."""
+    if "run" not in _SHARED:
+        _SHARED["run"] = paper_results(tmp_path_factory.mktemp("paper"))
+    return _SHARED["run"]
+
+
 def shared_paper_results(tmp_path_factory):
-    """One :func:`paper_results` folder per test session (the replay and report tests read
-    it; a test that changes files copies it first)."""
-    if "folder" not in _SHARED:
-        _SHARED["folder"], _ = paper_results(tmp_path_factory.mktemp("paper"))
-    return _SHARED["folder"]
+    """The folder of :func:`shared_paper_run`."""
+    return shared_paper_run(tmp_path_factory)[0]

@@ -92,3 +92,45 @@ def test_mp4_is_written_with_ffmpeg_and_refused_clearly_without(results_dir, tmp
             write_animation(tracks, tmp_path / "replay.mp4")
     else:
         assert write_animation(tracks, tmp_path / "replay.mp4", fps=5).stat().st_size > 1000
+
+
+def test_replay_camera_is_orthographic_with_z_up_and_holds_the_view_cube():
+    import math
+
+    from rvm1.scenarios.replay import projection
+    centre, half, size = np.array([0.1, -0.2, 0.3]), 0.4, 400
+    project = projection(centre, half, size)
+    az, el = math.radians(-60), math.radians(30)        # matplotlib's default 3D view
+    toward = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    # depth is lost: points along the line of sight share a pixel
+    np.testing.assert_allclose(project(centre + 0.3 * toward), project(centre), atol=1e-9)
+    # lengths in the screen plane scale alike in every direction (no distortion)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        u = rng.normal(size=3)
+        u -= (u @ toward) * toward
+        shift = project(centre + u) - project(centre)
+        np.testing.assert_allclose(np.linalg.norm(shift), project.scale * np.linalg.norm(u))
+    assert project(centre + [0, 0, 0.1])[0, 1] < project(centre)[0, 1]      # z up the image
+    corners = centre + half * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1)
+                                        for z in (-1, 1)])
+    pixels = project(corners)
+    assert pixels.min() > 0 and pixels.max() < size
+
+
+def test_replay_frame_shows_each_run_in_its_colour_at_its_tool_point(results_dir, tmp_path):
+    from PIL import Image
+
+    from rvm1.scenarios.replay import COLOURS, projection, view_box
+    tracks = read_tracks(results_dir)
+    gif = write_animation(tracks, tmp_path / "replay.gif", fps=10, size=400)
+    idx = frame_indices(tracks[0].time, 10)
+    project = projection(*view_box(tracks, idx), 400)
+    last = tracks[-1]                                    # drawn last, so on top
+    colour = np.array([int(COLOURS[len(tracks) - 1][i:i + 2], 16) for i in (1, 3, 5)])
+    with Image.open(gif) as im:
+        for k in (0, len(idx) - 1):
+            im.seek(k)
+            rgb = np.asarray(im.convert("RGB"), dtype=float)
+            x, y = np.round(project(arm_points(last.robot, last.q[idx[k]])[-1])[0]).astype(int)
+            assert np.abs(rgb[y, x] - colour).max() < 40, (k, rgb[y, x], colour)

@@ -1,0 +1,103 @@
+"""The figures and views of a finished scenario, drawn on two cores where there are two.
+
+After its runs, ``rvm1 run`` draws four matplotlib figures, the replay GIF and the browser
+page: about half a second of CPU for the paper scenario, as much as the two runs and
+their files together. On Linux with more than one core, half of that work goes to one
+forked process: the parent has matplotlib and the results in memory already, so the fork
+costs milliseconds where a fresh process would import them again (about a second). The
+files are the same either way (:func:`write_figures_and_views` with ``parallel=False``
+draws everything in this process, and a test compares the two).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+from pathlib import Path
+
+from .html_report import write_views
+from .replay import ANIMATION_NAME, ReplayError, tracks_from_results, write_animation
+from .report import FIGURE_NAMES, write_figures
+
+__all__ = ["write_figures_and_views", "can_fork"]
+
+# Split so that both halves take about as long (paper scenario): the first figure of a
+# layout costs more than the next (its axes are made), the GIF about one figure.
+_HERE = FIGURE_NAMES[:2]
+_THERE = FIGURE_NAMES[2:]
+
+
+def can_fork() -> bool:
+    """Whether a forked worker is safe and useful here: Linux, two cores or more, and no
+    other thread in this process (a fork copies only the calling thread, so another
+    thread's locks would stay held in the child)."""
+    return (sys.platform.startswith("linux") and (os.cpu_count() or 1) > 1
+            and threading.active_count() == 1)
+
+
+def _worker_part(results, out, paper: bool, animation: bool, fps: float) -> dict:
+    """The forked worker's half: the last figures and the replay GIF."""
+    part = {"figures": write_figures(results, out, paper, names=_THERE), "animation": None,
+            "notes": []}
+    if animation:
+        try:
+            tracks = tracks_from_results(results)
+            if tracks:
+                part["animation"] = write_animation(tracks, Path(out) / ANIMATION_NAME, fps=fps)
+        except ReplayError as exc:
+            part["notes"].append(f"no replay: {exc}")
+    return part
+
+
+def write_figures_and_views(results, out, paper: bool = False, animation: bool = True,
+                            fps: float = 25.0, parallel: bool | None = None) -> dict:
+    """Figures (:func:`~rvm1.scenarios.report.write_figures`), replay GIF and browser page
+    of ``results`` in folder ``out``.
+
+    Parameters
+    ----------
+    results : list of RunResult
+    out : str or Path
+        The results folder (its run files and summaries already written).
+    paper : bool
+        The shipped ``paper.toml``: figures cite the paper's.
+    animation : bool
+        Also the replay GIF.
+    fps : float
+        Replay frames per simulated second.
+    parallel : bool, optional
+        Half the drawing in a forked process; default :func:`can_fork`.
+
+    Returns
+    -------
+    dict
+        ``{"figures": [Path], "animation": Path or None, "page": Path or None,
+        "notes": [str]}``; a note says why a view was not written.
+    """
+    parallel = can_fork() if parallel is None else parallel
+    args = (results, out, paper, animation, fps)
+    pool = future = None
+    if parallel:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
+        future = pool.submit(_worker_part, *args)
+    try:
+        figures = write_figures(results, out, paper, names=_HERE)
+        views = write_views(out, fps=fps, animation=False, tracks=tracks_from_results(results))
+        if future is None:
+            there = _worker_part(*args)
+        else:
+            from concurrent.futures.process import BrokenProcessPool
+            try:
+                there = future.result()
+            except BrokenProcessPool:      # the worker died (killed, out of memory): redo here
+                there = _worker_part(*args)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    by_name = {p.name: p for p in figures + there["figures"]}
+    return {"figures": [by_name[n] for n in FIGURE_NAMES if n in by_name],
+            "animation": there["animation"], "page": views["page"],
+            "notes": views["notes"] + there["notes"]}
