@@ -29,7 +29,6 @@ def main_run(args) -> int:
     from .durable import prepare_results_dir
     from .report import csv_name, write_run_files, write_summaries
     from .loop import run
-    from .plants import FMUPlant, fmu_path
     from .spec import ScenarioError
 
     results, runs, out = [], [], None
@@ -43,12 +42,10 @@ def main_run(args) -> int:
         except ValueError as exc:
             raise ScenarioError(str(exc)) from None
         source = str(args.scenario)
-        plants = {}
+        plants = {}          # FMUs opened by runs on the Python loop, reused by later ones
         try:
             for spec in runs:
-                if spec.fmu not in plants:
-                    plants[spec.fmu] = FMUPlant(fmu_path(spec.fmu))
-                result = run(spec, plants[spec.fmu], progress=not args.quiet)
+                result = run(spec, progress=not args.quiet, fmus=plants)
                 results.append(result)
                 if result.time.size:
                     write_run_files(result, out, args.record_every or scenario.record_every)

@@ -137,7 +137,7 @@ def _prepare(spec: RunSpec):
 
 
 def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
-        progress: bool = False) -> RunResult:
+        progress: bool = False, fmus: dict | None = None) -> RunResult:
     """Co-simulate one run.
 
     Parameters
@@ -148,6 +148,10 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
         spec's FMU for this run and close it afterwards.
     progress : bool
         Show a progress bar on stderr for runs longer than a second.
+    fmus : dict, optional
+        Without ``plant``: FMUs opened for earlier runs, by the spec's ``fmu``; a run on
+        the Python loop reuses one or adds it, and the caller closes them. A run on the
+        native loop opens none (opening one costs more than the paper run's loop).
 
     Returns
     -------
@@ -165,9 +169,13 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
         result.sampled_loop = check_sampled_loop(plant_robot, system, u0, spec.step, q0,
                                                  strict=spec.check_step)
         result.loop = _loop_kind(spec, sampled, plant)
-        own = plant is None and result.loop == "python"
+        own = plant is None and result.loop == "python" and fmus is None
         if own:
             plant = FMUPlant(fmu_path(spec.fmu))
+        elif plant is None and result.loop == "python":
+            if spec.fmu not in fmus:
+                fmus[spec.fmu] = FMUPlant(fmu_path(spec.fmu))
+            plant = fmus[spec.fmu]
     except (ScenarioError, ParameterError, ControllerError) as exc:
         result.message = str(exc)
         result.timing = {"total": time.perf_counter() - t_start}
