@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from rvm1.artifacts import build_dir
+from rvm1.artifacts import build_dir, mark_current
 from rvm1.parameters import SHIPPED_SETS
 
 
@@ -21,9 +21,12 @@ def main(argv=None) -> int:
     from rvm1.native_build import build_native_fmu
 
     for params in SHIPPED_SETS:
-        print(build_python_fmu(params=params, out_dir=out))
-        for version in (2, 3):
-            print(build_native_fmu(params=params, out_dir=out, fmi_version=version))
+        built = [build_python_fmu(params=params, out_dir=out)]
+        built += [build_native_fmu(params=params, out_dir=out, fmi_version=version)
+                  for version in (2, 3)]
+        for fmu in built:
+            mark_current(fmu)         # `rvm1 run` rebuilds an FMU whose sources have changed
+            print(fmu)
     return 0
 
 

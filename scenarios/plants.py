@@ -29,7 +29,8 @@ FMU_KINDS = artifacts.FMU_KINDS
 
 
 def fmu_path(kind: str, build: bool = True) -> Path:
-    """The FMU file of ``kind`` (``python``, ``native``: FMI 2.0) or a path; built if missing.
+    """The FMU file of ``kind`` (``python``, ``native``: FMI 2.0) or a path; built if missing
+    or built from other sources than the installed ones (:func:`rvm1.artifacts.is_current`).
 
     Only the default (``cad``) variant is needed: a run sets every parameter's start value.
     """
@@ -40,7 +41,7 @@ def fmu_path(kind: str, build: bool = True) -> Path:
                                 "existing FMU file")
         return path
     path = artifacts.build_dir() / artifacts.fmu_filename(kind)
-    if path.is_file() or not build:
+    if not build or artifacts.is_current(path):
         return path
     try:
         if kind == "python":
@@ -52,6 +53,7 @@ def fmu_path(kind: str, build: bool = True) -> Path:
     except ImportError as exc:
         raise ScenarioError(f"fmu: {path} does not exist and the {kind} FMU builder is not "
                             f"available ({exc}); run `make fmu`") from None
+    artifacts.mark_current(built)
     return Path(built)
 
 

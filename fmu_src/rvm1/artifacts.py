@@ -5,14 +5,16 @@ The file stem of a native FMU is also its modelIdentifier, so it is a C identifi
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
-from importlib import metadata
+from importlib import metadata, resources
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
-__all__ = ["FMU_KINDS", "MODEL_NAME", "build_dir", "fmu_filename", "fmu_stem"]
+__all__ = ["FMU_KINDS", "MODEL_NAME", "build_dir", "fmu_filename", "fmu_stem", "sources_digest",
+           "is_current", "mark_current"]
 
 #: modelName of every plant FMU, and the pythonfmu FMU's modelIdentifier (its slave class).
 MODEL_NAME = "RVM1Plant"
@@ -85,3 +87,47 @@ def build_dir() -> Path:
     if checkout is not None and (checkout / "build").is_dir():
         return checkout / "build"
     return Path.cwd() / "build"
+
+
+#: Packages an FMU is built from: the model package (the pythonfmu FMU carries a copy, the
+#: native builder writes the header and modelDescription from it), the C sources, the slave.
+_SOURCE_PACKAGES = ("rvm1", "rvm1.native_c", "rvm1.slave")
+_SOURCE_SUFFIXES = (".py", ".c", ".h", ".toml")
+
+
+def _source_files(folder):
+    for item in sorted(folder.iterdir(), key=lambda i: i.name):
+        if item.is_dir() and item.name != "__pycache__":
+            yield from _source_files(item)
+        elif item.is_file() and item.name.endswith(_SOURCE_SUFFIXES):
+            yield item
+
+
+def sources_digest() -> str:
+    """Digest of every source a plant FMU is built from (Python, C, parameter sets)."""
+    h = hashlib.sha256()
+    for package in _SOURCE_PACKAGES:
+        for item in _source_files(resources.files(package)):
+            h.update(item.name.encode() + b"\0" + item.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _stamp(fmu) -> Path:
+    fmu = Path(fmu)
+    return fmu.with_name(fmu.name + ".sources")
+
+
+def is_current(fmu) -> bool:
+    """Whether ``fmu`` exists and was built from the installed sources (:func:`mark_current`
+    wrote their digest beside it): an FMU left from older sources is not."""
+    try:
+        return Path(fmu).is_file() and _stamp(fmu).read_text().strip() == sources_digest()
+    except OSError:
+        return False
+
+
+def mark_current(fmu) -> Path:
+    """Record beside a freshly built ``fmu`` that it is built from the installed sources."""
+    stamp = _stamp(fmu)
+    stamp.write_text(sources_digest() + "\n")
+    return stamp
