@@ -232,14 +232,21 @@ def part_step(repeat: int) -> None:
           "sampled loop)")
 
 
-def _timed_process(cmd, cwd) -> float:
-    t0 = time.perf_counter()
+def _children_cpu() -> float:
+    import resource
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _timed_process(cmd, cwd) -> tuple:
+    """Wall time [s] of ``cmd`` and the CPU time [s] of it and its children (user + system)."""
+    cpu0, t0 = _children_cpu(), time.perf_counter()
     done = subprocess.run(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                           text=True)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
     if done.returncode != 0:
         raise SystemExit(f"bench_peers: {' '.join(map(str, cmd))} failed:\n{done.stderr}")
-    return wall
+    return wall, cpu
 
 
 def part_process(repeat: int) -> None:
@@ -254,12 +261,13 @@ def part_process(repeat: int) -> None:
             floors.append(_timed_process(floor_cmd, tmp))
             runs.append(_timed_process(rvm1_cmd + [str(Path(tmp) / f"out{k}")], tmp))
         sizes = sorted((p.name, p.stat().st_size) for p in (Path(tmp) / "out0").iterdir())
-    floor, whole = min(floors), min(runs)
-    print(f"\n[process] wall time of the whole process, best of {repeat} (interleaved)")
+    (floor, floor_cpu), (whole, whole_cpu) = min(floors), min(runs)
+    print(f"\n[process] wall time of the whole process, best of {repeat} (interleaved); CPU "
+          "time of that call, its worker processes included")
     floor_label = 'python -c "import control, fmpy"'
-    print(f"{floor_label:42s} {floor:7.2f} s")
+    print(f"{floor_label:42s} {floor:7.2f} s  (CPU {floor_cpu:.2f} s)")
     print(f"{'rvm1 run scenarios/paper.toml':42s} {whole:7.2f} s  (floor + {whole - floor:.2f} s, "
-          f"{whole / floor:.2f}x the floor)")
+          f"{whole / floor:.2f}x the floor; CPU {whole_cpu:.2f} s)")
     print(f"target: <= floor + 0.5 s: {verdict(whole - floor <= 0.5)}")
     print("files: " + ", ".join(f"{name} {size / 1e6:.2f} MB" for name, size in sizes))
 
