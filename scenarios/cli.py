@@ -27,9 +27,8 @@ def main_run(args) -> int:
     """
     from .config import load_scenario
     from .durable import prepare_results_dir
-    from .report import csv_name, write_figures, write_run_files, write_summaries
+    from .report import csv_name, write_run_files, write_summaries
     from .loop import run
-    from .plants import FMUPlant, fmu_path
     from .spec import ScenarioError
 
     results, runs, out = [], [], None
@@ -43,12 +42,10 @@ def main_run(args) -> int:
         except ValueError as exc:
             raise ScenarioError(str(exc)) from None
         source = str(args.scenario)
-        plants = {}
+        plants = {}          # FMUs opened by runs on the Python loop, reused by later ones
         try:
             for spec in runs:
-                if spec.fmu not in plants:
-                    plants[spec.fmu] = FMUPlant(fmu_path(spec.fmu))
-                result = run(spec, plants[spec.fmu], progress=not args.quiet)
+                result = run(spec, progress=not args.quiet, fmus=plants)
                 results.append(result)
                 if result.time.size:
                     write_run_files(result, out, args.record_every or scenario.record_every)
@@ -65,12 +62,12 @@ def main_run(args) -> int:
         print(f"rvm1 run: interrupted; {len(results)} of {len(runs)} runs finished{kept}",
               file=sys.stderr)
         return 130
-    figures = write_figures(results, out, paper=is_paper_scenario(args.scenario))
+    from .outputs import write_figures_and_views
+    views = write_figures_and_views(results, out, paper=is_paper_scenario(args.scenario),
+                                    animation=not args.no_animation)
     n_csv = sum(1 for r in results if r.time.size)
-    print(f"wrote {out}: {n_csv} CSV, {n_csv} full-rate .npz, {len(figures)} figures, "
+    print(f"wrote {out}: {n_csv} CSV, {n_csv} full-rate .npz, {len(views['figures'])} figures, "
           "summary.md, summary.json")
-    from .html_report import write_views
-    views = write_views(out, animation=not args.no_animation)
     for key in ("animation", "page"):
         if views[key]:
             print(f"wrote {views[key]}")
