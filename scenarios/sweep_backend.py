@@ -3,8 +3,8 @@
 :class:`RunnerBackend` turns each point of an expanded sweep into a :class:`Prepared`
 run (its table inputs, FMU, the runner's ``RunSpec`` and perturbed plant values, or why
 it cannot run) on the submitting side, and runs it on a worker
-(:func:`rvm1.scenarios.loop.run`; runs on the Python loop reuse one
-:class:`~rvm1.scenarios.plants.FMUPlant` per batch).
+(:func:`rvm1.scenarios.loop.run`; a batch's runs on the Python loop share one
+:class:`~rvm1.scenarios.plants.FMUPlant`).
 """
 
 from __future__ import annotations
@@ -207,42 +207,15 @@ class RunnerBackend:
 
     # ------------------------------------------------------------------- worker side
     def open_plant(self, fmu_path: str):
-        return _BatchPlant(fmu_path)
+        # FMUs opened by the batch's runs on the Python loop (run(..., fmus=)): the native
+        # loop steps the FMU's model core and needs no instance (10-50 ms to open one)
+        return {}
 
     def close_plant(self, plant) -> None:
-        plant.close()
+        while plant:
+            plant.popitem()[1].close()
 
     def run(self, job, fmu_path: str, plant):
         from .loop import run
-        spec = job[0].replace(fmu=fmu_path)
-        if plant.instance is not None:
-            result = run(spec, plant=plant.instance)
-        else:
-            # the native loop steps the FMU's model core and needs no instance; a run on
-            # the Python loop opens its own, and the batch's later runs share one
-            result = run(spec)
-            if result.loop == "python":
-                plant.open()
+        result = run(job[0].replace(fmu=fmu_path), fmus=plant)
         return result.status, result.message or "", result.metrics
-
-
-class _BatchPlant:
-    """The FMU instance a batch's runs share, opened when a run needs the Python loop.
-
-    Instantiating costs 10-50 ms (unpacking, loading, the model description), per batch
-    of about five Monte Carlo runs of ~50 ms: the native loop needs no instance at all.
-    """
-
-    def __init__(self, fmu_path: str):
-        self.path, self.instance = fmu_path, None
-
-    def open(self):
-        from .plants import FMUPlant
-        if self.instance is None:
-            self.instance = FMUPlant(self.path)
-        return self.instance
-
-    def close(self) -> None:
-        if self.instance is not None:
-            self.instance.close()
-            self.instance = None

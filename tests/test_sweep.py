@@ -615,17 +615,16 @@ def test_native_loop_runs_open_no_fmu_instance_and_python_loop_runs_share_one(tm
     runs = [p for p in backend.prepare(sweep, expand(sweep)) if p.error is None][:2]
     plant = backend.open_plant(runs[0].fmu)
     native = [backend.run(p.job, p.fmu, plant) for p in runs]
-    assert plant.instance is None                   # the C loop stepped the model core
+    assert not plant                                # the C loop stepped the model core
     python = []
     for p in runs:
         spec, values = p.job
         python.append(backend.run((spec.replace(loop="python"), values), p.fmu, plant))
         if len(python) == 1:
-            first = plant.instance
-            assert first is not None                # opened for the runs after the first
-    assert plant.instance is first                  # and reused by them
+            (first,) = plant.values()               # opened by the first run
+    assert list(plant.values()) == [first]          # and reused by the second
     backend.close_plant(plant)
-    assert plant.instance is None
+    assert not plant
     for (status_n, _, m_n), (status_p, _, m_p) in zip(native, python):
         assert status_n == status_p == "ok"
         assert m_p["rms_joint_error"] == pytest.approx(m_n["rms_joint_error"], rel=1e-9)
