@@ -272,6 +272,52 @@ def part_process(repeat: int) -> None:
     print("files: " + ", ".join(f"{name} {size / 1e6:.2f} MB" for name, size in sizes))
 
 
+def _machine_cpu() -> float | None:
+    """CPU seconds every process on the machine has used (Linux /proc/stat), or None."""
+    try:
+        with open("/proc/stat") as fh:
+            user, nice, system, _idle, _iowait, irq, softirq = map(int, fh.readline().split()[1:8])
+    except (OSError, ValueError):
+        return None
+    return (user + nice + system + irq + softirq) / os.sysconf("SC_CLK_TCK")
+
+
+def _process_cpu() -> float:
+    import resource
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+class _OtherLoad:
+    """How many cores other processes kept busy while a timing ran (own workers excluded).
+
+    A 2-worker or 2-thread figure on 2 cores means something only when that is near 0.
+    """
+
+    def __init__(self, client=None):
+        self.client = client
+
+    def _own(self) -> float:
+        own = _process_cpu()
+        if self.client is not None:
+            own += sum(self.client.run(_process_cpu).values())
+        return own
+
+    def __enter__(self):
+        self.machine, self.own, self.t0 = _machine_cpu(), self._own(), time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        wall, machine = time.perf_counter() - self.t0, _machine_cpu()
+        self.cores = (None if machine is None or self.machine is None else
+                      max(0.0, (machine - self.machine) - (self._own() - self.own)) / wall)
+        return False
+
+    def __str__(self):
+        return ("other load unknown" if self.cores is None else
+                f"other processes kept {self.cores:.2f} cores busy")
+
+
 def part_montecarlo(samples: int) -> None:
     from mujoco import rollout
 
@@ -285,16 +331,22 @@ def part_montecarlo(samples: int) -> None:
     prepared = RunnerBackend().prepare(sweep, expand(sweep))
     print(f"\n[montecarlo] {MONTECARLO.name}: {samples} runs ({sum(p.error is None for p in prepared)}"
           f" runnable), {os.cpu_count()} cores")
-    walls = {}
+    from distributed import Client
+
+    walls, others = {}, {}
     with tempfile.TemporaryDirectory(prefix="rvm1_bench_") as tmp:
-        res = sw.run_sweep(sweep, Path(tmp) / "serial", workers=0, progress=False, summary=False)
+        with _OtherLoad() as others["serial"]:
+            res = sw.run_sweep(sweep, Path(tmp) / "serial", workers=0, progress=False,
+                               summary=False)
         walls["serial"] = res.wall_time_s
         t0 = time.perf_counter()
         cluster = local_cluster(2)
         startup = time.perf_counter() - t0
         try:
-            res2 = sw.run_sweep(sweep, Path(tmp) / "dask", scheduler=cluster.scheduler_address,
-                                progress=False, summary=False)
+            with Client(cluster) as client, _OtherLoad(client) as others["2 workers"]:
+                res2 = sw.run_sweep(sweep, Path(tmp) / "dask",
+                                    scheduler=cluster.scheduler_address, progress=False,
+                                    summary=False)
         finally:
             cluster.close()
         walls["2 workers"] = res2.wall_time_s
@@ -317,20 +369,22 @@ def part_montecarlo(samples: int) -> None:
     for threads in (1, 2):
         datas = [mujoco.MjData(models[0]) for _ in range(threads)]
         chunk = 20                                      # bounds the recorded states' memory
-        t0 = time.perf_counter()
-        for k in range(0, len(models), chunk):
-            rollout.rollout(models[k:k + chunk], datas, state0, control)
-        mj[threads] = time.perf_counter() - t0
+        with _OtherLoad() as others[threads]:
+            t0 = time.perf_counter()
+            for k in range(0, len(models), chunk):
+                rollout.rollout(models[k:k + chunk], datas, state0, control)
+            mj[threads] = time.perf_counter() - t0
     per_run = sum(float(r["wall_time_s"]) for r in res.rows) / len(res.rows)
     print(f"{'rvm1 sweep, serial':42s} {walls['serial']:8.2f} s  ({1e3 * per_run:.1f} ms a run "
-          f"with its setup and metrics: {1e6 * per_run / n:.2f} us per step)")
+          f"with its setup and metrics: {1e6 * per_run / n:.2f} us per step; {others['serial']})")
     print(f"{'rvm1 sweep, 2 local Dask workers':42s} {walls['2 workers']:8.2f} s  "
           f"({walls['serial'] / walls['2 workers']:.2f}x serial on the running cluster; its "
           f"start {startup:.2f} s apart: {walls['2 workers'] + startup:.2f} s, "
-          f"{walls['serial'] / (walls['2 workers'] + startup):.2f}x, with it)")
-    print(f"{'MuJoCo rollout, 1 thread':42s} {mj[1]:8.2f} s")
-    print(f"{'MuJoCo rollout, 2 threads':42s} {mj[2]:8.2f} s  (models compiled in "
-          f"{t_compile:.2f} s, apart)")
+          f"{walls['serial'] / (walls['2 workers'] + startup):.2f}x, with it; "
+          f"{others['2 workers']})")
+    print(f"{'MuJoCo rollout, 1 thread':42s} {mj[1]:8.2f} s  ({others[1]})")
+    print(f"{'MuJoCo rollout, 2 threads':42s} {mj[2]:8.2f} s  ({mj[1] / mj[2]:.2f}x 1 thread; "
+          f"models compiled in {t_compile:.2f} s, apart; {others[2]})")
     print(f"(the same {len(robots)} plants, {n} RK4 steps of {base.step:g} s each; rvm1's times "
           "include preparing the runs, recording every signal, the metrics and the journal, "
           "MuJoCo's only the rollout. rvm1's controller keeps the nominal cad model, so its "
