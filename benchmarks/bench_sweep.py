@@ -7,8 +7,9 @@ link mass, ``--duration`` seconds each) and prints, per execution mode:
   number of cores);
 * the mean wall time of one run as the worker measured it (the run itself);
 * the per-run overhead beyond the run itself: ``(workers x wall - sum of run times) / runs``
-  (task scheduling, FMU shipping and instantiation per batch, result transfer, table
-  writing), with the cluster already running; the cluster's start-up is printed apart.
+  (task scheduling, FMU shipping, one FMU instance per batch on the Python loop, none on
+  the native loop, result transfer, table writing), with the cluster already running; the
+  cluster's start-up is printed apart.
 
 Usage::
 
