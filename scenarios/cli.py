@@ -118,8 +118,7 @@ def register(sub):
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar (there is none anyway when stderr is not a terminal)")
     p.add_argument("--no-animation", action="store_true",
-                   help="skip the 3D replay GIF (drawing it takes most of a short run's time); "
-                        "`rvm1 animate RESULTS` draws it later")
+                   help="skip the 3D replay GIF; `rvm1 animate RESULTS` draws it later")
     p.add_argument("--overwrite", action="store_true",
                    help="replace earlier results in --out (otherwise a folder holding "
                         "results is refused)")
