@@ -63,8 +63,14 @@ def main_run(args) -> int:
               file=sys.stderr)
         return 130
     from .outputs import write_figures_and_views
-    views = write_figures_and_views(results, out, paper=is_paper_scenario(args.scenario),
-                                    animation=not args.no_animation)
+    try:
+        views = write_figures_and_views(results, out, paper=is_paper_scenario(args.scenario),
+                                        animation=not args.no_animation)
+    except KeyboardInterrupt:
+        print(f"rvm1 run: interrupted while drawing the figures; every run finished and its "
+              f"files and the summaries are in {out} (`rvm1 animate {out} --html` draws the "
+              "views)", file=sys.stderr)
+        return 130
     n_csv = sum(1 for r in results if r.time.size)
     print(f"wrote {out}: {n_csv} CSV, {n_csv} full-rate .npz, {len(views['figures'])} figures, "
           "summary.md, summary.json")

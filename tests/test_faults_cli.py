@@ -296,3 +296,25 @@ def test_sweep_killed_mid_run_resumes_without_redoing_finished_runs(tmp_path):
     assert f"{8 - len(before)} run now" in done.stdout
     _, after = read_rows(table)
     assert sorted(int(r["run_index"]) for r in after) == list(range(8))
+
+
+@pytest.mark.slow
+def test_interrupt_while_drawing_keeps_every_run_file_and_exits_130(native_fmu_file, tmp_path):
+    import signal
+    import time
+    path = scenario(tmp_path, '[[run]]\nname = "a"\n[[run]]\nname = "b"\n', duration=1.5)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-c", CLI, "run", str(path), "--out", str(out),
+                             "--fmu", str(native_fmu_file), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = [proc.stdout.readline() for _ in range(2)]        # both runs finished
+    assert [line.split(":")[0] for line in lines] == ["a", "b"], lines + [proc.stderr.read()]
+    time.sleep(0.15)                          # past the runs' own interrupt handling
+    proc.send_signal(signal.SIGINT)                            # the figures take ~0.5 s
+    rest, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.skip("the figures were drawn before the interrupt arrived")
+    assert proc.returncode == 130, err
+    assert "interrupted while drawing" in err and "Traceback" not in err
+    assert {"a.csv", "a.npz", "b.csv", "b.npz", "summary.json"} <= {p.name for p in out.iterdir()}
+    assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
