@@ -33,10 +33,10 @@ typedef struct {
     double x[CMP_LTI_NX + 1], work[CMP_LTI_NX + 1];
 } ComponentData;
 
-int component_setup(ComponentData *d, const double *values, char *msg, size_t len);
-int component_outputs(const ComponentData *d, double *values, char *msg, size_t len);
+RVM1_INTERNAL int component_setup(ComponentData *d, const double *values, char *msg, size_t len);
+RVM1_INTERNAL int component_outputs(const ComponentData *d, double *values, char *msg, size_t len);
 /* The closed loop's qdd, computed only when read (fmu_core.c's lazy qdd). */
-int component_qdd(const ComponentData *d, double *values, char *msg, size_t len);
-int component_step(ComponentData *d, const double *values, double h, char *msg, size_t len);
+RVM1_INTERNAL int component_qdd(const ComponentData *d, double *values, char *msg, size_t len);
+RVM1_INTERNAL int component_step(ComponentData *d, const double *values, double h, char *msg, size_t len);
 
 #endif
