@@ -299,3 +299,30 @@ def test_a_step_rvm1_run_refuses_is_not_exported(tmp_path):
     with pytest.raises(SampledLoopError, match="too long"):
         export_run(spec, tmp_path)
     assert not list(tmp_path.rglob("*.fmu"))
+
+
+def test_exported_fmu_sources_built_without_visibility_flags_export_only_fmi_functions(
+        short_export, tmp_path):
+    """A tool that compiles an FMU's sources/ its own way (no -fvisibility=hidden) still
+    gets a binary whose only exported functions are the FMI API's (and the plant's
+    ``rvm1_test_*`` entry points, as in the built binaries)."""
+    import shutil
+    import subprocess
+    if shutil.which("cc") is None or shutil.which("nm") is None:
+        pytest.skip("needs a C compiler and nm (binutils)")
+    from rvm1.native_build import fmi_header_dir
+    _, files = short_export
+    for fmu in [*files["closed_loop"].values(), *files["components"].values()]:
+        folder = tmp_path / fmu.stem
+        with zipfile.ZipFile(fmu) as z:
+            z.extractall(folder)
+        sources = folder / "sources"
+        binary = tmp_path / f"{fmu.stem}.so"
+        subprocess.run(["cc", "-std=c99", "-O1", "-shared", "-fPIC", f"-I{sources}",
+                        f"-I{fmi_header_dir()}", *map(str, sorted(sources.glob("*.c"))),
+                        "-o", str(binary), "-lm"], check=True, capture_output=True, text=True)
+        out = subprocess.run(["nm", "-D", "--defined-only", str(binary)], check=True,
+                             capture_output=True, text=True).stdout
+        names = [line.split()[-1] for line in out.splitlines() if line.strip()]
+        others = [n for n in names if not n.startswith(("fmi2", "fmi3", "rvm1_test_"))]
+        assert names and not others, (fmu.name, others)

@@ -102,18 +102,18 @@ typedef struct {
 } Rvm1Controller;
 
 /* The per-kind laws. u has RVM1_CTRL_NU entries, tau RVM1_NJ. */
-void rvm1_lti_output(const Rvm1Lti *c, const double *u, double *tau);
-void rvm1_lti_update(Rvm1Lti *c, const double *u);
-void rvm1_pid_output(const Rvm1PidGravity *c, const double *u, double *tau);
-void rvm1_pid_update(Rvm1PidGravity *c, const double *u);
-void rvm1_ct_output(const Rvm1ComputedTorque *c, const double *u, double *tau);
-void rvm1_sf_output(const Rvm1StateFeedback *c, const double *u, double *tau);
+RVM1_INTERNAL void rvm1_lti_output(const Rvm1Lti *c, const double *u, double *tau);
+RVM1_INTERNAL void rvm1_lti_update(Rvm1Lti *c, const double *u);
+RVM1_INTERNAL void rvm1_pid_output(const Rvm1PidGravity *c, const double *u, double *tau);
+RVM1_INTERNAL void rvm1_pid_update(Rvm1PidGravity *c, const double *u);
+RVM1_INTERNAL void rvm1_ct_output(const Rvm1ComputedTorque *c, const double *u, double *tau);
+RVM1_INTERNAL void rvm1_sf_output(const Rvm1StateFeedback *c, const double *u, double *tau);
 
 /* Dispatch on c->kind. output never changes the state; update is a no-op for stateless
  * controllers. */
-void rvm1_ctrl_output(const Rvm1Controller *c, const double *u, double *tau);
-void rvm1_ctrl_update(Rvm1Controller *c, const double *u);
+RVM1_INTERNAL void rvm1_ctrl_output(const Rvm1Controller *c, const double *u, double *tau);
+RVM1_INTERNAL void rvm1_ctrl_update(Rvm1Controller *c, const double *u);
 /* Zero the controller state (LTI x, PID z). */
-void rvm1_ctrl_reset(Rvm1Controller *c);
+RVM1_INTERNAL void rvm1_ctrl_reset(Rvm1Controller *c);
 
 #endif
