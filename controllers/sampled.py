@@ -40,7 +40,9 @@ class Sampled:
 
     ``u`` is the runner's input vector (:data:`LAYOUT`, shape (30,)). ``output`` returns
     the torque ``tau[1..5]`` (shape (5,)) at ``t``; ``update`` advances the controller
-    state from ``t`` to ``t + h`` with ``u`` held.
+    state from ``t`` to ``t + h`` with ``u`` held. ``own_output(t, uc)`` and
+    ``own_update(t, uc)`` do the same on the controller's own input vector ``uc``
+    (``system.input_labels`` order, ``uc = u[input_index]``), the runner's hot path.
 
     Raises
     ------
@@ -57,7 +59,7 @@ class Sampled:
         n_in = len(perm)
         # A prefix of the layout is a view; anything else needs a gather per step.
         self._take = (slice(0, n_in) if np.array_equal(perm, np.arange(n_in)) else perm)
-        self._reorder = None if np.array_equal(out, np.arange(len(TAU))) else out
+        reorder = None if np.array_equal(out, np.arange(len(TAU))) else out
         discrete = _is_discrete(system)
         if discrete and system.dt is not True and abs(system.dt - h) > 1e-9 * h:
             raise ControllerError(
@@ -65,60 +67,84 @@ class Sampled:
                 f"the communication step is {h} s; they must match")
         self.discrete = discrete
         self.nstates = system.nstates
+        self._x0 = np.zeros(system.nstates)
         if isinstance(system, ct.StateSpace):
             lin = system if (discrete or system.nstates == 0) else ct.c2d(system, h, "zoh")
-            self._A, self._B, self._C, self._D = (np.asarray(m, dtype=float)
-                                                  for m in (lin.A, lin.B, lin.C, lin.D))
             #: the discrete matrices (A, B, C, D) the loop evaluates
-            self.matrices = (self._A, self._B, self._C, self._D)
-            self._x0 = np.zeros(system.nstates)
-            self.output, self.update = self._ss_output, self._ss_update
+            self.matrices = tuple(np.asarray(m, dtype=float) for m in (lin.A, lin.B, lin.C, lin.D))
+            self.own_output, self.own_update = _ss_functions(self, *self.matrices, reorder)
         else:
-            self._f, self._g = system.updfcn, system.outfcn
-            self._params = system.params
-            self._x0 = np.zeros(system.nstates)
-            self.output = self._nl_output
-            if system.nstates == 0:
-                self.update = self._no_update
-            elif discrete:
-                self.update = self._nl_discrete_update
-            else:
-                self.update = self._nl_rk4_update
+            self.own_output, self.own_update = _nl_functions(self, system, discrete, reorder)
         self.reset()
 
     def reset(self, x0=None):
         """Set the controller state (default zeros, shape (nstates,))."""
         self.x = self._x0.copy() if x0 is None else np.array(x0, dtype=float).reshape(self.nstates)
 
-    def _tau(self, y):
-        return y if self._reorder is None else y[self._reorder]
+    def output(self, t, u):
+        """The torque [N·m], shape (5,), at ``t`` for the layout vector ``u``."""
+        return self.own_output(t, u[self._take])
 
-    def _ss_output(self, t, u):
-        uc = u[self._take]
-        if self.nstates:
-            return self._tau(self._C @ self.x + self._D @ uc)
-        return self._tau(self._D @ uc)
+    def update(self, t, u):
+        """Advance the state over one step with the layout vector ``u`` held."""
+        self.own_update(t, u[self._take])
 
-    def _ss_update(self, t, u):
-        if self.nstates:
-            self.x = self._A @ self.x + self._B @ u[self._take]
 
-    def _nl_output(self, t, u):
-        return self._tau(np.asarray(self._g(t, self.x, u[self._take], self._params), dtype=float))
+# The evaluation functions are closures over one Sampled and its matrices or functions:
+# a step costs a few small numpy operations, so attribute look-ups and a reorder test per
+# call would be a visible share of it.
 
-    def _no_update(self, t, u):
-        pass
+def _ss_functions(sampled, A, B, C, D, reorder):
+    """``own_output``, ``own_update`` of a discrete state space ``x+ = A x + B u, y = C x + D u``."""
+    if sampled.nstates == 0:
+        def output(t, uc):
+            return D @ uc
 
-    def _nl_discrete_update(self, t, u):
-        self.x = np.asarray(self._f(t, self.x, u[self._take], self._params), dtype=float)
+        def update(t, uc):
+            pass
+    else:
+        def output(t, uc):
+            return C @ sampled.x + D @ uc
 
-    def _nl_rk4_update(self, t, u):
-        f, p, h, uc, x = self._f, self._params, self.h, u[self._take], self.x
-        k1 = np.asarray(f(t, x, uc, p), dtype=float)
-        k2 = np.asarray(f(t + h / 2, x + h / 2 * k1, uc, p), dtype=float)
-        k3 = np.asarray(f(t + h / 2, x + h / 2 * k2, uc, p), dtype=float)
-        k4 = np.asarray(f(t + h, x + h * k3, uc, p), dtype=float)
-        self.x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        def update(t, uc):
+            sampled.x = A @ sampled.x + B @ uc
+    return _reordered(output, reorder), update
+
+
+def _nl_functions(sampled, system, discrete, reorder):
+    """``own_output``, ``own_update`` of an nlsys: its raw ``outfcn``/``updfcn`` with its
+    ``params``; continuous states by one classical RK4 step with the inputs held."""
+    f, g, p, h = system.updfcn, system.outfcn, system.params, sampled.h
+    asarray = np.asarray
+
+    def output(t, uc):
+        return asarray(g(t, sampled.x, uc, p), dtype=float)
+
+    if system.nstates == 0:
+        def update(t, uc):
+            pass
+    elif discrete:
+        def update(t, uc):
+            sampled.x = asarray(f(t, sampled.x, uc, p), dtype=float)
+    else:
+        def update(t, uc):
+            x = sampled.x
+            k1 = asarray(f(t, x, uc, p), dtype=float)
+            k2 = asarray(f(t + h / 2, x + h / 2 * k1, uc, p), dtype=float)
+            k3 = asarray(f(t + h / 2, x + h / 2 * k2, uc, p), dtype=float)
+            k4 = asarray(f(t + h, x + h * k3, uc, p), dtype=float)
+            sampled.x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return _reordered(output, reorder), update
+
+
+def _reordered(output, reorder):
+    """``output`` with its result in ``tau[1..5]`` order (``reorder``: None if it already is)."""
+    if reorder is None:
+        return output
+
+    def tau(t, uc):
+        return output(t, uc)[reorder]
+    return tau
 
 
 def velocity_gain(system, u, x=None) -> np.ndarray:

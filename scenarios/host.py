@@ -284,18 +284,26 @@ class RealIO:
 
     ``read(row)`` copies the outputs into ``row``; ``step(t, h, values)`` sets the inputs
     and calls doStep. Both raise :class:`FMUError` on a status above WARNING.
+    :meth:`bind` gives the same two calls on rows of the caller's tables, with no copy.
+
+    Notes
+    -----
+    The functions are called without ctypes ``argtypes`` on arguments that are already
+    ctypes objects (the buffers' pointers are updated in place): fmpy's declared
+    prototypes convert every argument on every call, which costs about half a
+    microsecond a call, as much as a getReal of the plant's outputs itself.
     """
 
     def __init__(self, host: FMUHost, out_vrs, in_vrs):
         self.host = host
-        dll, c = host.fmu.dll, host.fmu.component
-        self._c = c
+        dll = host.fmu.dll
+        # the same loaded library, fresh function objects without fmpy's argtypes
+        raw = ctypes.CDLL(dll._name, handle=dll._handle)
+        self._c = ctypes.c_void_p(host.fmu.component)
         prefix = "fmi2" if host.fmi_version == 2 else "fmi3"
         real = "Real" if host.fmi_version == 2 else "Float64"
         self._names = (f"{prefix}Get{real}", f"{prefix}Set{real}", f"{prefix}DoStep")
-        self._get = getattr(dll, self._names[0])
-        self._set = getattr(dll, self._names[1])
-        self._do = getattr(dll, self._names[2])
+        self._get, self._set, self._do = (getattr(raw, name) for name in self._names)
         Vr, Real = ctypes.c_uint, ctypes.c_double
         self._n_out, self._n_in = len(out_vrs), len(in_vrs)
         self._vr_out = (Vr * self._n_out)(*out_vrs)
@@ -304,32 +312,83 @@ class RealIO:
         self._buf_in = (Real * self._n_in)()
         self._out = np.ctypeslib.as_array(self._buf_out)
         self._in = np.ctypeslib.as_array(self._buf_in)
+        n_out, n_in = ctypes.c_size_t(self._n_out), ctypes.c_size_t(self._n_in)
+        self._t, self._h = ctypes.c_double(), ctypes.c_double()
         if host.fmi_version == 3:
-            flags = [ctypes.c_bool() for _ in range(3)]
-            self._flags = flags + [ctypes.c_double()]
-            self._step_args = (True, *(ctypes.pointer(f) for f in self._flags))
-            self._get_args = (self._vr_out, self._n_out, self._buf_out, self._n_out)
-            self._set_args = (self._vr_in, self._n_in, self._buf_in, self._n_in)
+            self._flags = [ctypes.c_bool() for _ in range(3)] + [ctypes.c_double()]
+            self._step_args = (self._c, self._t, self._h, ctypes.c_bool(True),
+                               *(ctypes.pointer(f) for f in self._flags))
+            self._get_tail, self._set_tail = (n_out,), (n_in,)
         else:
-            self._step_args = (1,)
-            self._get_args = (self._vr_out, self._n_out, self._buf_out)
-            self._set_args = (self._vr_in, self._n_in, self._buf_in)
+            self._step_args = (self._c, self._t, self._h, ctypes.c_int(1))
+            self._get_tail = self._set_tail = ()
+        self._get_args = (self._c, self._vr_out, n_out, self._buf_out, *self._get_tail)
+        self._set_args = (self._c, self._vr_in, n_in, self._buf_in, *self._set_tail)
 
     def read(self, row) -> None:
         """Copy the outputs into ``row`` (shape (n_outputs,))."""
         mark = self.host._logged
-        status = self._get(self._c, *self._get_args)
+        status = self._get(*self._get_args)
         if status > WARNING:
             raise self.host.failure(self._names[0], status, mark)
         row[:] = self._out
 
     def step(self, t: float, h: float, values) -> None:
         """Set the inputs to ``values`` and step from ``t`` over ``h`` [s]."""
-        mark = self.host._logged
         self._in[:] = values
-        status = self._set(self._c, *self._set_args)
+        self._set_and_step(self._set_args, t, h)
+
+    def _set_and_step(self, set_args, t, h):
+        mark = self.host._logged
+        status = self._set(*set_args)
         if status > WARNING:
             raise self.host.failure(self._names[1], status, mark, f" at t = {t:.6g} s")
-        status = self._do(self._c, t, h, *self._step_args)
+        self._t.value, self._h.value = t, h
+        status = self._do(*self._step_args)
         if status > WARNING:
             raise self.host.failure(self._names[2], status, mark, f" at t = {t:.6g} s")
+
+    def bind(self, out_rows: np.ndarray, out_start: int, in_rows: np.ndarray):
+        """``read(k)`` and ``step(k, t, h)`` on rows of two tables, without copies.
+
+        Parameters
+        ----------
+        out_rows : ndarray, shape (n, m), C-contiguous float64
+            ``read(k)`` writes the outputs into ``out_rows[k, out_start:out_start + n_outputs]``.
+        out_start : int
+        in_rows : ndarray, shape (n, n_inputs), C-contiguous float64
+            ``step(k, t, h)`` sets the inputs to ``in_rows[k]`` and steps from ``t`` over ``h`` [s].
+
+        The tables must outlive the two functions (they hold references to them).
+        """
+        for name, arr, width in (("out_rows", out_rows, out_start + self._n_out),
+                                 ("in_rows", in_rows, self._n_in)):
+            if (not isinstance(arr, np.ndarray) or arr.dtype != np.float64 or arr.ndim != 2
+                    or not arr.flags.c_contiguous or arr.shape[1] < width):
+                raise ValueError(f"RealIO.bind: {name} must be a C-contiguous float64 table "
+                                 f"with at least {width} columns")
+        get, get_name, host = self._get, self._names[0], self.host
+        out_ptr, in_ptr = ctypes.c_void_p(), ctypes.c_void_p()
+        get_args = (self._c, self._vr_out, ctypes.c_size_t(self._n_out), out_ptr, *self._get_tail)
+        set_args = (self._c, self._vr_in, ctypes.c_size_t(self._n_in), in_ptr, *self._set_tail)
+        out_base = out_rows.ctypes.data + out_start * 8
+        out_stride, in_base, in_stride = out_rows.strides[0], in_rows.ctypes.data, in_rows.strides[0]
+        n_out_rows, n_in_rows = len(out_rows), len(in_rows)
+
+        def read(k: int) -> None:
+            if not 0 <= k < n_out_rows:
+                raise IndexError(f"row {k} outside the output table of {n_out_rows} rows")
+            out_ptr.value = out_base + k * out_stride
+            mark = host._logged
+            status = get(*get_args)
+            if status > WARNING:
+                raise host.failure(get_name, status, mark)
+
+        def step(k: int, t: float, h: float) -> None:
+            if not 0 <= k < n_in_rows:
+                raise IndexError(f"row {k} outside the input table of {n_in_rows} rows")
+            in_ptr.value = in_base + k * in_stride
+            self._set_and_step(set_args, t, h)
+
+        read.tables = step.tables = (out_rows, in_rows)
+        return read, step

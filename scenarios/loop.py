@@ -239,23 +239,80 @@ def _loop_kind(spec, sampled, plant) -> str:
     return "native" if not why and _native_plant(spec, plant) and library() is not None else "python"
 
 
+#: The controller inputs the reference gives: group -> Reference attribute.
+_REFERENCE = {"q_ref": "q", "qd_ref": "qd", "qdd_ref": "qdd"}
+
+
+class _Table:
+    """One row a sample: the controller's inputs (its own order), then the plant outputs.
+
+    The plant's getReal writes each row in place from column ``read_start`` on: the
+    controller's trailing plant-output inputs (``q``, ``qd``, ``G`` ...) first, then the
+    other plant outputs, so that for the usual input order (references first) the
+    controller's input vector ``rows[k, :n_in]`` is complete without a copy. Plant outputs
+    the controller reads before a reference input are copied into place (``copies``).
+
+    Attributes
+    ----------
+    rows : ndarray, shape (n + 1, width)
+        Reference columns filled for every sample, the rest NaN until read.
+    inputs : ndarray, shape (n + 1, n_in)
+        View of the controller's input columns.
+    read_names : list of str
+        Plant outputs in the order read into ``rows[k, read_start:]``.
+    y_cols : ndarray, shape (21,)
+        Column of each :data:`PLANT_OUTPUTS` entry.
+    copies : list of (slice, slice)
+        ``rows[k, dst] = rows[k, src]`` after each read.
+    """
+
+    def __init__(self, names, ref, n: int):
+        names = list(names)
+        measured = [name in PLANT_OUTPUTS.names for name in names]
+        start = len(names)
+        while start > 0 and measured[start - 1]:
+            start -= 1
+        tail = names[start:]
+        self.read_start = start
+        self.read_names = tail + [name for name in PLANT_OUTPUTS.names if name not in tail]
+        column = {name: start + i for i, name in enumerate(self.read_names)}
+        self.y_cols = np.array([column[name] for name in PLANT_OUTPUTS.names], dtype=np.intp)
+        self.rows = np.full((n + 1, start + len(self.read_names)), np.nan)
+        self.inputs = self.rows[:, :len(names)]
+        pairs = []
+        for i, name in enumerate(names[:start]):
+            if measured[i]:
+                pairs.append((i, column[name]))
+            else:
+                group, _, index = name[:-1].partition("[")
+                self.rows[:, i] = getattr(ref, _REFERENCE[group])[:n + 1, int(index) - 1]
+        self.copies = _runs(pairs)
+
+    def plant_outputs(self, end: int) -> np.ndarray:
+        """The plant outputs of samples ``[0, end)`` in :data:`PLANT_OUTPUTS` order, shape (end, 21)."""
+        return self.rows[:end, self.y_cols]
+
+
+def _runs(pairs):
+    """(dst, src) column pairs as (dst slice, src slice) runs of consecutive columns."""
+    runs = []
+    for dst, src in pairs:
+        if runs and runs[-1][0][1] == dst and runs[-1][1][1] == src:
+            runs[-1] = ((runs[-1][0][0], dst + 1), (runs[-1][1][0], src + 1))
+        else:
+            runs.append(((dst, dst + 1), (src, src + 1)))
+    return [(slice(*d), slice(*s)) for d, s in runs]
+
+
 def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     h = spec.step
     n = len(t) - 1
-    Y = np.full((n + 1, len(PLANT_OUTPUTS)), np.nan)
+    table = _Table(sampled.system.input_labels, ref, n)
+    W, UC, copies = table.rows, table.inputs, table.copies
     TAU = np.full((n + 1, N), np.nan)
-    QQ = np.ascontiguousarray(np.hstack([ref.q, ref.qd]))
-    QDD = ref.qdd
-    u = np.zeros(len(INPUTS))
-    # the reference and measured (q, qd) pairs are adjacent groups: one copy each
-    u_ref, u_meas = INPUTS.find("q_ref", "qd_ref"), INPUTS.find("q", "qd")
-    u_qdd, u_g = INPUTS.find("qdd_ref"), INPUTS.find("G")
-    y_meas, y_g = PLANT_OUTPUTS.find("q", "qd"), PLANT_OUTPUTS.find("G")
-    names = sampled.system.input_labels
-    use_g = any(s.startswith("G[") for s in names)
-    use_qdd = any(s.startswith("qdd_ref[") for s in names)
-    read, step_plant = plant.read, plant.step
-    output, update = sampled.output, sampled.update
+    read, step_plant = plant.bind(table.read_names, W, table.read_start, TAU)
+    output, update = sampled.own_output, sampled.own_update
+    q_cols, qd_cols = table.y_cols[_Q_OUT], table.y_cols[_QD_OUT]
     limit = spec.divergence_limit
     bar = _progress_bar(spec.name, n, progress)
     shown = 0
@@ -271,19 +328,16 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
         for k in range(n + 1):
             tk = t[k]
             c0 = clock()
-            row = Y[k]
-            read(row)
+            read(k)
             c1 = clock()
-            u[u_ref] = QQ[k]
-            u[u_meas] = row[y_meas]
-            if use_qdd:
-                u[u_qdd] = QDD[k]
-            if use_g:
-                u[u_g] = row[y_g]
+            if copies:
+                row = W[k]
+                for dst, src in copies:
+                    row[dst] = row[src]
+            uc = UC[k]
             c2 = clock()
-            tau = output(tk, u)
+            TAU[k] = output(tk, uc)
             c3 = clock()
-            TAU[k] = tau
             recorded = k + 1
             t_fmu += c1 - c0
             t_ctrl += c3 - c2
@@ -291,21 +345,21 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
                 break
             c4 = clock()
             try:
-                step_plant(tk, h, tau)
+                step_plant(k, tk, h)
             except RuntimeError as exc:
                 # a blown-up state can make the FMU fail: report it as divergence if it is one
-                stop = _divergence(Y, TAU, ref.q, 0, k + 1, limit)
+                stop = _divergence(W, TAU, ref.q, 0, k + 1, limit, q_cols, qd_cols)
                 if stop is None:
                     raise
                 failure = f" (then the FMU failed: {exc})"
                 break
             c5 = clock()
-            update(tk, u)
+            update(tk, uc)
             c6 = clock()
             t_fmu += c5 - c4
             t_ctrl += c6 - c5
             if k % block == block - 1:
-                stop = _divergence(Y, TAU, ref.q, k - block + 1, k + 1, limit)
+                stop = _divergence(W, TAU, ref.q, k - block + 1, k + 1, limit, q_cols, qd_cols)
                 if stop is not None:
                     break
                 bar.update(k - shown)
@@ -315,16 +369,17 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
         # recorded so far with the run, then let run() (or the caller) report the failure
         bar.close()
         result.time = t[:recorded].copy()
-        result.signals = _signals(Y[:recorded], TAU[:recorded], ref, recorded)
+        result.signals = _signals(table.plant_outputs(recorded), TAU[:recorded], ref, recorded)
         raise
     if stop is None:
-        stop = _divergence(Y, TAU, ref.q, (n // block) * block, min(k + 1, n + 1), limit)
+        stop = _divergence(W, TAU, ref.q, (n // block) * block, min(k + 1, n + 1), limit,
+                           q_cols, qd_cols)
     bar.update(min(k, n) - shown)
     bar.close()
     loop_time = clock() - loop_start
     result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl,
                          loop_cpu=time.process_time() - cpu_start)
-    _finish(result, t, Y, TAU, ref, stop, spec, failure)
+    _finish(result, t, table.plant_outputs(n + 1), TAU, ref, stop, spec, failure)
 
 
 def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
@@ -394,12 +449,13 @@ def _divergence_message(stop, t, h, limit, sampled_loop) -> str:
     return f"diverged at t = {t[k_bad]:.6g} s: {what} (step {h:g} s; {why})"
 
 
-def _divergence(Y, TAU, q_ref, lo, hi, limit):
-    """First (sample, joint, value, cause) in samples [lo, hi) beyond ``limit`` or non-finite."""
+def _divergence(Y, TAU, q_ref, lo, hi, limit, q_cols=_Q_OUT, qd_cols=_QD_OUT):
+    """First (sample, joint, value, cause) in samples [lo, hi) beyond ``limit`` or non-finite
+    (``q_cols``, ``qd_cols``: the columns of q and qd in ``Y``)."""
     if hi <= lo:
         return None
-    err = np.abs(q_ref[lo:hi] - Y[lo:hi, _Q_OUT])
-    bad = ~(err <= limit) | ~np.isfinite(TAU[lo:hi]) | ~np.isfinite(Y[lo:hi, _QD_OUT])
+    err = np.abs(q_ref[lo:hi] - Y[lo:hi, q_cols])
+    bad = ~(err <= limit) | ~np.isfinite(TAU[lo:hi]) | ~np.isfinite(Y[lo:hi, qd_cols])
     if not bad.any():
         return None
     k, j = np.argwhere(bad)[0]

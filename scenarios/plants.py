@@ -131,6 +131,22 @@ class FMUPlant:
         self.host.reset()
         self.host.initialize(values, start_time)
 
+    def bind(self, names, out_rows, out_start: int, in_rows):
+        """Per-step calls on tables: ``read(k)``, ``step(k, t, h)`` (the runner's hot path).
+
+        Parameters
+        ----------
+        names : sequence of str
+            Plant outputs (names of :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`)
+            ``read(k)`` writes into ``out_rows[k, out_start:out_start + len(names)]``.
+        out_rows : ndarray, shape (n, m), C-contiguous float64
+        out_start : int
+        in_rows : ndarray, shape (n, 5), C-contiguous float64
+            ``step(k, t, h)`` sets ``tau`` to ``in_rows[k]`` [N·m] and steps from ``t`` over ``h`` [s].
+        """
+        io = self.host.real_io([BY_NAME[n].vr for n in names], vrs("tau"))
+        return io.bind(out_rows, out_start, in_rows)
+
     def close(self) -> None:
         """Terminate and free the instance; remove the unpacked FMU."""
         self.host.close()
@@ -177,6 +193,20 @@ class ModelPlant:
 
     def step(self, t: float, h: float, tau) -> None:
         self.q, self.qd = advance(self.robot, self.q, self.qd, tau, h, self.h_max)
+
+    def bind(self, names, out_rows, out_start: int, in_rows):
+        """``read(k)``, ``step(k, t, h)`` on tables, as :meth:`FMUPlant.bind`."""
+        cols = [PLANT_OUTPUTS.index(name) for name in names]
+        where = slice(out_start, out_start + len(cols))
+        row = np.empty(len(PLANT_OUTPUTS))
+
+        def read(k):
+            self.read(row)
+            out_rows[k, where] = row[cols]
+
+        def step(k, t, h):
+            self.step(t, h, in_rows[k])
+        return read, step
 
     def close(self) -> None:
         pass
