@@ -122,6 +122,16 @@ def _gravity_term(model, gravity, inputs: Layout):
     return lambda u: zero
 
 
+def _error_slices(inputs: Layout):
+    """Slices of (q_ref, qd_ref) and (q, qd) in ``inputs``: one subtraction gives (e, edot).
+
+    The shipped laws run every communication step, and each numpy operation on a
+    5-vector costs about a third of a microsecond, so they use as few as give the same
+    floating-point result.
+    """
+    return inputs.find("q_ref", "qd_ref"), inputs.find("q", "qd")
+
+
 # --------------------------------------------------------------------------- controllers
 
 def pd_gravity(model: Robot, Kp=PAPER_KP, Kd=PAPER_KD, gravity: str = "model",
@@ -144,10 +154,11 @@ def pd_gravity(model: Robot, Kp=PAPER_KP, Kd=PAPER_KD, gravity: str = "model",
     params = {"Kp": _vector(Kp, "Kp", "N·m/rad"), "Kd": _vector(Kd, "Kd", "N·m·s/rad")}
     inputs = _inputs(gravity)
     g = _gravity_term(model, gravity, inputs)
-    q_ref, qd_ref, q, qd = (inputs.find(k) for k in REQUIRED_INPUTS)
+    refs, meas = _error_slices(inputs)
 
     def out(t, x, u, p):
-        return p["Kp"] * (u[q_ref] - u[q]) + p["Kd"] * (u[qd_ref] - u[qd]) + g(u)
+        d = u[refs] - u[meas]
+        return p["Kp"] * d[:N] + p["Kd"] * d[N:] + g(u)
 
     return _with_twin(ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params,
                                name=name), "pd_gravity", model, gravity)
@@ -178,17 +189,20 @@ def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
               "limit": _vector(integral_limit, "integral_limit", "N·m", positive=True)}
     inputs = _inputs(gravity)
     g = _gravity_term(model, gravity, inputs)
-    q_ref, qd_ref, q, qd = (inputs.find(k) for k in REQUIRED_INPUTS)
+    q_ref, q = inputs.find("q_ref"), inputs.find("q")
+    refs, meas = _error_slices(inputs)
 
     def upd(t, x, u, p):
         e = u[q_ref] - u[q]
         held = (np.abs(p["Ki"] * x) >= p["limit"]) & (e * x * p["Ki"] > 0)
-        return np.where(held, 0.0, e)
+        e[held] = 0.0
+        return e
 
     def out(t, x, u, p):
-        integral = np.clip(p["Ki"] * x, -p["limit"], p["limit"])
-        return (p["Kp"] * (u[q_ref] - u[q]) + integral + p["Kd"] * (u[qd_ref] - u[qd])
-                + g(u))
+        # np.clip's result for limit >= 0, at half its cost (it is called every step)
+        integral = np.minimum(np.maximum(p["Ki"] * x, -p["limit"]), p["limit"])
+        d = u[refs] - u[meas]
+        return p["Kp"] * d[:N] + integral + p["Kd"] * d[N:] + g(u)
 
     return _with_twin(ct.nlsys(upd, out, inputs=list(inputs.names), outputs=TAU,
                                states=signal_names("z"), params=params, name=name),
@@ -213,12 +227,13 @@ def computed_torque(model: Robot, Kp=(400.0,) * N, Kd=(40.0,) * N,
     model = _model(model)
     params = {"Kp": _vector(Kp, "Kp", "1/s²"), "Kd": _vector(Kd, "Kd", "1/s")}
     inputs = _inputs("none", extra=("qdd_ref",))
-    q_ref, qd_ref, q, qd = (inputs.find(k) for k in REQUIRED_INPUTS)
-    qdd_ref = inputs.find("qdd_ref")
+    q, qd, qdd_ref = inputs.find("q"), inputs.find("qd"), inputs.find("qdd_ref")
+    refs, meas = _error_slices(inputs)
     terms = model_terms(model)
 
     def out(t, x, u, p):
-        v = u[qdd_ref] + p["Kp"] * (u[q_ref] - u[q]) + p["Kd"] * (u[qd_ref] - u[qd])
+        d = u[refs] - u[meas]
+        v = u[qdd_ref] + p["Kp"] * d[:N] + p["Kd"] * d[N:]
         return terms.inverse_dynamics(u[q], u[qd], v)
 
     return _with_twin(ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params,

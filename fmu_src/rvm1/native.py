@@ -166,6 +166,11 @@ def _ptr(a: np.ndarray) -> int:
     return a.ctypes.data
 
 
+def _one_sample(x) -> bool:
+    """Whether ``x`` is one sample as an array (the fast path; anything else is checked)."""
+    return type(x) is np.ndarray and x.shape == (5,)
+
+
 def _samples(x, what) -> np.ndarray:
     arr = np.ascontiguousarray(x, dtype=float)
     if arr.shape[-1:] != (5,):
@@ -209,19 +214,27 @@ class NativeModel:
         if self.lib.rvm1_params_init(self._params, _ptr(values), msg, _MSG) != 0:
             raise NativeError(f"parameter set {robot.name!r}: {msg.value.decode()}")
         self.params_ptr = ctypes.addressof(self._params)
-        self._q1, self._out1 = np.zeros(5), np.zeros(5)
-        self._q1p, self._out1p = _ptr(self._q1), _ptr(self._out1)
-        self._grav = self.lib.rvm1_gravity
+        # One sample (a controller's call every step): preallocated buffers and calls
+        # without argtypes on ready ctypes arguments (argument conversion and
+        # ndarray.ctypes cost microseconds, more than the C work).
+        self._one = np.zeros((4, 5))            # q, qd, qdd, out
+        self._q1, self._qd1, self._qdd1, self._out1 = self._one
+        raw = ctypes.CDLL(self.lib._name, handle=self.lib._handle)
+        p, one = ctypes.c_void_p(self.params_ptr), ctypes.c_long(1)
+        q1, qd1, qdd1, out1 = (ctypes.c_void_p(_ptr(self._one) + 40 * i) for i in range(4))
+        self._gravity_1 = (raw.rvm1_gravity, (p, one, q1, out1))
+        self._inverse_1 = (raw.rvm1_inverse_dynamics, (p, one, q1, qd1, qdd1, out1))
 
     def gravity(self, q) -> np.ndarray:
         """G(q) [N·m], shape (5,) or (n, 5)."""
-        if np.ndim(q) == 1 and len(q) == 5:
+        if _one_sample(q):
             self._q1[:] = q
-            self._grav(self.params_ptr, 1, self._q1p, self._out1p)
+            fn, args = self._gravity_1
+            fn(*args)
             return self._out1.copy()
         q = _samples(q, "q")
         out = np.empty_like(q)
-        self._grav(self.params_ptr, q.size // 5, _ptr(q), _ptr(out))
+        self.lib.rvm1_gravity(self.params_ptr, q.size // 5, _ptr(q), _ptr(out))
         return out
 
     def mass_matrix(self, q) -> np.ndarray:
@@ -233,6 +246,11 @@ class NativeModel:
 
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
         """tau = M qdd + C qd + G + friction [N·m], shape (5,) or (n, 5)."""
+        if _one_sample(q) and _one_sample(qd) and _one_sample(qdd):
+            self._q1[:], self._qd1[:], self._qdd1[:] = q, qd, qdd
+            fn, args = self._inverse_1
+            fn(*args)
+            return self._out1.copy()
         q, qd, qdd = _samples(q, "q"), _samples(qd, "qd"), _samples(qdd, "qdd")
         if not q.shape == qd.shape == qdd.shape:
             raise ValueError(f"q, qd, qdd: shapes differ ({q.shape}, {qd.shape}, {qdd.shape})")
