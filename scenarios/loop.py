@@ -239,6 +239,9 @@ def _loop_kind(spec, sampled, plant) -> str:
     return "native" if not why and _native_plant(spec, plant) and library() is not None else "python"
 
 
+#: One step in this many is timed piece by piece (``timing["fmu"]``, ``["controller"]``).
+TIMED_EVERY = 16
+
 #: The controller inputs the reference gives: group -> Reference attribute.
 _REFERENCE = {"q_ref": "q", "qd_ref": "qd", "qdd_ref": "qdd"}
 
@@ -317,7 +320,11 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     bar = _progress_bar(spec.name, n, progress)
     shown = 0
     clock = time.perf_counter
-    t_fmu = t_ctrl = 0.0
+    # the FMU / controller split is timed on one sample in TIMED_EVERY (six clock reads
+    # every step would cost about 0.4 us, a twentieth of the step), and the medians scaled
+    # (a preempted sample would otherwise count TIMED_EVERY times)
+    split = np.zeros((n // TIMED_EVERY + 1, 2))
+    timed_steps = 0
     block = 64
     stop = None
     failure = ""
@@ -327,23 +334,25 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     try:
         for k in range(n + 1):
             tk = t[k]
-            c0 = clock()
+            timed = not k % TIMED_EVERY
+            if timed:
+                c0 = clock()
             read(k)
-            c1 = clock()
+            if timed:
+                c1 = clock()
             if copies:
                 row = W[k]
                 for dst, src in copies:
                     row[dst] = row[src]
             uc = UC[k]
-            c2 = clock()
+            if timed:
+                c2 = clock()
             TAU[k] = output(tk, uc)
-            c3 = clock()
             recorded = k + 1
-            t_fmu += c1 - c0
-            t_ctrl += c3 - c2
             if k == n:
                 break
-            c4 = clock()
+            if timed:
+                c3 = clock()
             try:
                 step_plant(k, tk, h)
             except RuntimeError as exc:
@@ -353,11 +362,12 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
                     raise
                 failure = f" (then the FMU failed: {exc})"
                 break
-            c5 = clock()
+            if timed:
+                c4 = clock()
             update(tk, uc)
-            c6 = clock()
-            t_fmu += c5 - c4
-            t_ctrl += c6 - c5
+            if timed:
+                split[timed_steps] = c1 - c0 + c4 - c3, c3 - c2 + clock() - c4
+                timed_steps += 1
             if k % block == block - 1:
                 stop = _divergence(W, TAU, ref.q, k - block + 1, k + 1, limit, q_cols, qd_cols)
                 if stop is not None:
@@ -377,6 +387,8 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     bar.update(min(k, n) - shown)
     bar.close()
     loop_time = clock() - loop_start
+    t_fmu, t_ctrl = (np.median(split[:timed_steps], axis=0) * min(k, n)).tolist() \
+        if timed_steps else (0.0, 0.0)
     result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl,
                          loop_cpu=time.process_time() - cpu_start)
     _finish(result, t, table.plant_outputs(n + 1), TAU, ref, stop, spec, failure)
