@@ -115,24 +115,24 @@ def _nl_functions(sampled, system, discrete, reorder):
     """``own_output``, ``own_update`` of an nlsys: its raw ``outfcn``/``updfcn`` with its
     ``params``; continuous states by one classical RK4 step with the inputs held."""
     f, g, p, h = system.updfcn, system.outfcn, system.params, sampled.h
-    asarray = np.asarray
+    asarray, f64 = np.asarray, np.dtype(float)
 
     def output(t, uc):
-        return asarray(g(t, sampled.x, uc, p), dtype=float)
+        return asarray(g(t, sampled.x, uc, p), dtype=f64)
 
     if system.nstates == 0:
         def update(t, uc):
             pass
     elif discrete:
         def update(t, uc):
-            sampled.x = asarray(f(t, sampled.x, uc, p), dtype=float)
+            sampled.x = asarray(f(t, sampled.x, uc, p), dtype=f64)
     else:
         def update(t, uc):
             x = sampled.x
-            k1 = asarray(f(t, x, uc, p), dtype=float)
-            k2 = asarray(f(t + h / 2, x + h / 2 * k1, uc, p), dtype=float)
-            k3 = asarray(f(t + h / 2, x + h / 2 * k2, uc, p), dtype=float)
-            k4 = asarray(f(t + h, x + h * k3, uc, p), dtype=float)
+            k1 = asarray(f(t, x, uc, p), dtype=f64)
+            k2 = asarray(f(t + h / 2, x + h / 2 * k1, uc, p), dtype=f64)
+            k3 = asarray(f(t + h / 2, x + h / 2 * k2, uc, p), dtype=f64)
+            k4 = asarray(f(t + h, x + h * k3, uc, p), dtype=f64)
             sampled.x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return _reordered(output, reorder), update
 

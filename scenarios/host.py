@@ -312,41 +312,27 @@ class RealIO:
         self._buf_in = (Real * self._n_in)()
         self._out = np.ctypeslib.as_array(self._buf_out)
         self._in = np.ctypeslib.as_array(self._buf_in)
-        n_out, n_in = ctypes.c_size_t(self._n_out), ctypes.c_size_t(self._n_in)
         self._t, self._h = ctypes.c_double(), ctypes.c_double()
         if host.fmi_version == 3:
             self._flags = [ctypes.c_bool() for _ in range(3)] + [ctypes.c_double()]
             self._step_args = (self._c, self._t, self._h, ctypes.c_bool(True),
                                *(ctypes.pointer(f) for f in self._flags))
-            self._get_tail, self._set_tail = (n_out,), (n_in,)
+            self._get_tail, self._set_tail = (ctypes.c_size_t(self._n_out),), (ctypes.c_size_t(self._n_in),)
         else:
             self._step_args = (self._c, self._t, self._h, ctypes.c_int(1))
             self._get_tail = self._set_tail = ()
-        self._get_args = (self._c, self._vr_out, n_out, self._buf_out, *self._get_tail)
-        self._set_args = (self._c, self._vr_in, n_in, self._buf_in, *self._set_tail)
+        # read() and step() are bind() on one-row tables over the ctypes buffers
+        self._read_0, self._step_0 = self.bind(self._out.reshape(1, -1), 0, self._in.reshape(1, -1))
 
     def read(self, row) -> None:
         """Copy the outputs into ``row`` (shape (n_outputs,))."""
-        mark = self.host._logged
-        status = self._get(*self._get_args)
-        if status > WARNING:
-            raise self.host.failure(self._names[0], status, mark)
+        self._read_0(0)
         row[:] = self._out
 
     def step(self, t: float, h: float, values) -> None:
         """Set the inputs to ``values`` and step from ``t`` over ``h`` [s]."""
         self._in[:] = values
-        self._set_and_step(self._set_args, t, h)
-
-    def _set_and_step(self, set_args, t, h):
-        mark = self.host._logged
-        status = self._set(*set_args)
-        if status > WARNING:
-            raise self.host.failure(self._names[1], status, mark, f" at t = {t:.6g} s")
-        self._t.value, self._h.value = t, h
-        status = self._do(*self._step_args)
-        if status > WARNING:
-            raise self.host.failure(self._names[2], status, mark, f" at t = {t:.6g} s")
+        self._step_0(0, t, h)
 
     def bind(self, out_rows: np.ndarray, out_start: int, in_rows: np.ndarray):
         """``read(k)`` and ``step(k, t, h)`` on rows of two tables, without copies.
@@ -384,11 +370,22 @@ class RealIO:
             if status > WARNING:
                 raise host.failure(get_name, status, mark)
 
+        set_, do, step_args, t_arg, h_arg = self._set, self._do, self._step_args, self._t, self._h
+        set_name, do_name = self._names[1:]
+
         def step(k: int, t: float, h: float) -> None:
             if not 0 <= k < n_in_rows:
                 raise IndexError(f"row {k} outside the input table of {n_in_rows} rows")
             in_ptr.value = in_base + k * in_stride
-            self._set_and_step(set_args, t, h)
+            mark = host._logged
+            status = set_(*set_args)
+            if status > WARNING:
+                raise host.failure(set_name, status, mark, f" at t = {t:.6g} s")
+            t_arg.value = t
+            h_arg.value = h
+            status = do(*step_args)
+            if status > WARNING:
+                raise host.failure(do_name, status, mark, f" at t = {t:.6g} s")
 
         read.tables = step.tables = (out_rows, in_rows)
         return read, step

@@ -332,8 +332,7 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     result.timing["setup"] = loop_start - t_start
     recorded = 0
     try:
-        for k in range(n + 1):
-            tk = t[k]
+        for k, tk in enumerate(t.tolist()):
             timed = not k % TIMED_EVERY
             if timed:
                 c0 = clock()
