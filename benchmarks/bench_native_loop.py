@@ -7,7 +7,8 @@ FMI calls and a python-control controller per step). Cases: both parameter sets,
 case (the controller's G from the other set, native model terms in the Python loop),
 pid_gravity and computed_torque. CPU (process) time of the loop only, setup and metrics
 excluded, so that other load on the machine does not count.
-Target (issue 12): native <= 5 us per step.
+Targets (issue 12): native <= 5 us per step; the Python-controller path <= 10 us per step
+for pd_gravity (both sets and the cross case), as low as it goes for the others.
 
 Usage: python benchmarks/bench_native_loop.py [--duration S] [--repeat N]
 """
@@ -23,6 +24,10 @@ from rvm1.scenarios.plants import fmu_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import describe  # noqa: E402
+
+#: Cases the Python-path target applies to (the others are reported, not judged).
+PYTHON_TARGET_CASES = ("pd_gravity cad", "pd_gravity solid", "pd_gravity cad, G of solid")
+NATIVE_TARGET, PYTHON_TARGET = 5.0, 10.0     # us per step
 
 CASES = {
     "pd_gravity cad": {},
@@ -54,12 +59,19 @@ def main(argv=None) -> int:
     fmu_path("native")
     steps = int(round(args.duration / 1e-4))
     print(f"{'case':34s} {'native us/step':>15s} {'python us/step':>15s} {'python/native':>14s}")
+    figures = {}
     for name, kw in CASES.items():
         spec = RunSpec(name=name, duration=args.duration, **kw)
         native = loop_seconds(spec.replace(loop="native"), args.repeat) / steps * 1e6
         python = loop_seconds(spec.replace(loop="python"), args.repeat) / steps * 1e6
+        figures[name] = native, python
         print(f"{name:34s} {native:15.2f} {python:15.2f} {python / native:13.1f}x")
-    print("target: native <= 5 us/step")
+    worst_native = max(native for native, _ in figures.values())
+    worst_python = max(figures[name][1] for name in PYTHON_TARGET_CASES)
+    print(f"target: native <= {NATIVE_TARGET:g} us/step (every case): "
+          f"{'met' if worst_native <= NATIVE_TARGET else 'NOT met'}, worst {worst_native:.2f}")
+    print(f"target: python <= {PYTHON_TARGET:g} us/step ({', '.join(PYTHON_TARGET_CASES)}): "
+          f"{'met' if worst_python <= PYTHON_TARGET else 'NOT met'}, worst {worst_python:.2f}")
     return 0
 
 

@@ -1,0 +1,239 @@
+"""The Python loop's hot path: the controller evaluated on its own input vector, the FMU
+read into and stepped from rows of the run's tables, and inputs in any order.
+
+The oracles are python-control's own evaluation (``output``/``dynamics``), scipy's
+matrix exponential and ODE solver, and the same law written with its inputs in the
+usual order.
+"""
+
+import sys
+import textwrap
+
+import control as ct
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.linalg
+
+from rvm1 import dynamics, load
+from rvm1.controllers import INPUTS, LAYOUT, Sampled, pid_gravity
+from rvm1.controllers.signals import TAU
+from rvm1.fmu_interface import vrs
+from rvm1.native_build import build_native_fmu
+from rvm1.scenarios import FMUHost, RunSpec, run
+
+H = 1e-3
+#: Inputs of the test systems in an order unlike the runner's layout.
+NAMES = ["qd[2]", "G[1]", "q_ref[1]", "q[1]", "qdd_ref[4]", "qd_ref[3]", "q[5]"]
+#: Outputs in reverse order: the evaluation must give tau[1..5].
+OUTPUTS = TAU[::-1]
+
+
+def _layout_vector(rng):
+    return rng.uniform(-1, 1, len(LAYOUT))
+
+
+def _as_tau(y):
+    """python-control's output vector (OUTPUTS order) in tau[1..5] order."""
+    return np.asarray(y)[[OUTPUTS.index(t) for t in TAU]]
+
+
+def _check_against_python_control(system, next_state, rng, steps=5):
+    """own_output / own_update of Sampled(system) against python-control's evaluation;
+    ``next_state(x, uc)`` is the oracle of one step."""
+    sampled = Sampled(system, H)
+    x = rng.uniform(-1, 1, system.nstates)
+    sampled.reset(x)
+    for k in range(steps):
+        u = _layout_vector(rng)
+        uc = u[sampled.input_index]
+        t = k * H
+        np.testing.assert_allclose(sampled.own_output(t, uc), _as_tau(system.output(t, x, uc)),
+                                   rtol=1e-13, atol=1e-13)
+        np.testing.assert_array_equal(sampled.output(t, u), sampled.own_output(t, uc))
+        sampled.own_update(t, uc)
+        x = next_state(t, x, uc)
+        np.testing.assert_allclose(sampled.x, x, rtol=1e-10, atol=1e-12)
+
+
+def _random_ss(rng, nx, dt=0):
+    A = rng.normal(size=(nx, nx)) - 3 * np.eye(nx)
+    B, C, D = rng.normal(size=(nx, len(NAMES))), rng.normal(size=(5, nx)), rng.normal(size=(5, len(NAMES)))
+    return ct.ss(A, B, C, D, dt=dt, inputs=NAMES, outputs=OUTPUTS)
+
+
+def test_discrete_state_space_evaluation_equals_python_control(rng):
+    system = _random_ss(rng, 3, dt=H)
+    _check_against_python_control(system, lambda t, x, uc: system.dynamics(t, x, uc), rng)
+
+
+def test_continuous_state_space_steps_by_the_exact_zero_order_hold(rng):
+    system = _random_ss(rng, 3)
+    A, B = np.asarray(system.A), np.asarray(system.B)
+    n, m = B.shape
+    # [x; u]' = [[A, B], [0, 0]] [x; u]: its exponential over H is the held-input step
+    block = scipy.linalg.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * H)
+    phi, gamma = block[:n, :n], block[:n, n:]
+    _check_against_python_control(system, lambda t, x, uc: phi @ x + gamma @ uc, rng)
+
+
+def test_static_state_space_is_its_feedthrough(rng):
+    system = _random_ss(rng, 0)
+    _check_against_python_control(system, lambda t, x, uc: x, rng)
+
+
+def _nonlinear(dt):
+    def upd(t, x, u, p):
+        return p["a"] * np.sin(x) + u[:2] * np.cos(u[2:4]) + 0.1 * t
+
+    def out(t, x, u, p):
+        y = np.zeros(5)
+        y[:2] = x * u[4]
+        y[2:] = u[4:7] ** 2 - p["a"]
+        return y
+    return ct.nlsys(upd, out, inputs=NAMES, outputs=OUTPUTS, states=["x1", "x2"],
+                    params={"a": -0.7}, dt=dt)
+
+
+def test_discrete_nonlinear_evaluation_equals_python_control(rng):
+    system = _nonlinear(H)
+    _check_against_python_control(system, lambda t, x, uc: system.dynamics(t, x, uc), rng)
+
+
+def test_continuous_nonlinear_state_follows_the_ode_over_a_step(rng):
+    """One RK4 step with the input held: within its O(h^5) error of a tight ODE solution."""
+    system = _nonlinear(0)
+
+    def solved(t, x, uc):
+        sol = scipy.integrate.solve_ivp(lambda s, z: system.dynamics(s, z, uc), (t, t + H), x,
+                                        method="DOP853", rtol=1e-13, atol=1e-14)
+        return sol.y[:, -1]
+    _check_against_python_control(system, solved, rng)
+
+
+def test_pid_law_is_the_clamped_integral_with_the_held_state_frozen(rng):
+    """pid_gravity's output and state derivative against the law written out here."""
+    robot = load("cad")
+    ki, limit = np.array([10.0, 20.0, 30.0, 40.0, 50.0]), np.array([0.5, 0.4, 0.3, 0.2, 0.1])
+    system = pid_gravity(robot, Ki=ki, integral_limit=limit, gravity="input")
+    kp, kd = system.params["Kp"], system.params["Kd"]
+    sampled = Sampled(system, H)
+    for _ in range(50):
+        u = rng.uniform(-1, 1, len(LAYOUT))
+        x = rng.uniform(-0.03, 0.03, 5)
+        uc = u[sampled.input_index]
+        e, edot = u[INPUTS.find("q_ref")] - u[INPUTS.find("q")], u[INPUTS.find("qd_ref")] - u[INPUTS.find("qd")]
+        tau = kp * e + np.clip(ki * x, -limit, limit) + kd * edot + u[INPUTS.find("G")]
+        sampled.reset(x)
+        np.testing.assert_allclose(sampled.own_output(0.0, uc), tau, rtol=1e-14, atol=1e-14)
+        frozen = (np.abs(ki * x) >= limit) & (np.sign(e) == np.sign(x)) & (e != 0)
+        np.testing.assert_array_equal(system.updfcn(0.0, x, uc, system.params),
+                                      np.where(frozen, 0.0, e))
+
+
+# ------------------------------------------------------------------ inputs in any order
+
+FACTORY = '''
+import control as ct
+import numpy as np
+
+GROUPS = {"usual": ("q_ref", "qd_ref", "q", "qd", "G"),
+          "measured_first": ("q", "G", "qd_ref", "qd", "q_ref"),
+          "measured_last": ("qd_ref", "q_ref", "qd", "G", "q")}
+
+
+def pd(model, order="usual", Kp=(18.0, 56.0, 20.0, 40.0, 6.0), Kd=(2.0, 8.0, 5.0, 2.0, 1.0)):
+    """PD + G with the plant's G, its inputs in the named order, tau in reverse order."""
+    names = [f"{g}[{i}]" for g in GROUPS[order] for i in range(1, 6)]
+    at = {g: slice(5 * k, 5 * k + 5) for k, g in enumerate(GROUPS[order])}
+    kp, kd = np.array(Kp), np.array(Kd)
+
+    def out(t, x, u, p):
+        tau = kp * (u[at["q_ref"]] - u[at["q"]]) + kd * (u[at["qd_ref"]] - u[at["qd"]]) + u[at["G"]]
+        return tau[::-1]
+    return ct.nlsys(None, out, inputs=names, outputs=[f"tau[{i}]" for i in range(5, 0, -1)])
+'''
+
+
+@pytest.fixture
+def ordered_pd(tmp_path, monkeypatch):
+    (tmp_path / "ordered_pd.py").write_text(textwrap.dedent(FACTORY))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield "ordered_pd:pd"
+    sys.modules.pop("ordered_pd", None)
+
+
+@pytest.mark.parametrize("order", ("measured_first", "measured_last"))
+def test_controller_inputs_in_any_order_give_the_same_run(ordered_pd, order):
+    spec = RunSpec(name="ordered", controller=ordered_pd, duration=0.05, fmu="native",
+                   loop="python")
+    usual = run(spec.replace(controller_params={"order": "usual"}))
+    other = run(spec.replace(controller_params={"order": order}))
+    assert usual.status == other.status == "ok", (usual.message, other.message)
+    assert usual.signals.keys() == other.signals.keys()
+    for name, values in usual.signals.items():
+        np.testing.assert_array_equal(other.signals[name], values, err_msg=name)
+    # the run tracks: the order of the inputs is the only thing that changed
+    assert np.abs(usual.signals["e[2]"]).max() < 0.05
+
+
+def test_the_python_loop_splits_its_time_into_fmu_controller_and_runner():
+    result = run(RunSpec(name="timing", duration=0.05, fmu="native", loop="python"))
+    assert result.status == "ok", result.message
+    timing = result.timing
+    assert timing["fmu"] > 0 and timing["controller"] > 0
+    loop = timing["fmu"] + timing["controller"] + timing["runner"]
+    assert timing["fmu"] + timing["controller"] <= 1.5 * loop
+
+
+# ------------------------------------------------------------------ FMU rows
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bind_fmus")
+    return {v: build_native_fmu(params="cad", out_dir=out, fmi_version=v) for v in (2, 3)}
+
+
+@pytest.mark.parametrize("version", (2, 3))
+def test_bound_rows_read_and_step_as_the_copying_calls(fmus, version, rng):
+    robot = load("cad")
+    q0 = np.array([0.4, 0.7, -1.1, 0.5, 0.3])
+    start = {f"q0[{i + 1}]": v for i, v in enumerate(q0)}
+    names = vrs("q") + vrs("G")
+    n = 20
+    torques = dynamics.gravity(robot, q0) + rng.uniform(-0.5, 0.5, (n, 5))
+    with FMUHost(fmus[version], "copying") as a, FMUHost(fmus[version], "bound") as b:
+        for host in (a, b):
+            host.initialize(start)
+        copying = a.real_io(names, vrs("tau"))
+        rows = np.full((n + 1, 3 + len(names)), np.nan)
+        read, step = b.real_io(names, vrs("tau")).bind(rows, 3, torques)
+        row = np.zeros(len(names))
+        for k in range(n):
+            copying.read(row)
+            read(k)
+            np.testing.assert_array_equal(rows[k, 3:], row)
+            copying.step(k * 1e-4, 1e-4, torques[k])
+            step(k, k * 1e-4, 1e-4)
+        assert np.isnan(rows[:, :3]).all()           # nothing written outside its columns
+        assert not np.allclose(rows[0, 3:8], rows[n - 1, 3:8])   # the torques moved the arm
+        with pytest.raises(IndexError, match="row 21 outside the output table of 21 rows"):
+            read(n + 1)
+        with pytest.raises(IndexError, match="row -1 outside the input table"):
+            step(-1, 0.0, 1e-4)
+
+
+def test_bind_refuses_tables_it_cannot_write_in_place(fmus):
+    with FMUHost(fmus[2], "tables") as host:
+        host.initialize({})
+        io = host.real_io(vrs("q"), vrs("tau"))
+        good = np.zeros((4, 5))
+        for bad, match in ((np.zeros((4, 4)), "out_rows.*at least 5 columns"),
+                           (np.zeros((4, 10))[:, ::2], "out_rows.*C-contiguous"),
+                           (np.zeros((4, 5), dtype=np.float32), "out_rows.*float64")):
+            with pytest.raises(ValueError, match=match):
+                io.bind(bad, 0, good)
+        with pytest.raises(ValueError, match="out_rows.*at least 7 columns"):
+            io.bind(good, 2, good)
+        with pytest.raises(ValueError, match="in_rows.*at least 5 columns"):
+            io.bind(good, 0, np.zeros((4, 3)))
