@@ -322,7 +322,8 @@ class RealIO:
             self._step_args = (self._c, self._t, self._h, ctypes.c_int(1))
             self._get_tail = self._set_tail = ()
         # read() and step() are bind() on one-row tables over the ctypes buffers
-        self._read_0, self._step_0 = self.bind(self._out.reshape(1, -1), 0, self._in.reshape(1, -1))
+        self._read_0, self._step_0, _ = self.bind(self._out.reshape(1, -1), 0,
+                                                  self._in.reshape(1, -1), native=False)
 
     def read(self, row) -> None:
         """Copy the outputs into ``row`` (shape (n_outputs,))."""
@@ -334,8 +335,10 @@ class RealIO:
         self._in[:] = values
         self._step_0(0, t, h)
 
-    def bind(self, out_rows: np.ndarray, out_start: int, in_rows: np.ndarray):
-        """``read(k)`` and ``step(k, t, h)`` on rows of two tables, without copies.
+    def bind(self, out_rows: np.ndarray, out_start: int, in_rows: np.ndarray,
+             native: bool = True):
+        """``read(k)``, ``step(k, t, h)`` and ``step_read(k, t, h)`` on rows of two tables,
+        without copies.
 
         Parameters
         ----------
@@ -344,8 +347,12 @@ class RealIO:
         out_start : int
         in_rows : ndarray, shape (n, n_inputs), C-contiguous float64
             ``step(k, t, h)`` sets the inputs to ``in_rows[k]`` and steps from ``t`` over ``h`` [s].
+        native : bool
+            ``step_read(k, t, h)``, which is ``step(k, t, h)`` then ``read(k + 1)``, makes
+            the three FMI calls in one call of the native library
+            (``fmu_src/c/fmi_exchange.c``) when it is available; False: always from Python.
 
-        The tables must outlive the two functions (they hold references to them).
+        The functions hold references to the tables.
         """
         for name, arr, width in (("out_rows", out_rows, out_start + self._n_out),
                                  ("in_rows", in_rows, self._n_in)):
@@ -387,5 +394,68 @@ class RealIO:
             if status > WARNING:
                 raise host.failure(do_name, status, mark, f" at t = {t:.6g} s")
 
-        read.tables = step.tables = (out_rows, in_rows)
-        return read, step
+        def pair_error(k):
+            return IndexError(f"rows {k}, {k + 1} outside the input table of {n_in_rows} "
+                              f"rows or the output table of {n_out_rows}")
+
+        exchange = _exchange(self) if native else None
+        if exchange is None:
+            def step_read(k: int, t: float, h: float) -> None:
+                if not (0 <= k < n_in_rows and k + 1 < n_out_rows):
+                    raise pair_error(k)
+                step(k, t, h)
+                read(k + 1)
+        else:
+            call, struct = exchange
+            status = ctypes.c_int()
+            args = (ctypes.pointer(struct), in_ptr, t_arg, h_arg, out_ptr, ctypes.pointer(status))
+            failed_name = (None, set_name, do_name, get_name)
+
+            def step_read(k: int, t: float, h: float) -> None:
+                if not (0 <= k < n_in_rows and k + 1 < n_out_rows):
+                    raise pair_error(k)
+                in_ptr.value = in_base + k * in_stride
+                out_ptr.value = out_base + (k + 1) * out_stride
+                t_arg.value = t
+                h_arg.value = h
+                mark = host._logged
+                failed = call(*args)
+                if failed:
+                    raise host.failure(failed_name[failed], status.value, mark,
+                                       f" at t = {t:.6g} s" if failed < 3 else "")
+
+        read.tables = step.tables = step_read.tables = (out_rows, in_rows)
+        return read, step, step_read
+
+
+class _Fmi2Exchange(ctypes.Structure):
+    """``Rvm1Fmi2Exchange`` of fmu_src/c/fmi_exchange.c."""
+    _fields_ = [("instance", ctypes.c_void_p), ("set", ctypes.c_void_p), ("step", ctypes.c_void_p),
+                ("get", ctypes.c_void_p), ("vr_in", ctypes.c_void_p), ("n_in", ctypes.c_size_t),
+                ("vr_out", ctypes.c_void_p), ("n_out", ctypes.c_size_t)]
+
+
+class _Fmi3Exchange(_Fmi2Exchange):
+    """``Rvm1Fmi3Exchange``: the FMI 2.0 fields, then doStep's output arguments."""
+    _fields_ = [("flags", ctypes.c_bool * 3), ("last_successful_time", ctypes.c_double)]
+
+
+def _exchange(io: RealIO):
+    """The native library's one-call set/doStep/get for ``io`` (function, struct), or None
+    without the library (the three calls are then made from Python)."""
+    from rvm1.native import library
+    lib = library()
+    if lib is None:
+        return None
+    raw = ctypes.CDLL(lib._name, handle=lib._handle)
+    if io.host.fmi_version == 2:
+        struct, call = _Fmi2Exchange(), raw.rvm1_fmi2_set_step_get
+    else:
+        struct, call = _Fmi3Exchange(), raw.rvm1_fmi3_set_step_get
+    address = lambda fn: ctypes.cast(fn, ctypes.c_void_p).value  # noqa: E731
+    struct.instance = io._c.value
+    struct.set, struct.step, struct.get = address(io._set), address(io._do), address(io._get)
+    struct.vr_in, struct.n_in = ctypes.addressof(io._vr_in), io._n_in
+    struct.vr_out, struct.n_out = ctypes.addressof(io._vr_out), io._n_out
+    struct.keep = io        # the value-reference arrays live as long as the struct
+    return call, struct

@@ -313,7 +313,7 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     table = _Table(sampled.system.input_labels, ref, n)
     W, UC, copies = table.rows, table.inputs, table.copies
     TAU = np.full((n + 1, N), np.nan)
-    read, step_plant = plant.bind(table.read_names, W, table.read_start, TAU)
+    read, _, step_read = plant.bind(table.read_names, W, table.read_start, TAU)
     output, update = sampled.own_output, sampled.own_update
     q_cols, qd_cols = table.y_cols[_Q_OUT], table.y_cols[_QD_OUT]
     limit = spec.divergence_limit
@@ -332,11 +332,9 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     result.timing["setup"] = loop_start - t_start
     recorded = 0
     try:
+        read(0)
         for k, tk in enumerate(t.tolist()):
             timed = not k % TIMED_EVERY
-            if timed:
-                c0 = clock()
-            read(k)
             if timed:
                 c1 = clock()
             if copies:
@@ -353,7 +351,8 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
             if timed:
                 c3 = clock()
             try:
-                step_plant(k, tk, h)
+                # the controller's update needs no plant output: read sample k + 1 first
+                step_read(k, tk, h)
             except RuntimeError as exc:
                 # a blown-up state can make the FMU fail: report it as divergence if it is one
                 stop = _divergence(W, TAU, ref.q, 0, k + 1, limit, q_cols, qd_cols)
@@ -365,7 +364,7 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
                 c4 = clock()
             update(tk, uc)
             if timed:
-                split[timed_steps] = c1 - c0 + c4 - c3, c3 - c2 + clock() - c4
+                split[timed_steps] = c4 - c3, c3 - c2 + clock() - c4
                 timed_steps += 1
             if k % block == block - 1:
                 stop = _divergence(W, TAU, ref.q, k - block + 1, k + 1, limit, q_cols, qd_cols)

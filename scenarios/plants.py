@@ -2,7 +2,8 @@
 
 Both have one interface, reusable across runs: ``reset(parameters, q0, qd0)`` (FMU start
 values), ``read(row)`` (the outputs of :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`
-into a row), ``step(t, h, tau)``, ``close()`` (or ``with``). :class:`ModelPlant`
+into a row), ``step(t, h, tau)``, ``close()`` (or ``with``), and ``bind`` (the same calls
+on rows of a run's tables, the runner's hot path). :class:`ModelPlant`
 integrates the model package directly (``rvm1.integrate.advance``), the FMU-free
 reference of the same loop. :func:`fmu_path` finds (or builds) an FMU by kind.
 """
@@ -132,7 +133,8 @@ class FMUPlant:
         self.host.initialize(values, start_time)
 
     def bind(self, names, out_rows, out_start: int, in_rows):
-        """Per-step calls on tables: ``read(k)``, ``step(k, t, h)`` (the runner's hot path).
+        """Per-step calls on tables: ``read(k)``, ``step(k, t, h)`` and ``step_read(k, t, h)``
+        (``step`` then ``read(k + 1)``, one native call: the runner's hot path).
 
         Parameters
         ----------
@@ -195,7 +197,7 @@ class ModelPlant:
         self.q, self.qd = advance(self.robot, self.q, self.qd, tau, h, self.h_max)
 
     def bind(self, names, out_rows, out_start: int, in_rows):
-        """``read(k)``, ``step(k, t, h)`` on tables, as :meth:`FMUPlant.bind`."""
+        """``read(k)``, ``step(k, t, h)``, ``step_read(k, t, h)`` on tables, as :meth:`FMUPlant.bind`."""
         cols = [PLANT_OUTPUTS.index(name) for name in names]
         where = slice(out_start, out_start + len(cols))
         row = np.empty(len(PLANT_OUTPUTS))
@@ -206,7 +208,11 @@ class ModelPlant:
 
         def step(k, t, h):
             self.step(t, h, in_rows[k])
-        return read, step
+
+        def step_read(k, t, h):
+            step(k, t, h)
+            read(k + 1)
+        return read, step, step_read
 
     def close(self) -> None:
         pass

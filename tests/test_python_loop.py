@@ -20,7 +20,7 @@ from rvm1.controllers import INPUTS, LAYOUT, Sampled, pid_gravity
 from rvm1.controllers.signals import TAU
 from rvm1.fmu_interface import vrs
 from rvm1.native_build import build_native_fmu
-from rvm1.scenarios import FMUHost, RunSpec, run
+from rvm1.scenarios import FMUError, FMUHost, RunSpec, run
 
 H = 1e-3
 #: Inputs of the test systems in an order unlike the runner's layout.
@@ -207,7 +207,7 @@ def test_bound_rows_read_and_step_as_the_copying_calls(fmus, version, rng):
             host.initialize(start)
         copying = a.real_io(names, vrs("tau"))
         rows = np.full((n + 1, 3 + len(names)), np.nan)
-        read, step = b.real_io(names, vrs("tau")).bind(rows, 3, torques)
+        read, step, _ = b.real_io(names, vrs("tau")).bind(rows, 3, torques)
         row = np.zeros(len(names))
         for k in range(n):
             copying.read(row)
@@ -237,3 +237,46 @@ def test_bind_refuses_tables_it_cannot_write_in_place(fmus):
             io.bind(good, 2, good)
         with pytest.raises(ValueError, match="in_rows.*at least 5 columns"):
             io.bind(good, 0, np.zeros((4, 3)))
+
+
+@pytest.mark.parametrize("version", (2, 3))
+def test_one_call_step_and_read_equals_the_three_calls_from_python(fmus, version, rng):
+    """step_read through the native library against step + read made from Python."""
+    from rvm1.native import library
+    if library() is None:
+        pytest.skip("native library unavailable (no C compiler): step_read is step + read")
+    robot = load("cad")
+    q0 = np.array([0.4, 0.7, -1.1, 0.5, 0.3])
+    start = {f"q0[{i + 1}]": v for i, v in enumerate(q0)}
+    names = vrs("q") + vrs("qd") + vrs("G")
+    n = 30
+    torques = dynamics.gravity(robot, q0) + rng.uniform(-0.5, 0.5, (n, 5))
+    tables = {}
+    with FMUHost(fmus[version], "python") as a, FMUHost(fmus[version], "native") as b:
+        for host, native in ((a, False), (b, True)):
+            host.initialize(start)
+            rows = tables[native] = np.full((n + 1, len(names)), np.nan)
+            read, _, step_read = host.real_io(names, vrs("tau")).bind(rows, 0, torques,
+                                                                      native=native)
+            read(0)
+            for k in range(n):
+                step_read(k, k * 1e-4, 1e-4)
+    np.testing.assert_array_equal(tables[True], tables[False])
+    assert not np.isnan(tables[True]).any()
+
+
+@pytest.mark.parametrize("native", (False, True))
+@pytest.mark.parametrize("version", (2, 3))
+def test_a_refused_step_read_names_the_refusing_call_and_time(fmus, version, native):
+    torques = np.zeros((3, 5))
+    torques[1, 2] = np.nan
+    with FMUHost(fmus[version], "refused") as host:
+        host.initialize({})
+        rows = np.zeros((3, 5))
+        read, _, step_read = host.real_io(vrs("q"), vrs("tau")).bind(rows, 0, torques,
+                                                                     native=native)
+        step_read(0, 0.0, 1e-4)
+        with pytest.raises(FMUError, match=r"DoStep returned ERROR at t = 0.0001 s: .*tau\[3\]"):
+            step_read(1, 1e-4, 1e-4)
+        with pytest.raises(IndexError, match="rows 2, 3 outside"):
+            step_read(2, 1e-4, 1e-4)

@@ -33,8 +33,9 @@ __all__ = ["NativeError", "NativeModel", "library", "library_path", "model_terms
 
 log = logging.getLogger(__name__)
 
-#: C files of the native library (the closed loop and the model terms).
-LIB_SOURCES = ("model.c", "control.c", "native_api.c")
+#: C files of the native library (the closed loop, the model terms, and the one-call
+#: set/doStep/get of the Python loop, ``fmi_exchange.c``).
+LIB_SOURCES = ("model.c", "control.c", "native_api.c", "fmi_exchange.c")
 _HEADERS = ("model.h", "control.h")
 _dp = ctypes.POINTER(ctypes.c_double)
 _MSG = 1024
