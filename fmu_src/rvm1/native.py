@@ -1,7 +1,8 @@
 """Native model terms: G(q), M(q) and inverse dynamics of any parameter set, in C.
 
-The library is compiled from the FMU's own C sources (``model.c``, ``control.c`` and the
-exported API ``native_api.c``; see ``fmu_src/c/README.md``) by the system compiler into
+The library is compiled from the FMU's own C sources (``model.c``, ``control.c``, the
+exported API ``native_api.c`` and the Python loop's FMI helper ``fmi_exchange.c``; see
+``fmu_src/c/README.md``) by the system compiler into
 the build folder (:func:`rvm1.artifacts.build_dir`), once per version of the sources, and
 loaded with ctypes. The Python model (:mod:`rvm1.dynamics`) stays the reference; the tests
 compare the two.
