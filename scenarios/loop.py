@@ -5,7 +5,11 @@ A communication step at sample ``k`` (``t_k = start_time + k h``): read the plan
 plant over ``[t_k, t_k + h]`` with ``tau_k`` held, advance the controller state. Samples
 ``k = 0 .. n`` are recorded (``n = round(duration / h)``), the last one without a step.
 The controller's input vector and the plant's output row are addressed by signal group
-(:data:`~rvm1.controllers.signals.INPUTS`, :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`).
+(:data:`~rvm1.controllers.signals.INPUTS`, :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`);
+the Python loop keeps both in one row per sample (:class:`.loop_table.InputTable`) and
+reads sample ``k + 1`` in the same native call as the step, before the controller's
+update (which reads no plant output, so the order changes no result; docs/scenario.md,
+the Python loop).
 
 Before the loop the sampled loop is checked (docs/scenario.md, the sampled-loop limit): with the torque held over
 ``h``, joint ``j`` needs ``h < 2 M_jj / K_v,j``, M the plant's mass matrix at the initial
@@ -34,6 +38,7 @@ from rvm1.kinematics import UnreachableError
 from rvm1.native import NativeError, library
 from rvm1.parameters import SHIPPED_SETS, ParameterError, Robot, load
 
+from .loop_table import InputTable
 from .metrics import RunResult, empty_metrics, metrics
 from .native_loop import CHUNK, NativeLoop, native_twin, plant_values
 from .plants import FMU_KINDS, FMUPlant, ModelPlant, fmu_path, same_parameters
@@ -242,75 +247,10 @@ def _loop_kind(spec, sampled, plant) -> str:
 #: One step in this many is timed piece by piece (``timing["fmu"]``, ``["controller"]``).
 TIMED_EVERY = 16
 
-#: The controller inputs the reference gives: group -> Reference attribute.
-_REFERENCE = {"q_ref": "q", "qd_ref": "qd", "qdd_ref": "qdd"}
-
-
-class _Table:
-    """One row a sample: the controller's inputs (its own order), then the plant outputs.
-
-    The plant's getReal writes each row in place from column ``read_start`` on: the
-    controller's trailing plant-output inputs (``q``, ``qd``, ``G`` ...) first, then the
-    other plant outputs, so that for the usual input order (references first) the
-    controller's input vector ``rows[k, :n_in]`` is complete without a copy. Plant outputs
-    the controller reads before a reference input are copied into place (``copies``).
-
-    Attributes
-    ----------
-    rows : ndarray, shape (n + 1, width)
-        Reference columns filled for every sample, the rest NaN until read.
-    inputs : ndarray, shape (n + 1, n_in)
-        View of the controller's input columns.
-    read_names : list of str
-        Plant outputs in the order read into ``rows[k, read_start:]``.
-    y_cols : ndarray, shape (21,)
-        Column of each :data:`PLANT_OUTPUTS` entry.
-    copies : list of (slice, slice)
-        ``rows[k, dst] = rows[k, src]`` after each read.
-    """
-
-    def __init__(self, names, ref, n: int):
-        names = list(names)
-        measured = [name in PLANT_OUTPUTS.names for name in names]
-        start = len(names)
-        while start > 0 and measured[start - 1]:
-            start -= 1
-        tail = names[start:]
-        self.read_start = start
-        self.read_names = tail + [name for name in PLANT_OUTPUTS.names if name not in tail]
-        column = {name: start + i for i, name in enumerate(self.read_names)}
-        self.y_cols = np.array([column[name] for name in PLANT_OUTPUTS.names], dtype=np.intp)
-        self.rows = np.full((n + 1, start + len(self.read_names)), np.nan)
-        self.inputs = self.rows[:, :len(names)]
-        pairs = []
-        for i, name in enumerate(names[:start]):
-            if measured[i]:
-                pairs.append((i, column[name]))
-            else:
-                group, _, index = name[:-1].partition("[")
-                self.rows[:, i] = getattr(ref, _REFERENCE[group])[:n + 1, int(index) - 1]
-        self.copies = _runs(pairs)
-
-    def plant_outputs(self, end: int) -> np.ndarray:
-        """The plant outputs of samples ``[0, end)`` in :data:`PLANT_OUTPUTS` order, shape (end, 21)."""
-        return self.rows[:end, self.y_cols]
-
-
-def _runs(pairs):
-    """(dst, src) column pairs as (dst slice, src slice) runs of consecutive columns."""
-    runs = []
-    for dst, src in pairs:
-        if runs and runs[-1][0][1] == dst and runs[-1][1][1] == src:
-            runs[-1] = ((runs[-1][0][0], dst + 1), (runs[-1][1][0], src + 1))
-        else:
-            runs.append(((dst, dst + 1), (src, src + 1)))
-    return [(slice(*d), slice(*s)) for d, s in runs]
-
-
 def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     h = spec.step
     n = len(t) - 1
-    table = _Table(sampled.system.input_labels, ref, n)
+    table = InputTable(sampled.system.input_labels, ref, n)
     W, UC, copies = table.rows, table.inputs, table.copies
     TAU = np.full((n + 1, N), np.nan)
     read, _, step_read = plant.bind(table.read_names, W, table.read_start, TAU)
