@@ -105,32 +105,29 @@ class RealIO:
         out_base = out_rows.ctypes.data + out_start * 8
         out_stride, in_base, in_stride = out_rows.strides[0], in_rows.ctypes.data, in_rows.strides[0]
         n_out_rows, n_in_rows = len(out_rows), len(in_rows)
+        set_, do, step_args, t_arg, h_arg = self._set, self._do, self._step_args, self._t, self._h
+        set_name, do_name = self._names[1:]
+
+        def call(fn, args, name, where=""):
+            mark = host._logged
+            status = fn(*args)
+            if status > WARNING:
+                raise host.failure(name, status, mark, where)
 
         def read(k: int) -> None:
             if not 0 <= k < n_out_rows:
                 raise IndexError(f"row {k} outside the output table of {n_out_rows} rows")
             out_ptr.value = out_base + k * out_stride
-            mark = host._logged
-            status = get(*get_args)
-            if status > WARNING:
-                raise host.failure(get_name, status, mark)
-
-        set_, do, step_args, t_arg, h_arg = self._set, self._do, self._step_args, self._t, self._h
-        set_name, do_name = self._names[1:]
+            call(get, get_args, get_name)
 
         def step(k: int, t: float, h: float) -> None:
             if not 0 <= k < n_in_rows:
                 raise IndexError(f"row {k} outside the input table of {n_in_rows} rows")
             in_ptr.value = in_base + k * in_stride
-            mark = host._logged
-            status = set_(*set_args)
-            if status > WARNING:
-                raise host.failure(set_name, status, mark, f" at t = {t:.6g} s")
+            call(set_, set_args, set_name, f" at t = {t:.6g} s")
             t_arg.value = t
             h_arg.value = h
-            status = do(*step_args)
-            if status > WARNING:
-                raise host.failure(do_name, status, mark, f" at t = {t:.6g} s")
+            call(do, step_args, do_name, f" at t = {t:.6g} s")
 
         def pair_error(k):
             return IndexError(f"rows {k}, {k + 1} outside the input table of {n_in_rows} "
@@ -144,7 +141,7 @@ class RealIO:
                 step(k, t, h)
                 read(k + 1)
         else:
-            call, struct = exchange
+            one_call, struct = exchange
             status = ctypes.c_int()
             args = (ctypes.pointer(struct), in_ptr, t_arg, h_arg, out_ptr, ctypes.pointer(status))
             failed_name = (None, set_name, do_name, get_name)
@@ -157,7 +154,7 @@ class RealIO:
                 t_arg.value = t
                 h_arg.value = h
                 mark = host._logged
-                failed = call(*args)
+                failed = one_call(*args)
                 if failed:
                     raise host.failure(failed_name[failed], status.value, mark,
                                        f" at t = {t:.6g} s" if failed < 3 else "")
