@@ -269,8 +269,7 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     shown = 0
     clock = time.perf_counter
     # the FMU / controller split is timed on one sample in TIMED_EVERY (six clock reads
-    # every step would cost about 0.4 us, a twentieth of the step), and the medians scaled
-    # (a preempted sample would otherwise count TIMED_EVERY times)
+    # every step would cost about 0.4 us, a twentieth of the step) and scaled
     split = np.zeros((n // TIMED_EVERY + 1, 2))
     timed_steps = 0
     block = 64
@@ -333,11 +332,17 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     bar.update(min(k, n) - shown)
     bar.close()
     loop_time = clock() - loop_start
-    t_fmu, t_ctrl = (np.median(split[:timed_steps], axis=0) * min(k, n)).tolist() \
+    t_fmu, t_ctrl = (_robust_mean(split[:timed_steps]) * min(k, n)).tolist() \
         if timed_steps else (0.0, 0.0)
     result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl,
                          loop_cpu=time.process_time() - cpu_start)
     _finish(result, t, table.plant_outputs(n + 1), TAU, ref, stop, spec, failure)
+
+
+def _robust_mean(samples):
+    """Column means of per-step times with each sample clipped at 10x its column's median:
+    a preempted sample (milliseconds) would otherwise count TIMED_EVERY times."""
+    return np.minimum(samples, 10 * np.median(samples, axis=0)).mean(axis=0)
 
 
 def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
