@@ -194,8 +194,9 @@ def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
 
     def upd(t, x, u, p):
         e = u[q_ref] - u[q]
-        held = (np.abs(p["Ki"] * x) >= p["limit"]) & (e * x * p["Ki"] > 0)
-        e[held] = 0.0
+        clamped = np.abs(p["Ki"] * x) >= p["limit"]
+        if np.count_nonzero(clamped):       # the rest only for a clamped joint (RK4: 4 calls a step)
+            e[clamped & (e * x * p["Ki"] > 0)] = 0.0
         return e
 
     def out(t, x, u, p):
