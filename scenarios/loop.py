@@ -197,6 +197,9 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
             _loop(spec, plant, sampled, t, ref, result, progress, t_start)
     except Exception as exc:  # noqa: BLE001 - a user's controller may raise anything
         result.status, result.message = "error", f"{type(exc).__name__}: {exc}"
+        if isinstance(exc, ValueError) and "read-only" in str(exc):
+            result.message += (" (the controller's input vector u is read-only during a run: "
+                               "compute into new arrays instead of writing into u)")
     finally:
         if own:
             plant.close()

@@ -31,7 +31,7 @@ class InputTable:
     rows : ndarray, shape (n + 1, width)
         Reference columns filled for every sample, the rest NaN until read.
     inputs : ndarray, shape (n + 1, n_in)
-        View of the controller's input columns.
+        Read-only view of the controller's input columns.
     read_names : list of str
         Plant outputs in the order read into ``rows[k, read_start:]``.
     y_cols : ndarray, shape (21,)
@@ -53,6 +53,8 @@ class InputTable:
         self.y_cols = np.array([column[name] for name in PLANT_OUTPUTS.names], dtype=np.intp)
         self.rows = np.full((n + 1, start + len(self.read_names)), np.nan)
         self.inputs = self.rows[:, :len(names)]
+        # a controller that wrote into its input vector would rewrite the recorded outputs
+        self.inputs.flags.writeable = False
         pairs = []
         for i, name in enumerate(names[:start]):
             if measured[i]:

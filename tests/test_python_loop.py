@@ -280,3 +280,32 @@ def test_a_refused_step_read_names_the_refusing_call_and_time(fmus, version, nat
             step_read(1, 1e-4, 1e-4)
         with pytest.raises(IndexError, match="rows 2, 3 outside"):
             step_read(2, 1e-4, 1e-4)
+
+
+WRITER = '''
+import control as ct
+import numpy as np
+
+
+def writer(model):
+    """PD that overwrites its measured-q inputs (a bug the loop must not record)."""
+    names = [f"{g}[{i}]" for g in ("q_ref", "qd_ref", "q", "qd") for i in range(1, 6)]
+
+    def out(t, x, u, p):
+        u[10:15] = 0.0
+        return 10.0 * (u[0:5] - u[10:15])
+    return ct.nlsys(None, out, inputs=names, outputs=[f"tau[{i}]" for i in range(1, 6)])
+'''
+
+
+def test_a_controller_writing_into_its_inputs_fails_instead_of_changing_the_record(tmp_path,
+                                                                                  monkeypatch):
+    (tmp_path / "input_writer.py").write_text(WRITER)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        result = run(RunSpec(name="writer", controller="input_writer:writer", duration=0.01,
+                             fmu="native", loop="python", check_step=False))
+    finally:
+        sys.modules.pop("input_writer", None)
+    assert result.status == "error"
+    assert "input vector u is read-only" in result.message, result.message
