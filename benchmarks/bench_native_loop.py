@@ -2,8 +2,9 @@
 
 Same scenario in both (RunSpec defaults: the paper's PD + G move, 1.5 s at h = 0.1 ms,
 one RK4 substep), one run of each per case, over the native FMU: ``loop = "native"``
-(plant, controller and reference stepped in C) and ``loop = "python"`` (fmpy-free ctypes
-FMI calls and a python-control controller per step). Cases: both parameter sets, a cross
+(plant, controller and reference stepped in C) and ``loop = "python"`` (the python-control
+controller evaluated in Python each step, the FMU's set/doStep/getReal in one ctypes call
+of the native library; docs/scenario.md, the Python loop). Cases: both parameter sets, a cross
 case (the controller's G from the other set, native model terms in the Python loop),
 pid_gravity and computed_torque. CPU (process) time of the loop only, setup and metrics
 excluded, so that other load on the machine does not count.
