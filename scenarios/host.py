@@ -11,13 +11,13 @@ FMU state get/set, terminate and free (``with`` closes it).
 * The FMU's log goes to Python :mod:`logging`, logger ``rvm1.fmu.<instance name>``
   (status OK -> INFO, WARNING/DISCARD -> WARNING, ERROR -> ERROR, FATAL -> CRITICAL),
   and the latest messages stay in :attr:`FMUHost.log`.
-* :meth:`FMUHost.real_io` gives the hot path of a sampled loop: preallocated ctypes
-  arrays and the FMU's own C functions, no per-step allocation.
+* :meth:`FMUHost.real_io` gives the hot path of a sampled loop
+  (:mod:`rvm1.scenarios.fmi_rows`): preallocated ctypes arrays and the FMU's own C
+  functions, no per-step allocation.
 """
 
 from __future__ import annotations
 
-import ctypes
 import logging
 import shutil
 from collections import deque
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "STATUS_NAMES", "FMUError",
-           "FMUHost", "RealIO"]
+           "FMUHost"]
 
 #: FMI status codes (identical in FMI 2.0 and 3.0).
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
@@ -274,62 +274,8 @@ class FMUHost:
 
     # ------------------------------------------------------------------ hot path
 
-    def real_io(self, outputs, inputs) -> "RealIO":
-        """Preallocated per-step access: read ``outputs``, write ``inputs`` and step."""
+    def real_io(self, outputs, inputs):
+        """Preallocated per-step access: read ``outputs``, write ``inputs`` and step
+        (:class:`rvm1.scenarios.fmi_rows.RealIO`)."""
+        from .fmi_rows import RealIO
         return RealIO(self, self.refs(outputs), self.refs(inputs))
-
-
-class RealIO:
-    """Per-step calls through the FMU's C functions and preallocated ctypes arrays.
-
-    ``read(row)`` copies the outputs into ``row``; ``step(t, h, values)`` sets the inputs
-    and calls doStep. Both raise :class:`FMUError` on a status above WARNING.
-    """
-
-    def __init__(self, host: FMUHost, out_vrs, in_vrs):
-        self.host = host
-        dll, c = host.fmu.dll, host.fmu.component
-        self._c = c
-        prefix = "fmi2" if host.fmi_version == 2 else "fmi3"
-        real = "Real" if host.fmi_version == 2 else "Float64"
-        self._names = (f"{prefix}Get{real}", f"{prefix}Set{real}", f"{prefix}DoStep")
-        self._get = getattr(dll, self._names[0])
-        self._set = getattr(dll, self._names[1])
-        self._do = getattr(dll, self._names[2])
-        Vr, Real = ctypes.c_uint, ctypes.c_double
-        self._n_out, self._n_in = len(out_vrs), len(in_vrs)
-        self._vr_out = (Vr * self._n_out)(*out_vrs)
-        self._vr_in = (Vr * self._n_in)(*in_vrs)
-        self._buf_out = (Real * self._n_out)()
-        self._buf_in = (Real * self._n_in)()
-        self._out = np.ctypeslib.as_array(self._buf_out)
-        self._in = np.ctypeslib.as_array(self._buf_in)
-        if host.fmi_version == 3:
-            flags = [ctypes.c_bool() for _ in range(3)]
-            self._flags = flags + [ctypes.c_double()]
-            self._step_args = (True, *(ctypes.pointer(f) for f in self._flags))
-            self._get_args = (self._vr_out, self._n_out, self._buf_out, self._n_out)
-            self._set_args = (self._vr_in, self._n_in, self._buf_in, self._n_in)
-        else:
-            self._step_args = (1,)
-            self._get_args = (self._vr_out, self._n_out, self._buf_out)
-            self._set_args = (self._vr_in, self._n_in, self._buf_in)
-
-    def read(self, row) -> None:
-        """Copy the outputs into ``row`` (shape (n_outputs,))."""
-        mark = self.host._logged
-        status = self._get(self._c, *self._get_args)
-        if status > WARNING:
-            raise self.host.failure(self._names[0], status, mark)
-        row[:] = self._out
-
-    def step(self, t: float, h: float, values) -> None:
-        """Set the inputs to ``values`` and step from ``t`` over ``h`` [s]."""
-        mark = self.host._logged
-        self._in[:] = values
-        status = self._set(self._c, *self._set_args)
-        if status > WARNING:
-            raise self.host.failure(self._names[1], status, mark, f" at t = {t:.6g} s")
-        status = self._do(self._c, t, h, *self._step_args)
-        if status > WARNING:
-            raise self.host.failure(self._names[2], status, mark, f" at t = {t:.6g} s")

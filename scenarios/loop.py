@@ -5,7 +5,11 @@ A communication step at sample ``k`` (``t_k = start_time + k h``): read the plan
 plant over ``[t_k, t_k + h]`` with ``tau_k`` held, advance the controller state. Samples
 ``k = 0 .. n`` are recorded (``n = round(duration / h)``), the last one without a step.
 The controller's input vector and the plant's output row are addressed by signal group
-(:data:`~rvm1.controllers.signals.INPUTS`, :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`).
+(:data:`~rvm1.controllers.signals.INPUTS`, :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`);
+the Python loop keeps both in one row per sample (:class:`.loop_table.InputTable`) and
+reads sample ``k + 1`` in the same native call as the step, before the controller's
+update (which reads no plant output, so the order changes no result; docs/scenario.md,
+the Python loop).
 
 Before the loop the sampled loop is checked (docs/scenario.md, the sampled-loop limit): with the torque held over
 ``h``, joint ``j`` needs ``h < 2 M_jj / K_v,j``, M the plant's mass matrix at the initial
@@ -34,6 +38,7 @@ from rvm1.kinematics import UnreachableError
 from rvm1.native import NativeError, library
 from rvm1.parameters import SHIPPED_SETS, ParameterError, Robot, load
 
+from .loop_table import InputTable
 from .metrics import RunResult, empty_metrics, metrics
 from .native_loop import CHUNK, NativeLoop, native_twin, plant_values
 from .plants import FMU_KINDS, FMUPlant, ModelPlant, fmu_path, same_parameters
@@ -192,6 +197,9 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
             _loop(spec, plant, sampled, t, ref, result, progress, t_start)
     except Exception as exc:  # noqa: BLE001 - a user's controller may raise anything
         result.status, result.message = "error", f"{type(exc).__name__}: {exc}"
+        if isinstance(exc, ValueError) and "read-only" in str(exc):
+            result.message += (" (the controller's input vector u is read-only during a run: "
+                               "compute into new arrays instead of writing into u)")
     finally:
         if own:
             plant.close()
@@ -247,28 +255,26 @@ def _loop_kind(spec, sampled, plant) -> str:
     return "native" if not why and _native_plant(spec, plant) and library() is not None else "python"
 
 
+#: One step in this many is timed piece by piece (``timing["fmu"]``, ``["controller"]``).
+TIMED_EVERY = 16
+
 def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     h = spec.step
     n = len(t) - 1
-    Y = np.full((n + 1, len(PLANT_OUTPUTS)), np.nan)
+    table = InputTable(sampled.system.input_labels, ref, n)
+    W, UC, copies = table.rows, table.inputs, table.copies
     TAU = np.full((n + 1, N), np.nan)
-    QQ = np.ascontiguousarray(np.hstack([ref.q, ref.qd]))
-    QDD = ref.qdd
-    u = np.zeros(len(INPUTS))
-    # the reference and measured (q, qd) pairs are adjacent groups: one copy each
-    u_ref, u_meas = INPUTS.find("q_ref", "qd_ref"), INPUTS.find("q", "qd")
-    u_qdd, u_g = INPUTS.find("qdd_ref"), INPUTS.find("G")
-    y_meas, y_g = PLANT_OUTPUTS.find("q", "qd"), PLANT_OUTPUTS.find("G")
-    names = sampled.system.input_labels
-    use_g = any(s.startswith("G[") for s in names)
-    use_qdd = any(s.startswith("qdd_ref[") for s in names)
-    read, step_plant = plant.read, plant.step
-    output, update = sampled.output, sampled.update
+    read, _, step_read = plant.bind(table.read_names, W, table.read_start, TAU)
+    output, update = sampled.own_output, sampled.own_update
+    q_cols, qd_cols = table.y_cols[_Q_OUT], table.y_cols[_QD_OUT]
     limit = spec.divergence_limit
     bar = _progress_bar(spec.name, n, progress)
     shown = 0
     clock = time.perf_counter
-    t_fmu = t_ctrl = 0.0
+    # the FMU / controller split is timed on one sample in TIMED_EVERY (six clock reads
+    # every step would cost about 0.4 us, a twentieth of the step) and scaled
+    split = np.zeros((n // TIMED_EVERY + 1, 2))
+    timed_steps = 0
     block = 64
     stop = None
     failure = ""
@@ -276,44 +282,42 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     result.timing["setup"] = loop_start - t_start
     recorded = 0
     try:
-        for k in range(n + 1):
-            tk = t[k]
-            c0 = clock()
-            row = Y[k]
-            read(row)
-            c1 = clock()
-            u[u_ref] = QQ[k]
-            u[u_meas] = row[y_meas]
-            if use_qdd:
-                u[u_qdd] = QDD[k]
-            if use_g:
-                u[u_g] = row[y_g]
-            c2 = clock()
-            tau = output(tk, u)
-            c3 = clock()
-            TAU[k] = tau
+        read(0)
+        for k, tk in enumerate(t.tolist()):
+            timed = not k % TIMED_EVERY
+            if timed:
+                c1 = clock()
+            if copies:
+                row = W[k]
+                for dst, src in copies:
+                    row[dst] = row[src]
+            uc = UC[k]
+            if timed:
+                c2 = clock()
+            TAU[k] = output(tk, uc)
             recorded = k + 1
-            t_fmu += c1 - c0
-            t_ctrl += c3 - c2
             if k == n:
                 break
-            c4 = clock()
+            if timed:
+                c3 = clock()
             try:
-                step_plant(tk, h, tau)
+                # the controller's update needs no plant output: read sample k + 1 first
+                step_read(k, tk, h)
             except RuntimeError as exc:
                 # a blown-up state can make the FMU fail: report it as divergence if it is one
-                stop = _divergence(Y, TAU, ref.q, 0, k + 1, limit)
+                stop = _divergence(W, TAU, ref.q, 0, k + 1, limit, q_cols, qd_cols)
                 if stop is None:
                     raise
                 failure = f" (then the FMU failed: {exc})"
                 break
-            c5 = clock()
-            update(tk, u)
-            c6 = clock()
-            t_fmu += c5 - c4
-            t_ctrl += c6 - c5
+            if timed:
+                c4 = clock()
+            update(tk, uc)
+            if timed:
+                split[timed_steps] = c4 - c3, c3 - c2 + clock() - c4
+                timed_steps += 1
             if k % block == block - 1:
-                stop = _divergence(Y, TAU, ref.q, k - block + 1, k + 1, limit)
+                stop = _divergence(W, TAU, ref.q, k - block + 1, k + 1, limit, q_cols, qd_cols)
                 if stop is not None:
                     break
                 bar.update(k - shown)
@@ -323,16 +327,25 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
         # recorded so far with the run, then let run() (or the caller) report the failure
         bar.close()
         result.time = t[:recorded].copy()
-        result.signals = _signals(Y[:recorded], TAU[:recorded], ref, recorded)
+        result.signals = _signals(table.plant_outputs(recorded), TAU[:recorded], ref, recorded)
         raise
     if stop is None:
-        stop = _divergence(Y, TAU, ref.q, (n // block) * block, min(k + 1, n + 1), limit)
+        stop = _divergence(W, TAU, ref.q, (n // block) * block, min(k + 1, n + 1), limit,
+                           q_cols, qd_cols)
     bar.update(min(k, n) - shown)
     bar.close()
     loop_time = clock() - loop_start
+    t_fmu, t_ctrl = (_robust_mean(split[:timed_steps]) * min(k, n)).tolist() \
+        if timed_steps else (0.0, 0.0)
     result.timing.update(fmu=t_fmu, controller=t_ctrl, runner=loop_time - t_fmu - t_ctrl,
                          loop_cpu=time.process_time() - cpu_start)
-    _finish(result, t, Y, TAU, ref, stop, spec, failure)
+    _finish(result, t, table.plant_outputs(n + 1), TAU, ref, stop, spec, failure)
+
+
+def _robust_mean(samples):
+    """Column means of per-step times with each sample clipped at 10x its column's median:
+    a preempted sample (milliseconds) would otherwise count TIMED_EVERY times."""
+    return np.minimum(samples, 10 * np.median(samples, axis=0)).mean(axis=0)
 
 
 def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
@@ -402,12 +415,13 @@ def _divergence_message(stop, t, h, limit, sampled_loop) -> str:
     return f"diverged at t = {t[k_bad]:.6g} s: {what} (step {h:g} s; {why})"
 
 
-def _divergence(Y, TAU, q_ref, lo, hi, limit):
-    """First (sample, joint, value, cause) in samples [lo, hi) beyond ``limit`` or non-finite."""
+def _divergence(Y, TAU, q_ref, lo, hi, limit, q_cols=_Q_OUT, qd_cols=_QD_OUT):
+    """First (sample, joint, value, cause) in samples [lo, hi) beyond ``limit`` or non-finite
+    (``q_cols``, ``qd_cols``: the columns of q and qd in ``Y``)."""
     if hi <= lo:
         return None
-    err = np.abs(q_ref[lo:hi] - Y[lo:hi, _Q_OUT])
-    bad = ~(err <= limit) | ~np.isfinite(TAU[lo:hi]) | ~np.isfinite(Y[lo:hi, _QD_OUT])
+    err = np.abs(q_ref[lo:hi] - Y[lo:hi, q_cols])
+    bad = ~(err <= limit) | ~np.isfinite(TAU[lo:hi]) | ~np.isfinite(Y[lo:hi, qd_cols])
     if not bad.any():
         return None
     k, j = np.argwhere(bad)[0]
