@@ -2,7 +2,8 @@
 
 Both have one interface, reusable across runs: ``reset(parameters, q0, qd0)`` (FMU start
 values), ``read(row)`` (the outputs of :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`
-into a row), ``step(t, h, tau)``, ``close()`` (or ``with``). :class:`ModelPlant`
+into a row), ``step(t, h, tau)``, ``close()`` (or ``with``), and ``bind`` (the same calls
+on rows of a run's tables, the runner's hot path). :class:`ModelPlant`
 integrates the model package directly (``rvm1.integrate.advance``), the FMU-free
 reference of the same loop. :func:`fmu_path` finds (or builds) an FMU by kind.
 """
@@ -133,6 +134,23 @@ class FMUPlant:
         self.host.reset()
         self.host.initialize(values, start_time)
 
+    def bind(self, names, out_rows, out_start: int, in_rows):
+        """Per-step calls on tables: ``read(k)``, ``step(k, t, h)`` and ``step_read(k, t, h)``
+        (``step`` then ``read(k + 1)``, one native call: the runner's hot path).
+
+        Parameters
+        ----------
+        names : sequence of str
+            Plant outputs (names of :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`)
+            ``read(k)`` writes into ``out_rows[k, out_start:out_start + len(names)]``.
+        out_rows : ndarray, shape (n, m), C-contiguous float64
+        out_start : int
+        in_rows : ndarray, shape (n, 5), C-contiguous float64
+            ``step(k, t, h)`` sets ``tau`` to ``in_rows[k]`` [N·m] and steps from ``t`` over ``h`` [s].
+        """
+        io = self.host.real_io([BY_NAME[n].vr for n in names], vrs("tau"))
+        return io.bind(out_rows, out_start, in_rows)
+
     def close(self) -> None:
         """Terminate and free the instance; remove the unpacked FMU."""
         self.host.close()
@@ -179,6 +197,24 @@ class ModelPlant:
 
     def step(self, t: float, h: float, tau) -> None:
         self.q, self.qd = advance(self.robot, self.q, self.qd, tau, h, self.h_max)
+
+    def bind(self, names, out_rows, out_start: int, in_rows):
+        """``read(k)``, ``step(k, t, h)``, ``step_read(k, t, h)`` on tables, as :meth:`FMUPlant.bind`."""
+        cols = [PLANT_OUTPUTS.index(name) for name in names]
+        where = slice(out_start, out_start + len(cols))
+        row = np.empty(len(PLANT_OUTPUTS))
+
+        def read(k):
+            self.read(row)
+            out_rows[k, where] = row[cols]
+
+        def step(k, t, h):
+            self.step(t, h, in_rows[k])
+
+        def step_read(k, t, h):
+            step(k, t, h)
+            read(k + 1)
+        return read, step, step_read
 
     def close(self) -> None:
         pass
