@@ -17,13 +17,14 @@ import threading
 from pathlib import Path
 
 from .html_report import write_views
-from .replay import ANIMATION_NAME, ReplayError, tracks_from_results, write_animation
+from .replay import tracks_from_results
 from .report import FIGURE_NAMES, write_figures
 
 __all__ = ["write_figures_and_views", "can_fork"]
 
 # Split so that both halves take about as long (paper scenario): the first figure of a
-# layout costs more than the next (its axes are made), the GIF about one figure.
+# layout costs more than the next (its axes are made); the GIF and the page together
+# about one figure.
 _HERE = FIGURE_NAMES[:2]
 _THERE = FIGURE_NAMES[2:]
 
@@ -37,17 +38,50 @@ def can_fork() -> bool:
 
 
 def _worker_part(results, out, paper: bool, animation: bool, fps: float) -> dict:
-    """The forked worker's half: the last figures and the replay GIF."""
-    part = {"figures": write_figures(results, out, paper, names=_THERE), "animation": None,
-            "notes": []}
-    if animation:
+    """The forked worker's half: the last figures, the replay GIF and the page."""
+    views = write_views(out, fps=fps, animation=animation, tracks=tracks_from_results(results))
+    return {**views, "figures": write_figures(results, out, paper, names=_THERE)}
+
+
+class _Fork:
+    """``fn(*args)`` in a forked child; :meth:`result` is its return value.
+
+    The child inherits ``args`` (no pickling of the results, which would cost more than the
+    fork and hold this process's lock while it draws) and sends back only the small return
+    value or its exception. A child that dies without a word is redone here.
+    """
+
+    def __init__(self, fn, args):
+        import multiprocessing
+        ctx = multiprocessing.get_context("fork")
+        self._fn, self._args = fn, args
+        self._receive, send = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=_child, args=(send, fn, args), daemon=True)
+        self._proc.start()
+        send.close()
+
+    def result(self):
         try:
-            tracks = tracks_from_results(results)
-            if tracks:
-                part["animation"] = write_animation(tracks, Path(out) / ANIMATION_NAME, fps=fps)
-        except ReplayError as exc:
-            part["notes"].append(f"no replay: {exc}")
-    return part
+            status, value = self._receive.recv()
+        except EOFError:                    # killed, out of memory: no result came
+            return self._fn(*self._args)
+        if status == "error":
+            raise value
+        return value
+
+    def close(self):
+        """Wait for the child (it finishes its files: an atomic write is never cut off)."""
+        self._proc.join()
+        self._receive.close()
+
+
+def _child(send, fn, args):
+    try:
+        send.send(("ok", fn(*args)))
+    except BaseException as exc:            # noqa: BLE001 - the parent re-raises it
+        send.send(("error", exc))
+    finally:
+        send.close()
 
 
 def write_figures_and_views(results, out, paper: bool = False, animation: bool = True,
@@ -77,27 +111,13 @@ def write_figures_and_views(results, out, paper: bool = False, animation: bool =
     """
     parallel = can_fork() if parallel is None else parallel
     args = (results, out, paper, animation, fps)
-    pool = future = None
-    if parallel:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-        pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
-        future = pool.submit(_worker_part, *args)
+    worker = _Fork(_worker_part, args) if parallel else None
     try:
         figures = write_figures(results, out, paper, names=_HERE)
-        views = write_views(out, fps=fps, animation=False, tracks=tracks_from_results(results))
-        if future is None:
-            there = _worker_part(*args)
-        else:
-            from concurrent.futures.process import BrokenProcessPool
-            try:
-                there = future.result()
-            except BrokenProcessPool:      # the worker died (killed, out of memory): redo here
-                there = _worker_part(*args)
+        there = _worker_part(*args) if worker is None else worker.result()
     finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+        if worker is not None:
+            worker.close()
     by_name = {p.name: p for p in figures + there["figures"]}
     return {"figures": [by_name[n] for n in FIGURE_NAMES if n in by_name],
-            "animation": there["animation"], "page": views["page"],
-            "notes": views["notes"] + there["notes"]}
+            "animation": there["animation"], "page": there["page"], "notes": there["notes"]}
