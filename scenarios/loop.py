@@ -96,8 +96,14 @@ def check_sampled_loop(plant_robot: Robot, system, u0, h: float, q0, strict: boo
 def _progress_bar(label, total, enabled):
     """A tqdm bar on stderr for a run that takes over a second, on a terminal only."""
     from tqdm import tqdm
-    return tqdm(total=total, desc=label[:30], unit="step", unit_scale=True, delay=1.0,
-                mininterval=0.2, leave=True, disable=None if enabled else True)
+
+    class Bar(tqdm):
+        # no monitor thread (tqdm starts one for every bar, even a disabled one): a thread
+        # alive after the runs would keep rvm1 run from forking its drawing worker
+        monitor_interval = 0
+
+    return Bar(total=total, desc=label[:30], unit="step", unit_scale=True, delay=1.0,
+               mininterval=0.2, leave=True, disable=None if enabled else True)
 
 
 _SHIPPED: dict = {}
