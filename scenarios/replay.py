@@ -301,27 +301,19 @@ def write_animation(tracks, path, fps: float = 25.0, size: int = 400) -> Path:
 
 
 def _cmd_animate(args) -> int:
-    import sys
-    try:
-        tracks = read_tracks(args.results)
-    except ReplayError as exc:
-        print(f"rvm1 animate: {exc}", file=sys.stderr)
-        return 2
+    from rvm1.cli import UsageError
+
+    from .html_report import ReportError, write_html_report
     out = Path(args.out) if args.out else Path(args.results) / ANIMATION_NAME
     try:
+        tracks = read_tracks(args.results)
         write_animation(tracks, out, fps=args.fps)
-    except ReplayError as exc:
-        print(f"rvm1 animate: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {out} ({len(tracks)} run(s))")
-    if args.html:
-        from .html_report import ReportError, write_html_report
-        try:
+        print(f"wrote {out} ({len(tracks)} run(s))")
+        if args.html:
             page = write_html_report(args.results, fps=args.fps, tracks=tracks)
-        except ReportError as exc:
-            print(f"rvm1 animate: {exc}", file=sys.stderr)
-            return 2
-        print(f"wrote {page} ({page.stat().st_size / 1e6:.2f} MB)")
+            print(f"wrote {page} ({page.stat().st_size / 1e6:.2f} MB)")
+    except (ReplayError, ReportError) as exc:
+        raise UsageError(str(exc)) from None
     return 0
 
 

@@ -102,25 +102,17 @@ def identified_toml(result) -> str:
 
 
 def _cmd_excite(args) -> int:
+    from .cli import UsageError, _load_robot
     from .excitation import Limits, optimise
-    from .parameters import ParameterError, load
 
-    try:
-        robot = load(args.params)
-    except ParameterError as exc:
-        print(f"rvm1 excite: {exc}", file=sys.stderr)
-        return 2
+    robot = _load_robot(args.params)
     if args.harmonics < 2 or not args.frequency > 0 or args.periods < 1:
-        print("rvm1 excite: --harmonics must be >= 2, --frequency > 0 Hz, --periods >= 1",
-              file=sys.stderr)
-        return 2
+        raise UsageError("--harmonics must be >= 2, --frequency > 0 Hz, --periods >= 1")
     limits = Limits(np.radians(args.centre_deg), np.radians(args.range_deg),
                     np.radians(args.qd_max_deg), np.radians(args.qdd_max_deg))
     for name in ("half_range", "qd_max", "qdd_max"):
         if not np.all(getattr(limits, name) > 0):
-            print(f"rvm1 excite: --{name.replace('_', '-')}: every limit must be > 0",
-                  file=sys.stderr)
-            return 2
+            raise UsageError(f"--{name.replace('_', '-')}: every limit must be > 0")
     print(f"optimising {args.harmonics} harmonics of {args.frequency:g} Hz ...", file=sys.stderr)
     traj, cond = optimise(robot, limits, args.frequency, args.harmonics, maxiter=args.maxiter,
                           seed=args.seed)
@@ -132,6 +124,7 @@ def _cmd_excite(args) -> int:
 
 
 def _cmd_identify(args) -> int:
+    from .cli import UsageError
     from .identification import identify
     from .identification_data import DataError, read_csv
     from .parameters import ParameterError, load, loads
@@ -146,8 +139,7 @@ def _cmd_identify(args) -> int:
         text = identified_toml(result)
         load_check = loads(text, str(args.out))      # the file must load as it will be read
     except (DataError, ParameterError) as exc:
-        print(f"rvm1 identify: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(str(exc)) from None
     write_text_atomic(args.out, text)
     print(f"wrote {args.out} ({load_check.name}): condition number "
           f"{result.condition_number:.4g}, {result.base.n_base} base parameters, torque "
