@@ -30,7 +30,7 @@ import numpy as np
 
 from rvm1.atomic import write_text_atomic
 
-from .replay import COLOURS, Track, arm_points, frame_indices, read_tracks, view_box
+from .replay import Track, arm_points, frame_indices, read_tracks, run_colour, view_box
 
 __all__ = ["ReportError", "write_html_report", "write_views", "PAGE_NAME"]
 
@@ -100,7 +100,7 @@ def _panels(tracks, key, indices, scale, unit, labels, stride, reference=None):
         if row == n - 1:
             layout[f"xaxis{ax}"]["title"] = {"text": "time [s]"}
         sources = [("reference", tracks[0], reference, "#777", "dash")] if reference else []
-        sources += [(t.name, t, key, COLOURS[k % len(COLOURS)], "solid")
+        sources += [(t.name, t, key, run_colour(k), "solid")
                     for k, t in enumerate(tracks)]
         for name, track, column, colour, dash in sources:
             sl = slice(None, None, stride)
@@ -118,7 +118,7 @@ def _arm(tracks: list[Track], idx):
     """3D figure of the arm at frame 0 and every frame's vertices, rounded to 0.1 mm."""
     first = tracks[0]
     shown = [("reference", first.robot, first.q_ref, "#999", 10, 0.35)]
-    shown += [(t.name, t.robot, t.q, COLOURS[k % len(COLOURS)], 6, 1.0)
+    shown += [(t.name, t.robot, t.q, run_colour(k), 6, 1.0)
               for k, t in enumerate(tracks)]
     frames = []   # frames[trace][frame] = [xs, ys, zs]
     for _, robot, Q, *_ in shown:

@@ -1,11 +1,12 @@
 """The figures and views of a finished scenario, drawn on two cores where there are two.
 
 After its runs, ``rvm1 run`` draws four matplotlib figures, the replay GIF and the browser
-page: about 0.8 s of CPU for the paper scenario, four times its two runs and their files. On Linux with more than one core, half of that work goes to one
-forked process: the parent has matplotlib and the results in memory already, so the fork
-costs milliseconds where a fresh process would import them again (about a second). The
-files are the same either way (:func:`write_figures_and_views` with ``parallel=False``
-draws everything in this process, and a test compares the two).
+page: about 0.8 s of CPU for the paper scenario, four times its two runs and their files.
+On Linux with more than one core, half of that work goes to one forked process: the parent
+has matplotlib and the results in memory already, so the fork costs milliseconds where a
+fresh process would import them again (about a second). The files are the same either way
+(:func:`write_figures_and_views` with ``parallel=False`` draws everything in this process,
+and a test compares the two).
 """
 
 from __future__ import annotations

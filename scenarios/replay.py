@@ -3,8 +3,9 @@
 A results folder (``rvm1 run``) holds ``summary.json`` and one CSV per run; this module
 reads them back as :class:`Track` objects (joint angles over time plus the run's parameter
 set), draws the arm from :func:`rvm1.kinematics.frames` with Pillow on a fixed
-orthographic view and writes ``replay.gif``, decimated to about ``fps`` frames per simulated second. ``rvm1 animate RESULTS_DIR`` does it for earlier
-results; the browser report (:mod:`rvm1.scenarios.html_report`) uses the same tracks.
+orthographic view and writes ``replay.gif``, decimated to about ``fps`` frames per
+simulated second. ``rvm1 animate RESULTS_DIR`` does it for earlier results; the browser
+report (:mod:`rvm1.scenarios.html_report`) uses the same tracks.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from rvm1.robot_description import WAIST_COLUMN
 
 from .report import read_csv
 
-__all__ = ["Track", "ReplayError", "read_tracks", "tracks_from_results", "projection", "COLOURS", "arm_points", "frame_indices", "view_box",
+__all__ = ["Track", "ReplayError", "read_tracks", "tracks_from_results", "projection",
+           "COLOURS", "run_colour", "arm_points", "frame_indices", "view_box",
            "write_animation", "register"]
 
 N = 5
@@ -164,8 +166,15 @@ def view_box(tracks, idx):
 
 #: Colours of the runs, in order (matplotlib's default cycle, as in the figures).
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
+
+
+def run_colour(k: int) -> str:
+    """Colour of the ``k``-th run (0-based), the cycle repeating after six runs."""
+    return COLOURS[k % len(COLOURS)]
+
+
 _GHOST, _INK, _GRID, _PAPER = "#c8c8c8", "#222222", "#e2e2e2", "#ffffff"
-#: matplotlib's default 3D view (azimuth -60°, elevation 30°), so the replay looks like the figures.
+#: matplotlib's default 3D view (azimuth -60°, elevation 30°): the replay looks like its plots.
 _AZIMUTH, _ELEVATION = math.radians(-60.0), math.radians(30.0)
 _SUPERSAMPLE = 2      # drawn at twice the size and reduced: smooth lines without a slow renderer
 
@@ -221,7 +230,7 @@ def _frames(tracks, idx, size: int):
     y_bar = big - 14 * s
     draw.line([(10 * s, y_bar), (10 * s + bar, y_bar)], fill=_INK, width=2 * s)
     draw.text((10 * s, y_bar - 16 * s), "0.1 m", fill=_INK, font=font)
-    legend = [("reference", _GHOST)] + [(t.name, COLOURS[k % len(COLOURS)])
+    legend = [("reference", _GHOST)] + [(t.name, run_colour(k))
                                         for k, t in enumerate(tracks)]
     for k, (name, colour) in enumerate(legend):
         y = (10 + 16 * k) * s
@@ -232,7 +241,7 @@ def _frames(tracks, idx, size: int):
         image = scene.copy()
         draw = ImageDraw.Draw(image)
         shown = [(first.robot, first.q_ref[sample], _GHOST, 8)]
-        shown += [(t.robot, t.q[min(sample, len(t.q) - 1)], COLOURS[k % len(COLOURS)], 3)
+        shown += [(t.robot, t.q[min(sample, len(t.q) - 1)], run_colour(k), 3)
                   for k, t in enumerate(tracks)]
         for robot, q, colour, width in shown:
             points = [tuple(p) for p in project(arm_points(robot, q))]
