@@ -8,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from rvm1.artifacts import build_dir, fmu_filename, is_current, mark_current
+from rvm1.artifacts import build_dir, fmu_filename, is_current, mark_current, sources_digest
 from rvm1.parameters import SHIPPED_SETS
 
 
@@ -23,18 +23,19 @@ def main(argv=None) -> int:
     from rvm1.fmu_build import build_python_fmu
     from rvm1.native_build import build_native_fmu
 
+    digest = sources_digest()                 # reads every source once, not per FMU
     wanted = [(params, kind, version) for params in SHIPPED_SETS
               for kind, version in (("python", 2), ("native", 2), ("native", 3))]
     for params, kind, version in wanted:
         fmu = out / fmu_filename(kind, version, params)
-        if is_current(fmu) and not args.force:
+        if is_current(fmu, digest) and not args.force:
             print(f"{fmu} (current)")
             continue
         if kind == "python":
             fmu = build_python_fmu(params=params, out_dir=out)
         else:
             fmu = build_native_fmu(params=params, out_dir=out, fmi_version=version)
-        mark_current(fmu)             # `rvm1 run` rebuilds an FMU whose sources have changed
+        mark_current(fmu, digest)     # `rvm1 run` rebuilds an FMU whose sources have changed
         print(fmu)
     return 0
 

@@ -42,7 +42,8 @@ def fmu_path(kind: str, build: bool = True) -> Path:
                                 "existing FMU file")
         return path
     path = artifacts.build_dir() / artifacts.fmu_filename(kind)
-    if not build or artifacts.is_current(path):
+    digest = artifacts.sources_digest() if build else None
+    if not build or artifacts.is_current(path, digest):
         return path
     try:
         if kind == "python":
@@ -54,7 +55,7 @@ def fmu_path(kind: str, build: bool = True) -> Path:
     except ImportError as exc:
         raise ScenarioError(f"fmu: {path} does not exist and the {kind} FMU builder is not "
                             f"available ({exc}); run `make fmu`") from None
-    artifacts.mark_current(built)
+    artifacts.mark_current(built, digest)
     return Path(built)
 
 

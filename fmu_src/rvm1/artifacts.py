@@ -117,17 +117,20 @@ def _stamp(fmu) -> Path:
     return fmu.with_name(fmu.name + ".sources")
 
 
-def is_current(fmu) -> bool:
+def is_current(fmu, digest: str | None = None) -> bool:
     """Whether ``fmu`` exists and was built from the installed sources (:func:`mark_current`
-    wrote their digest beside it): an FMU left from older sources is not."""
+    wrote their digest beside it): an FMU left from older sources is not. ``digest``: a
+    :func:`sources_digest` already computed (it reads every source file)."""
     try:
-        return Path(fmu).is_file() and _stamp(fmu).read_text().strip() == sources_digest()
+        return (Path(fmu).is_file()
+                and _stamp(fmu).read_text().strip() == (digest or sources_digest()))
     except OSError:
         return False
 
 
-def mark_current(fmu) -> Path:
-    """Record beside a freshly built ``fmu`` that it is built from the installed sources."""
+def mark_current(fmu, digest: str | None = None) -> Path:
+    """Record beside a freshly built ``fmu`` that it is built from the installed sources
+    (``digest`` as for :func:`is_current`)."""
     stamp = _stamp(fmu)
-    stamp.write_text(sources_digest() + "\n")
+    stamp.write_text((digest or sources_digest()) + "\n")
     return stamp
