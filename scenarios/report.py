@@ -30,8 +30,8 @@ from .durable import atomic_write
 from .metrics import METRIC_NAMES, RunResult
 
 __all__ = ["FIGURE_NAMES", "write_results", "write_run_files", "write_csv", "write_summaries",
-           "write_figures", "read_csv", "write_npz", "read_npz", "csv_name", "npz_name", "signal_unit",
-           "default_record_every", "summary_rows"]
+           "write_figures", "read_csv", "write_npz", "read_npz", "csv_name", "npz_name",
+           "signal_unit", "default_record_every", "summary_rows"]
 
 _JOINT_LABEL = ("φ1 (waist)", "θ2 (shoulder)", "θ3 (elbow)", "θ4 (wrist pitch)", "θ5 (wrist roll)")
 
