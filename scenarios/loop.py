@@ -264,6 +264,7 @@ def _loop_kind(spec, sampled, plant) -> str:
 #: One step in this many is timed piece by piece (``timing["fmu"]``, ``["controller"]``).
 TIMED_EVERY = 16
 
+
 def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     h = spec.step
     n = len(t) - 1
