@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from rvm1.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, add_verb
+from rvm1.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, add_verb, heavy_imports
 
 __all__ = ["register", "main_run", "is_paper_scenario", "PAPER_SCENARIO"]
 
@@ -22,16 +22,22 @@ def is_paper_scenario(path) -> bool:
 def main_run(args) -> int:
     """Run every run of the scenario on one reused FMU; exit 0 only if all are ``ok``.
 
-    The results folder is checked before anything runs; each run's CSV and the summaries
+    The results folder is checked before anything runs; each run's files and the summaries
     are written (atomically) as the run finishes, so Ctrl-C or a crash keeps finished runs.
+    They are written by a second thread while the next run steps in C (which releases the
+    GIL); after the last run the forked half of the drawing starts before its files are
+    written (:class:`~rvm1.scenarios.outputs.Drawing`).
     """
-    from .config import load_scenario
-    from .durable import prepare_results_dir
-    from .report import csv_name, write_run_files, write_summaries
-    from .loop import run
-    from .spec import ScenarioError
+    with heavy_imports():
+        from .config import load_scenario
+        from .durable import prepare_results_dir
+        from .loop import run
+        from .outputs import Drawing
+        from .report import csv_name, summary_document, write_run_files, write_summaries
+        from .spec import ScenarioError
 
-    results, runs, out = [], [], None
+    results, runs, out, drawing = [], [], None, None
+    saved = []                   # runs whose files are written
     try:
         scenario = load_scenario(args.scenario)
         runs = [r.replace(fmu=args.fmu) if args.fmu else r for r in scenario.runs]
@@ -42,30 +48,50 @@ def main_run(args) -> int:
         except ValueError as exc:
             raise ScenarioError(str(exc)) from None
         source = str(args.scenario)
+        every = args.record_every or scenario.record_every
+
+        def save(result, done):
+            if result.time.size:
+                write_run_files(result, out, every)
+            write_summaries(done, out, scenario.title, source)
+            saved.append(result.name)
+
         plants = {}          # FMUs opened by runs on the Python loop, reused by later ones
+        writer = _Background()
         try:
-            for spec in runs:
+            for k, spec in enumerate(runs):
                 result = run(spec, progress=not args.quiet, fmus=plants)
+                writer.wait()
                 results.append(result)
-                if result.time.size:
-                    write_run_files(result, out, args.record_every or scenario.record_every)
-                write_summaries(results, out, scenario.title, source)
-                print(_line(result))
+                print(_line(result), flush=True)
+                if k < len(runs) - 1:
+                    writer.start(save, result, list(results))
+                    continue
+                drawing = Drawing(results, out, paper=is_paper_scenario(args.scenario),
+                                  animation=not args.no_animation,
+                                  summary=summary_document(results, scenario.title, source))
+                save(result, results)
+        except BaseException:
+            if drawing is not None:
+                drawing.close()
+            raise
         finally:
+            writer.join()
             for plant in plants.values():
                 plant.close()
     except ScenarioError as exc:
         print(f"rvm1 run: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        kept = f", their files are kept in {out}" if out is not None and results else ""
-        print(f"rvm1 run: interrupted; {len(results)} of {len(runs)} runs finished{kept}",
-              file=sys.stderr)
+        print(f"rvm1 run: interrupted; {len(results)} of {len(runs)} runs finished"
+              f"{_kept(saved, out)}", file=sys.stderr)
         return 130
-    from .outputs import write_figures_and_views
+    except OSError as exc:
+        print(f"rvm1 run: writing the results in {out} failed: {exc}{_kept(saved, out)}",
+              file=sys.stderr)
+        return EXIT_FAILED
     try:
-        views = write_figures_and_views(results, out, paper=is_paper_scenario(args.scenario),
-                                        animation=not args.no_animation)
+        views = drawing.finish()
     except KeyboardInterrupt:
         print(f"rvm1 run: interrupted while drawing the figures; every run finished and its "
               f"files and the summaries are in {out} (`rvm1 animate {out} --html` draws the "
@@ -80,6 +106,46 @@ def main_run(args) -> int:
     for note in views["notes"]:
         print(f"rvm1 run: {note}", file=sys.stderr)
     return EXIT_OK if all(r.status == "ok" for r in results) else EXIT_FAILED
+
+
+class _Background:
+    """At most one call at a time in a second thread; its exception is raised by :meth:`wait`.
+
+    Only between runs: :meth:`wait` ends the thread, so that the drawing's fork sees this
+    process with one thread.
+    """
+
+    def __init__(self):
+        self._thread, self._error = None, None
+
+    def start(self, fn, *args):
+        import threading
+
+        def call():
+            try:
+                fn(*args)
+            except BaseException as exc:        # noqa: BLE001 - raised again by wait()
+                self._error = exc
+
+        self._thread = threading.Thread(target=call, name="rvm1-run-files")
+        self._thread.start()
+
+    def join(self):
+        """Wait for the call (an interrupt never cuts a file off half written)."""
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+
+    def wait(self):
+        """:meth:`join`, then raise the call's exception if it raised one."""
+        self.join()
+        error, self._error = self._error, None
+        if error is not None:
+            raise error
+
+
+def _kept(saved, out) -> str:
+    return f"; the files of {len(saved)} are kept in {out}" if saved else ""
 
 
 def _line(result) -> str:

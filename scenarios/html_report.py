@@ -220,7 +220,7 @@ th:first-child, td:first-child { text-align: left; }
 
 
 def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int = 600,
-                      tracks: list[Track] | None = None) -> Path:
+                      tracks: list[Track] | None = None, summary: dict | None = None) -> Path:
     """Write the browser report of a results folder (atomically: temp file + rename).
 
     Parameters
@@ -235,6 +235,9 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
         Samples per plotted curve, at most (every ``ceil(K / max_points)``-th sample).
     tracks : list of Track, optional
         The folder's tracks if already read (:func:`rvm1.scenarios.replay.read_tracks`).
+    summary : dict, optional
+        The folder's ``summary.json`` content if already at hand
+        (:func:`rvm1.scenarios.report.summary_document`).
 
     Raises
     ------
@@ -246,7 +249,8 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
     packed = _packed_plotly_js()
     folder = Path(results_dir)
     tracks = read_tracks(folder) if tracks is None else tracks
-    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    if summary is None:
+        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
     first = tracks[0]
     stride = max(1, math.ceil(len(first.time) / max_points))
     idx = frame_indices(first.time, fps)
@@ -288,10 +292,11 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
 
 
 def write_views(results_dir, fps: float = 25.0, animation: bool = True,
-                tracks: list[Track] | None = None) -> dict:
+                tracks: list[Track] | None = None, summary: dict | None = None) -> dict:
     """The 3D replay GIF (unless ``animation`` is false) and the browser report of a results
-    folder, each if it can be made; ``tracks`` are the folder's runs if already at hand
-    (:func:`~rvm1.scenarios.replay.tracks_from_results`), else they are read from it.
+    folder, each if it can be made; ``tracks`` are the folder's runs and ``summary`` its
+    summary if already at hand (:func:`~rvm1.scenarios.replay.tracks_from_results`,
+    :func:`~rvm1.scenarios.report.summary_document`), else they are read from it.
 
     Returns ``{"animation": path or None, "page": path or None, "notes": [str]}``; a note
     says why a view was not written (no run with samples, plotly not installed).
@@ -309,7 +314,7 @@ def write_views(results_dir, fps: float = 25.0, animation: bool = True,
     if animation:
         views["animation"] = write_animation(tracks, folder / ANIMATION_NAME, fps=fps)
     try:
-        views["page"] = write_html_report(folder, fps=fps, tracks=tracks)
+        views["page"] = write_html_report(folder, fps=fps, tracks=tracks, summary=summary)
     except ReportError as exc:
         views["notes"].append(f"no {PAGE_NAME}: {exc}")
     return views

@@ -20,7 +20,7 @@ from .html_report import write_views
 from .replay import tracks_from_results
 from .report import FIGURE_NAMES, write_figures
 
-__all__ = ["write_figures_and_views", "can_fork"]
+__all__ = ["Drawing", "write_figures_and_views", "can_fork"]
 
 # Split so that both halves take about as long (paper scenario): the first figure of a
 # layout costs more than the next (its axes are made); the GIF and the page together
@@ -37,9 +37,11 @@ def can_fork() -> bool:
             and threading.active_count() == 1)
 
 
-def _worker_part(results, out, paper: bool, animation: bool, fps: float) -> dict:
+def _worker_part(results, out, paper: bool, animation: bool, fps: float,
+                 summary: dict | None) -> dict:
     """The forked worker's half: the last figures, the replay GIF and the page."""
-    views = write_views(out, fps=fps, animation=animation, tracks=tracks_from_results(results))
+    views = write_views(out, fps=fps, animation=animation, tracks=tracks_from_results(results),
+                        summary=summary)
     return {**views, "figures": write_figures(results, out, paper, names=_THERE)}
 
 
@@ -55,6 +57,10 @@ class _Fork:
         import multiprocessing
         ctx = multiprocessing.get_context("fork")
         self._fn, self._args = fn, args
+        # the child flushes the streams it inherits when it ends: empty them first, or
+        # text still buffered here would be printed twice
+        sys.stdout.flush()
+        sys.stderr.flush()
         self._receive, send = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_child, args=(send, fn, args), daemon=True)
         self._proc.start()
@@ -84,6 +90,43 @@ def _child(send, fn, args):
         send.close()
 
 
+class Drawing:
+    """The figures and views of finished runs, the forked half started at once.
+
+    ``rvm1 run`` starts it as soon as the last run is done and writes that run's files
+    while the worker draws; :meth:`finish` then draws this process's half. Parameters as
+    :func:`write_figures_and_views`, plus ``summary``: the summary the page shows
+    (:func:`~rvm1.scenarios.report.summary_document`), needed when ``summary.json`` is
+    not written yet.
+    """
+
+    def __init__(self, results, out, paper: bool = False, animation: bool = True,
+                 fps: float = 25.0, parallel: bool | None = None, summary: dict | None = None):
+        parallel = can_fork() if parallel is None else parallel
+        self._args = (list(results), out, paper, animation, fps, summary)
+        self._worker = _Fork(_worker_part, self._args) if parallel else None
+
+    def finish(self) -> dict:
+        """Draw this process's half, collect the worker's; the dict of
+        :func:`write_figures_and_views`."""
+        results, out, paper = self._args[:3]
+        try:
+            figures = write_figures(results, out, paper, names=_HERE)
+            there = _worker_part(*self._args) if self._worker is None else self._worker.result()
+        finally:
+            self.close()
+        by_name = {p.name: p for p in figures + there["figures"]}
+        return {"figures": [by_name[n] for n in FIGURE_NAMES if n in by_name],
+                "animation": there["animation"], "page": there["page"],
+                "notes": there["notes"]}
+
+    def close(self) -> None:
+        """Wait for the worker, if one was started (see :meth:`_Fork.close`)."""
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
+
+
 def write_figures_and_views(results, out, paper: bool = False, animation: bool = True,
                             fps: float = 25.0, parallel: bool | None = None) -> dict:
     """Figures (:func:`~rvm1.scenarios.report.write_figures`), replay GIF and browser page
@@ -109,15 +152,4 @@ def write_figures_and_views(results, out, paper: bool = False, animation: bool =
         ``{"figures": [Path], "animation": Path or None, "page": Path or None,
         "notes": [str]}``; a note says why a view was not written.
     """
-    parallel = can_fork() if parallel is None else parallel
-    args = (results, out, paper, animation, fps)
-    worker = _Fork(_worker_part, args) if parallel else None
-    try:
-        figures = write_figures(results, out, paper, names=_HERE)
-        there = _worker_part(*args) if worker is None else worker.result()
-    finally:
-        if worker is not None:
-            worker.close()
-    by_name = {p.name: p for p in figures + there["figures"]}
-    return {"figures": [by_name[n] for n in FIGURE_NAMES if n in by_name],
-            "animation": there["animation"], "page": there["page"], "notes": there["notes"]}
+    return Drawing(results, out, paper, animation, fps, parallel).finish()

@@ -31,7 +31,7 @@ from .metrics import METRIC_NAMES, RunResult
 
 __all__ = ["FIGURE_NAMES", "write_results", "write_run_files", "write_csv", "write_summaries",
            "write_figures", "read_csv", "write_npz", "read_npz", "csv_name", "npz_name",
-           "signal_unit", "default_record_every", "summary_rows"]
+           "signal_unit", "default_record_every", "summary_rows", "summary_document"]
 
 _JOINT_LABEL = ("φ1 (waist)", "θ2 (shoulder)", "θ3 (elbow)", "θ4 (wrist pitch)", "θ5 (wrist roll)")
 
@@ -279,17 +279,21 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
     return [path for path in written if path is not None]
 
 
+def summary_document(results, title: str = "rvm1 scenario", source: str = "") -> dict:
+    """What ``summary.json`` holds: title, scenario file, metric names, :func:`summary_rows`."""
+    return {"title": title, "scenario": source, "metric_names": list(METRIC_NAMES),
+            "runs": summary_rows(results)}
+
+
 def write_summaries(results, out, title: str = "rvm1 scenario", source: str = "") -> tuple:
     """``summary.json`` and ``summary.md`` of ``results``; returns their paths."""
     out = Path(out)
-    rows = summary_rows(results)
+    document = summary_document(results, title, source)
     js, md = out / "summary.json", out / "summary.md"
     with atomic_write(js) as fh:
-        fh.write(json.dumps({"title": title, "scenario": source,
-                             "metric_names": list(METRIC_NAMES), "runs": rows},
-                            indent=2, allow_nan=False))
+        fh.write(json.dumps(document, indent=2, allow_nan=False))
     with atomic_write(md) as fh:
-        fh.write(_markdown(title, rows, source))
+        fh.write(_markdown(title, document["runs"], source))
     return js, md
 
 

@@ -14,9 +14,14 @@ unreachable pose).
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
+import gc
 import importlib
 import json
+import os
 import sys
+import threading
 
 from . import __version__
 
@@ -209,7 +214,8 @@ def main(argv=None) -> int:
     """Run ``rvm1`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
     verb = _verb(argv)
-    args = build_parser([verb] if verb else []).parse_args(argv)
+    with heavy_imports():           # a verb's module may load its package (rvm1.scenarios)
+        args = build_parser([verb] if verb else []).parse_args(argv)
     try:
         return int(args.func(args) or EXIT_OK)
     except UsageError as exc:
@@ -217,8 +223,57 @@ def main(argv=None) -> int:
         return EXIT_USAGE
 
 
+#: Set by :func:`console`: this process is the ``rvm1`` executable, not a test or a script.
+_EXECUTABLE = False
+
+
+@contextlib.contextmanager
+def heavy_imports():
+    """Around a verb's lazy imports of python-control, scipy, matplotlib: no collections.
+
+    Those imports make a few hundred thousand objects and no garbage, and the collector
+    scanned them over and over (about 0.15 s of ``rvm1 run``). In the ``rvm1`` executable
+    they are then frozen (``gc.freeze``: later collections skip them, and a forked child
+    does not copy their pages to mark them); in any other process only the collector's
+    pause is undone.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if _EXECUTABLE:
+            gc.freeze()
+        if enabled:
+            gc.enable()
+
+
+def console() -> None:
+    """The ``rvm1`` executable: :func:`main`, then exit without freeing every object.
+
+    The interpreter's teardown frees each module's objects one by one: about 0.2 s once
+    python-control, scipy and matplotlib are loaded, longer than the paper scenario's two
+    runs. By then every file is written, renamed into place and closed, so this runs the
+    exit handlers (``atexit``: temporary folders, logging, multiprocessing children),
+    flushes stdout and stderr, and ends the process. With another thread still running
+    it exits the usual way, which waits for it.
+    """
+    global _EXECUTABLE
+    _EXECUTABLE = True
+    code = main()
+    if threading.active_count() > 1:
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):          # a closed pipe: Python's own exit gives 120
+        code = code or 120
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
     # `python -m rvm1.cli`: run the importable module, not this __main__ copy of it, so
     # that the verbs it registers and the errors they raise are one set of classes.
-    from rvm1.cli import main as _main
-    sys.exit(_main())
+    from rvm1.cli import console as _console
+    _console()
