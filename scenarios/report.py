@@ -199,6 +199,8 @@ def _markdown(title, rows, source):
     return "\n".join(lines) + "\n"
 
 
+_DPI = 110
+
 #: The figure files of a results folder, in the order :func:`write_figures` writes them.
 FIGURE_NAMES = ("fig10_joint_angles.png", "fig12_joint_errors_all.png",
                 "fig12_joint_errors_234.png", "fig13_tool_error.png")
@@ -219,7 +221,9 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
         return []
     import matplotlib
     matplotlib.use("Agg")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from PIL import Image
 
     deg, mm = 180 / math.pi, 1e3
     figures = {}     # axes count -> (figure, axes): matplotlib's axes and ticks cost more
@@ -234,7 +238,8 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
             # Fixed margins in inches instead of tight_layout: the layout pass measured
             # every text box and took half the figures' time; these labels fit the margins.
             height = 2.2 * n + 1
-            fig = Figure(figsize=(8, height))
+            fig = Figure(figsize=(8, height), dpi=_DPI)
+            FigureCanvasAgg(fig)
             figures[n] = fig, fig.subplots(
                 n, 1, sharex=True, gridspec_kw=dict(left=0.11, right=0.98, top=1 - 0.4 / height,
                                                     bottom=0.55 / height, hspace=0.12))
@@ -253,11 +258,17 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
             ax.set_ylabel(ylabel(i))
             ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize=8)
-        axes[0].set_title(title)
+        # y given: matplotlib otherwise measures every tick label to lift the title over
+        # any above the axes (there are none here, so it lands at 1.0 either way)
+        axes[0].set_title(title, y=1.0)
         axes[-1].set_xlabel("time [s]")
         path = out / name
+        fig.canvas.draw()
+        # RGB, not matplotlib's RGBA: the figures are opaque, and the PNG encoder (a fifth
+        # of the drawing time) then has a quarter fewer bytes to filter and deflate
+        image = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
         with atomic_write(path, "wb") as fh:
-            fig.savefig(fh, dpi=110, format="png", pil_kwargs={"compress_level": 1})
+            image.save(fh, format="png", compress_level=1, dpi=(_DPI, _DPI))
         return path
 
     def joint_error_label(i):

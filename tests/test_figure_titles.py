@@ -17,15 +17,16 @@ def result():
 
 
 def titles(monkeypatch, result, out, paper):
-    import matplotlib.figure
+    """The title of each figure as it is rendered."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     seen = []
-    original = matplotlib.figure.Figure.savefig
+    original = FigureCanvasAgg.draw
 
-    def record(fig, path, *args, **kwargs):
-        seen.append(fig.axes[0].get_title())
-        return original(fig, path, *args, **kwargs)
+    def record(canvas, *args, **kwargs):
+        seen.append(canvas.figure.axes[0].get_title())
+        return original(canvas, *args, **kwargs)
 
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", record)
+    monkeypatch.setattr(FigureCanvasAgg, "draw", record)
     write_results([result], out, paper=paper)
     return seen
 
