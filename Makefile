@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test fmu run bench clean
+.PHONY: venv test fmu pyc run bench clean
 
 venv: $(STAMP)
 
@@ -21,10 +21,16 @@ test: $(STAMP)
 fmu: $(STAMP)
 	$(PY) build/build_fmus.py
 
-run: fmu
+# The editable install imports the sources: compile them as pip compiles an installed
+# package's. Where PYTHONDONTWRITEBYTECODE is set (CI images, this repo's sandbox) every
+# start would otherwise compile each rvm1 module again, ~0.06 s of `rvm1 run`.
+pyc: $(STAMP)
+	$(PY) -m compileall -q fmu_src controllers scenarios
+
+run: fmu pyc
 	$(VENV)/bin/rvm1 run scenarios/paper.toml --out results/paper --overwrite
 
-bench: fmu
+bench: fmu pyc
 	$(PY) -m pip install --quiet -e ".[bench]"
 	$(PY) benchmarks/bench_model.py
 	$(PY) benchmarks/bench_fmu.py

@@ -249,7 +249,17 @@ def _timed_process(cmd, cwd) -> tuple:
     return wall, cpu
 
 
+def _compile_sources() -> None:
+    """Byte-compile rvm1's sources, as pip does for an installed package (``make pyc``):
+    an editable install under ``PYTHONDONTWRITEBYTECODE`` compiles every module at every
+    start otherwise."""
+    import compileall
+    for folder in ("fmu_src", "controllers", "scenarios"):
+        compileall.compile_dir(ROOT / folder, quiet=1)
+
+
 def part_process(repeat: int) -> None:
+    _compile_sources()
     exe = Path(sys.executable).with_name("rvm1")
     rvm1_cmd = [str(exe) if exe.is_file() else shutil.which("rvm1"), "run", str(PAPER),
                 "--quiet", "--out"]
