@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from rvm1.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, add_verb, heavy_imports
+from rvm1.cli import EXIT_FAILED, EXIT_OK, UsageError, add_verb, heavy_imports
 
 __all__ = ["register", "main_run", "is_paper_scenario", "PAPER_SCENARIO"]
 
@@ -80,8 +80,7 @@ def main_run(args) -> int:
             for plant in plants.values():
                 plant.close()
     except ScenarioError as exc:
-        print(f"rvm1 run: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(str(exc)) from None
     except KeyboardInterrupt:
         print(f"rvm1 run: interrupted; {len(results)} of {len(runs)} runs finished"
               f"{_kept(saved, out)}", file=sys.stderr)

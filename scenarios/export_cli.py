@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 __all__ = ["register", "main_export"]
@@ -10,6 +9,7 @@ __all__ = ["register", "main_export"]
 
 def main_export(args) -> int:
     """Export every run; exit 0 if all were exported, 1 if some were refused, 2 on a bad file."""
+    from rvm1.cli import UsageError
     from rvm1.native_build import NativeBuildError
 
     from .export import export_scenario
@@ -27,8 +27,7 @@ def main_export(args) -> int:
     try:
         done = export_scenario(args.scenario, out, progress=report)
     except (ScenarioError, NativeBuildError, OSError) as exc:
-        print(f"rvm1 export: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(str(exc)) from None
     print(f"wrote {out} ({out / 'manifest.json'})")
     return 0 if all("error" not in r for r in done.values()) else 1
 

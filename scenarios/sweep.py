@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rvm1.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, add_verb
+from rvm1.cli import EXIT_FAILED, EXIT_OK, UsageError, add_verb
 
 from .sweep_backend import Prepared, RunnerBackend, plant_values, point_inputs
 from .sweep_design import Sweep, SweepError, expand, load_sweep, with_samples
@@ -279,12 +279,10 @@ def _print_dashboard(client) -> None:
 
 def _cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 0:
-        print(f"rvm1 sweep: --workers must be >= 0, got {args.workers}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(f"--workers must be >= 0, got {args.workers}")
     if args.batch_size is not None and args.batch_size < 1:
         # 0 or fewer runs per task would run nothing and still report success
-        print(f"rvm1 sweep: --batch-size must be >= 1, got {args.batch_size}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(f"--batch-size must be >= 1, got {args.batch_size}")
     out = args.out or str(Path("sweeps") / Path(args.file).stem)
     try:
         workers = (os.cpu_count() or 1) if args.workers is None else args.workers
@@ -293,8 +291,7 @@ def _cmd_sweep(args) -> int:
                            progress=not args.quiet, batch_size=args.batch_size,
                            client_hook=_print_dashboard, samples=args.samples)
     except SweepError as exc:
-        print(f"rvm1 sweep: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(str(exc)) from None
     print(f"{len(result.rows)} runs ({result.ran} run now, {result.failed} failed) in "
           f"{result.wall_time_s:.1f} s")
     print(f"table: {result.table}")

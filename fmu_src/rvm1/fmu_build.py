@@ -183,14 +183,13 @@ def build_python_fmu(params: str | Path = "cad", out_dir: str | Path | None = No
 
 def _cmd_build(args) -> int:
     """Build every requested kind for every ``--params`` set; 2 for a bad set, 1 if a build fails."""
-    from .cli import EXIT_FAILED, EXIT_USAGE
+    from .cli import EXIT_FAILED, UsageError
     kinds = {"python": ["python"], "native": ["native"], "all": ["python", "native"]}[args.kind]
     try:
         for params in args.params:
             load(params)
     except ParameterError as exc:
-        print(f"rvm1 build: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(str(exc)) from None
     try:
         for params in args.params:
             for kind in kinds:
@@ -202,9 +201,7 @@ def _cmd_build(args) -> int:
                         print(build_native_fmu(params=params, out_dir=args.out,
                                                fmi_version=version))
     except OSError as exc:
-        print(f"rvm1 build: --out {args.out}: cannot write there ({exc.strerror or exc})",
-              file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(f"--out {args.out}: cannot write there ({exc.strerror or exc})") from None
     except RuntimeError as exc:
         print(f"rvm1 build: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_FAILED
