@@ -113,8 +113,9 @@ def _gravity_term(model, gravity, inputs: Layout):
     terms, :func:`rvm1.native.model_terms`, so another set's G costs about what the plant's
     G output does)."""
     if gravity == "model":
-        q, terms = inputs.find("q"), model_terms(model)
-        return lambda u: terms.gravity(u[q])
+        # the kernel returns its own buffer: fine here, every law adds it into a new array
+        q, gravity_of = inputs.find("q"), model_terms(model).gravity_kernel()
+        return lambda u: gravity_of(u[q])
     if gravity == "input":
         g = inputs.find("G")
         return lambda u: u[g]
@@ -130,6 +131,24 @@ def _error_slices(inputs: Layout):
     floating-point result.
     """
     return inputs.find("q_ref", "qd_ref"), inputs.find("q", "qd")
+
+
+def _pd_gains(Kp, Kd, units):
+    """``Kp``, ``Kd`` (the ``params`` entries) as views of one array, and a function
+    ``p -> (Kp, Kd)`` stacked, shape (10,): the law's gains on ``(e, edot)``, one product.
+
+    The law's ``p`` is ``params`` itself unless a caller overrides entries (python-control
+    merges them into a new dict): then the stacked gains are built from ``p``. The views
+    keep the stacked array current when a gain is changed in place.
+    """
+    both = np.concatenate([_vector(Kp, "Kp", units[0]), _vector(Kd, "Kd", units[1])])
+    kp, kd = both[:N], both[N:]
+
+    def gains(p):
+        if p["Kp"] is kp and p["Kd"] is kd:
+            return both
+        return np.concatenate([np.broadcast_to(p["Kp"], (N,)), np.broadcast_to(p["Kd"], (N,))])
+    return kp, kd, gains
 
 
 # --------------------------------------------------------------------------- controllers
@@ -151,14 +170,15 @@ def pd_gravity(model: Robot, Kp=PAPER_KP, Kd=PAPER_KD, gravity: str = "model",
         FMU's output, valid when the plant's set is ``model``) or not compensated.
     """
     model = _model(model)
-    params = {"Kp": _vector(Kp, "Kp", "N·m/rad"), "Kd": _vector(Kd, "Kd", "N·m·s/rad")}
+    kp, kd, gains = _pd_gains(Kp, Kd, ("N·m/rad", "N·m·s/rad"))
+    params = {"Kp": kp, "Kd": kd}
     inputs = _inputs(gravity)
     g = _gravity_term(model, gravity, inputs)
     refs, meas = _error_slices(inputs)
 
     def out(t, x, u, p):
-        d = u[refs] - u[meas]
-        return p["Kp"] * d[:N] + p["Kd"] * d[N:] + g(u)
+        w = gains(p) * (u[refs] - u[meas])      # (Kp e, Kd edot)
+        return w[:N] + w[N:] + g(u)
 
     return _with_twin(ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params,
                                name=name), "pd_gravity", model, gravity)
@@ -184,8 +204,8 @@ def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
     gravity : see :func:`pd_gravity`
     """
     model = _model(model)
-    params = {"Kp": _vector(Kp, "Kp", "N·m/rad"), "Ki": _vector(Ki, "Ki", "N·m/(rad·s)"),
-              "Kd": _vector(Kd, "Kd", "N·m·s/rad"),
+    kp, kd, gains = _pd_gains(Kp, Kd, ("N·m/rad", "N·m·s/rad"))
+    params = {"Kp": kp, "Ki": _vector(Ki, "Ki", "N·m/(rad·s)"), "Kd": kd,
               "limit": _vector(integral_limit, "integral_limit", "N·m", positive=True)}
     inputs = _inputs(gravity)
     g = _gravity_term(model, gravity, inputs)
@@ -202,8 +222,8 @@ def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
     def out(t, x, u, p):
         # np.clip's result for limit >= 0, at half its cost (it is called every step)
         integral = np.minimum(np.maximum(p["Ki"] * x, -p["limit"]), p["limit"])
-        d = u[refs] - u[meas]
-        return p["Kp"] * d[:N] + integral + p["Kd"] * d[N:] + g(u)
+        w = gains(p) * (u[refs] - u[meas])      # (Kp e, Kd edot)
+        return w[:N] + integral + w[N:] + g(u)
 
     return _with_twin(ct.nlsys(upd, out, inputs=list(inputs.names), outputs=TAU,
                                states=signal_names("z"), params=params, name=name),
@@ -226,16 +246,17 @@ def computed_torque(model: Robot, Kp=(400.0,) * N, Kd=(40.0,) * N,
         Outer-loop gains (default: natural frequency 20 rad/s, critically damped).
     """
     model = _model(model)
-    params = {"Kp": _vector(Kp, "Kp", "1/s²"), "Kd": _vector(Kd, "Kd", "1/s")}
+    kp, kd, gains = _pd_gains(Kp, Kd, ("1/s²", "1/s"))
+    params = {"Kp": kp, "Kd": kd}
     inputs = _inputs("none", extra=("qdd_ref",))
-    q, qd, qdd_ref = inputs.find("q"), inputs.find("qd"), inputs.find("qdd_ref")
-    refs, meas = _error_slices(inputs)
-    terms = model_terms(model)
+    qdd_ref = inputs.find("qdd_ref")
+    refs, state = _error_slices(inputs)         # state: (q, qd)
+    inverse = model_terms(model).inverse_dynamics_kernel()
 
     def out(t, x, u, p):
-        d = u[refs] - u[meas]
-        v = u[qdd_ref] + p["Kp"] * d[:N] + p["Kd"] * d[N:]
-        return terms.inverse_dynamics(u[q], u[qd], v)
+        w = gains(p) * (u[refs] - u[state])     # (Kp e, Kd edot)
+        # a copy: the kernel's buffer is overwritten by the next call
+        return inverse(u[state], u[qdd_ref] + w[:N] + w[N:]).copy()
 
     return _with_twin(ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params,
                                name=name), "computed_torque", model, "none")

@@ -65,6 +65,22 @@ RVM1_API void rvm1_inverse_dynamics(const Rvm1Params *p, long n, const double *q
                                tau + k * RVM1_NJ);
 }
 
+/* One sample on fixed buffers (rvm1.native.NativeModel's per-step kernels). A single
+ * pointer argument: each ctypes argument costs the interpreter about 40 ns, as much as a
+ * third of G itself. */
+typedef struct {
+    const Rvm1Params *p;
+    const double *q, *qd, *qdd;
+    double *out;
+} Rvm1OneSample;
+
+RVM1_API void rvm1_gravity_one(const Rvm1OneSample *s) { model_gravity(s->p, s->q, s->out); }
+
+RVM1_API void rvm1_inverse_dynamics_one(const Rvm1OneSample *s)
+{
+    model_inverse_dynamics(s->p, s->q, s->qd, s->qdd, s->out);
+}
+
 /* ------------------------------------------------------------------ closed loop */
 
 /* One closed loop's state between calls of rvm1_loop_run (caller-allocated,

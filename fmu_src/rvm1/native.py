@@ -221,23 +221,57 @@ class NativeModel:
         if self.lib.rvm1_params_init(self._params, _ptr(values), msg, _MSG) != 0:
             raise NativeError(f"parameter set {robot.name!r}: {msg.value.decode()}")
         self.params_ptr = ctypes.addressof(self._params)
-        # One sample (a controller's call every step): preallocated buffers and calls
-        # without argtypes on ready ctypes arguments (argument conversion and
+        # One sample (a controller's call every step): preallocated buffers, read through
+        # one struct pointer by C entries called without argtypes (argument conversion and
         # ndarray.ctypes cost microseconds, more than the C work).
         self._one = np.zeros((4, 5))            # q, qd, qdd, out
         self._q1, self._qd1, self._qdd1, self._out1 = self._one
+        self._state1 = self._one[:2].reshape(-1)    # (q, qd): a view
+        address = [_ptr(self._one) + 40 * i for i in range(4)]
+        self._sample = _OneSample(self.params_ptr, *address)
+        # a kernel outlives its instance: the struct it points to keeps what it addresses
+        self._sample.keep = (self._params, self._one)
         raw = ctypes.CDLL(self.lib._name, handle=self.lib._handle)
-        p, one = ctypes.c_void_p(self.params_ptr), ctypes.c_long(1)
-        q1, qd1, qdd1, out1 = (ctypes.c_void_p(_ptr(self._one) + 40 * i) for i in range(4))
-        self._gravity_1 = (raw.rvm1_gravity, (p, one, q1, out1))
-        self._inverse_1 = (raw.rvm1_inverse_dynamics, (p, one, q1, qd1, qdd1, out1))
+        self._gravity_1 = raw.rvm1_gravity_one
+        self._inverse_1 = raw.rvm1_inverse_dynamics_one
+        self._sample_ptr = ctypes.pointer(self._sample)
+
+    def gravity_kernel(self):
+        """``G(q)`` of one sample, the per-step form: a function ``q -> G`` [N·m].
+
+        ``q`` has shape (5,); the result is this instance's output buffer, valid until
+        its next call of a kernel or one-sample method (copy it to keep it).
+        """
+        q_buf, out, fn, arg = self._q1, self._out1, self._gravity_1, self._sample_ptr
+
+        def gravity(q):
+            q_buf[...] = q
+            fn(arg)
+            return out
+        return gravity
+
+    def inverse_dynamics_kernel(self):
+        """Inverse dynamics of one sample, the per-step form: ``(state, qdd) -> tau`` [N·m].
+
+        ``state`` is ``(q, qd)`` stacked, shape (10,) [rad, rad/s] (a controller's input
+        vector holds them adjacent), ``qdd`` shape (5,) [rad/s²]; the result is as
+        :meth:`gravity_kernel`'s, this instance's buffer.
+        """
+        state_buf, qdd_buf, out = self._state1, self._qdd1, self._out1
+        fn, arg = self._inverse_1, self._sample_ptr
+
+        def inverse_dynamics(state, qdd):
+            state_buf[...] = state
+            qdd_buf[...] = qdd
+            fn(arg)
+            return out
+        return inverse_dynamics
 
     def gravity(self, q) -> np.ndarray:
         """G(q) [N·m], shape (5,) or (n, 5)."""
         if _one_sample(q):
-            self._q1[:] = q
-            fn, args = self._gravity_1
-            fn(*args)
+            self._q1[...] = q
+            self._gravity_1(self._sample_ptr)
             return self._out1.copy()
         q = _samples(q, "q")
         out = np.empty_like(q)
@@ -254,9 +288,8 @@ class NativeModel:
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
         """tau = M qdd + C qd + G + friction [N·m], shape (5,) or (n, 5)."""
         if _one_sample(q) and _one_sample(qd) and _one_sample(qdd):
-            self._q1[:], self._qd1[:], self._qdd1[:] = q, qd, qdd
-            fn, args = self._inverse_1
-            fn(*args)
+            self._q1[...], self._qd1[...], self._qdd1[...] = q, qd, qdd
+            self._inverse_1(self._sample_ptr)
             return self._out1.copy()
         q, qd, qdd = _samples(q, "q"), _samples(qd, "qd"), _samples(qdd, "qdd")
         if not q.shape == qd.shape == qdd.shape:
@@ -265,6 +298,12 @@ class NativeModel:
         self.lib.rvm1_inverse_dynamics(self.params_ptr, q.size // 5, _ptr(q), _ptr(qd),
                                        _ptr(qdd), _ptr(out))
         return out
+
+
+class _OneSample(ctypes.Structure):
+    """``Rvm1OneSample`` of fmu_src/c/native_api.c: the parameters and the buffers' addresses."""
+    _fields_ = [("p", ctypes.c_void_p), ("q", ctypes.c_void_p), ("qd", ctypes.c_void_p),
+                ("qdd", ctypes.c_void_p), ("out", ctypes.c_void_p)]
 
 
 class _PythonTerms:
@@ -281,6 +320,12 @@ class _PythonTerms:
 
     def inverse_dynamics(self, q, qd, qdd):
         return dynamics.inverse_dynamics(self.robot, q, qd, qdd)
+
+    def gravity_kernel(self):
+        return self.gravity
+
+    def inverse_dynamics_kernel(self):
+        return lambda state, qdd: self.inverse_dynamics(state[:5], state[5:], qdd)
 
 
 def model_terms(robot: Robot):
