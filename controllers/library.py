@@ -212,11 +212,14 @@ def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
     q_ref, q = inputs.find("q_ref"), inputs.find("q")
     refs, meas = _error_slices(inputs)
 
+    zero = np.zeros(N)      # compared with an array: numpy is slower with a scalar 0
+
     def upd(t, x, u, p):
         e = u[q_ref] - u[q]
-        clamped = np.abs(p["Ki"] * x) >= p["limit"]
+        ki = p["Ki"]
+        clamped = abs(ki * x) >= p["limit"]
         if np.count_nonzero(clamped):       # the rest only for a clamped joint (RK4: 4 calls a step)
-            e[clamped & (e * x * p["Ki"] > 0)] = 0.0
+            e[clamped & (e * x * ki > zero)] = 0.0
         return e
 
     def out(t, x, u, p):

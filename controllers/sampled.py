@@ -127,13 +127,19 @@ def _nl_functions(sampled, system, discrete, reorder):
         def update(t, uc):
             sampled.x = asarray(f(t, sampled.x, uc, p), dtype=f64)
     else:
+        # x + h/2 k1 ... x + h/6 (k1 + 2 k2 + 2 k3 + k4), with the step factors as arrays
+        # and 2 k as k + k: the same roundings (doubling is exact), and numpy takes half
+        # again as long for a Python scalar times an array as for two arrays
+        half = h / 2
+        hh, hv, h6 = (np.full(system.nstates, c) for c in (half, h, h / 6))
+
         def update(t, uc):
             x = sampled.x
             k1 = asarray(f(t, x, uc, p), dtype=f64)
-            k2 = asarray(f(t + h / 2, x + h / 2 * k1, uc, p), dtype=f64)
-            k3 = asarray(f(t + h / 2, x + h / 2 * k2, uc, p), dtype=f64)
-            k4 = asarray(f(t + h, x + h * k3, uc, p), dtype=f64)
-            sampled.x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            k2 = asarray(f(t + half, x + hh * k1, uc, p), dtype=f64)
+            k3 = asarray(f(t + half, x + hh * k2, uc, p), dtype=f64)
+            k4 = asarray(f(t + h, x + hv * k3, uc, p), dtype=f64)
+            sampled.x = x + h6 * (k1 + (k2 + k2) + (k3 + k3) + k4)
     return _reordered(output, reorder), update
 
 

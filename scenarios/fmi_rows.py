@@ -9,6 +9,7 @@ library (``fmu_src/c/fmi_exchange.c``) when it is available.
 from __future__ import annotations
 
 import ctypes
+import operator
 
 import numpy as np
 
@@ -141,26 +142,40 @@ class RealIO:
                 step(k, t, h)
                 read(k + 1)
         else:
-            one_call, struct = exchange
-            status = ctypes.c_int()
-            args = (ctypes.pointer(struct), in_ptr, t_arg, h_arg, out_ptr, ctypes.pointer(status))
+            step_row, struct = exchange
+            # row numbers are C ints: rows beyond 2**31 (terabytes) would be refused
+            rows = _Rows(ctypes.addressof(struct), in_base, in_stride, min(n_in_rows, 2**31 - 1),
+                         out_base, out_stride, min(n_out_rows, 2**31 - 1))
+            rows.keep = struct, out_rows, in_rows     # what its addresses point into
+            rows_ptr = ctypes.pointer(rows)
             failed_name = (None, set_name, do_name, get_name)
 
             def step_read(k: int, t: float, h: float) -> None:
-                if not (0 <= k < n_in_rows and k + 1 < n_out_rows):
-                    raise pair_error(k)
-                in_ptr.value = in_base + k * in_stride
-                out_ptr.value = out_base + (k + 1) * out_stride
-                t_arg.value = t
-                h_arg.value = h
+                rows.t = t
+                rows.h = h
                 mark = host._logged
-                failed = one_call(*args)
+                try:
+                    failed = step_row(rows_ptr, k)
+                except ctypes.ArgumentError:     # not a Python int, or beyond a C int
+                    k = operator.index(k)
+                    failed = step_row(rows_ptr, k) if abs(k) < 2 ** 31 else -1
                 if failed:
-                    raise host.failure(failed_name[failed], status.value, mark,
+                    if failed < 0:
+                        raise pair_error(k)
+                    raise host.failure(failed_name[failed], rows.status, mark,
                                        f" at t = {t:.6g} s" if failed < 3 else "")
 
         read.tables = step.tables = step_read.tables = (out_rows, in_rows)
         return read, step, step_read
+
+
+class _Rows(ctypes.Structure):
+    """``Rvm1Rows`` of fmu_src/c/fmi_exchange.c: the tables of one :meth:`RealIO.bind`."""
+    _fields_ = [("exchange", ctypes.c_void_p), ("in_base", ctypes.c_void_p),
+                ("in_stride", ctypes.c_ssize_t), ("n_in_rows", ctypes.c_int),
+                ("out_base", ctypes.c_void_p), ("out_stride", ctypes.c_ssize_t),
+                ("n_out_rows", ctypes.c_int), ("t", ctypes.c_double), ("h", ctypes.c_double),
+                ("status", ctypes.c_int)]
 
 
 class _Fmi2Exchange(ctypes.Structure):
@@ -176,17 +191,18 @@ class _Fmi3Exchange(_Fmi2Exchange):
 
 
 def _exchange(io: RealIO):
-    """The native library's one-call set/doStep/get for ``io`` (function, struct), or None
-    without the library (the three calls are then made from Python)."""
+    """The native library's one-call set/doStep/get on table rows for ``io`` (function of
+    (:class:`_Rows` pointer, k), struct), or None without the library (the three calls
+    are then made from Python)."""
     from rvm1.native import library
     lib = library()
     if lib is None:
         return None
     raw = ctypes.CDLL(lib._name, handle=lib._handle)
     if io.host.fmi_version == 2:
-        struct, call = _Fmi2Exchange(), raw.rvm1_fmi2_set_step_get
+        struct, call = _Fmi2Exchange(), raw.rvm1_fmi2_step_row
     else:
-        struct, call = _Fmi3Exchange(), raw.rvm1_fmi3_set_step_get
+        struct, call = _Fmi3Exchange(), raw.rvm1_fmi3_step_row
     address = lambda fn: ctypes.cast(fn, ctypes.c_void_p).value  # noqa: E731
     struct.instance = io._c.value
     struct.set, struct.step, struct.get = address(io._set), address(io._do), address(io._get)

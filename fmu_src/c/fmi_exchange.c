@@ -74,3 +74,38 @@ RVM1_API int rvm1_fmi3_set_step_get(Rvm1Fmi3Exchange *x, const double *in, doubl
     if ((*status = x->get(x->instance, x->vr_out, x->n_out, out, x->n_out)) > WARNING) return 3;
     return 0;
 }
+
+/* The tables of RealIO.bind: step k sets the inputs to row k of the input table, steps from
+ * t over h and reads the outputs into row k + 1 of the output table. The caller sets t and
+ * h before each call; k is the only argument besides the struct, as ctypes passes a
+ * Python int without conversion, and each argument set from Python costs about as much
+ * as a getReal. */
+typedef struct {
+    void *exchange;             /* Rvm1Fmi2Exchange or Rvm1Fmi3Exchange */
+    const char *in_base;        /* row 0 of the input table */
+    ptrdiff_t in_stride;        /* bytes per row */
+    int n_in_rows;
+    char *out_base;             /* the first output column of row 0 of the output table */
+    ptrdiff_t out_stride;
+    int n_out_rows;
+    double t, h;
+    int status;                 /* the failed call's status */
+} Rvm1Rows;
+
+/* Returns 0, the failed call (1 set, 2 doStep, 3 get, status in r->status), or -1 if row k
+ * or k + 1 is outside its table. */
+RVM1_API int rvm1_fmi2_step_row(Rvm1Rows *r, int k)
+{
+    if (k < 0 || k >= r->n_in_rows || k + 1 >= r->n_out_rows) return -1;
+    return rvm1_fmi2_set_step_get((const Rvm1Fmi2Exchange *)r->exchange,
+                                  (const double *)(r->in_base + k * r->in_stride), r->t, r->h,
+                                  (double *)(r->out_base + (k + 1) * r->out_stride), &r->status);
+}
+
+RVM1_API int rvm1_fmi3_step_row(Rvm1Rows *r, int k)
+{
+    if (k < 0 || k >= r->n_in_rows || k + 1 >= r->n_out_rows) return -1;
+    return rvm1_fmi3_set_step_get((Rvm1Fmi3Exchange *)r->exchange,
+                                  (const double *)(r->in_base + k * r->in_stride), r->t, r->h,
+                                  (double *)(r->out_base + (k + 1) * r->out_stride), &r->status);
+}
