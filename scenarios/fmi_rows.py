@@ -9,7 +9,6 @@ library (``fmu_src/c/fmi_exchange.c``) when it is available.
 from __future__ import annotations
 
 import ctypes
-import operator
 
 import numpy as np
 
@@ -151,14 +150,12 @@ class RealIO:
             failed_name = (None, set_name, do_name, get_name)
 
             def step_read(k: int, t: float, h: float) -> None:
+                if k >> 31:     # negative, or beyond the C int (ctypes would truncate it)
+                    raise pair_error(k)
                 rows.t = t
                 rows.h = h
                 mark = host._logged
-                try:
-                    failed = step_row(rows_ptr, k)
-                except ctypes.ArgumentError:     # not a Python int, or beyond a C int
-                    k = operator.index(k)
-                    failed = step_row(rows_ptr, k) if abs(k) < 2 ** 31 else -1
+                failed = step_row(rows_ptr, k)
                 if failed:
                     if failed < 0:
                         raise pair_error(k)

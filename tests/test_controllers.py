@@ -99,6 +99,27 @@ def test_lqr_gain_solves_the_riccati_equation_and_stabilises(robot):
     assert np.all(np.linalg.eigvals(lin.A - lin.B @ K).real < 0)
 
 
+@pytest.mark.parametrize("factory", (pd_gravity, pid_gravity, computed_torque))
+def test_gains_given_at_call_time_or_changed_in_place_are_the_ones_used(factory, robot, rng):
+    """The laws take Kp, Kd from the params they are called with (python-control merges
+    overrides into a new dict) and see a gain changed in place in ``system.params``."""
+    system = factory(robot, **({} if factory is computed_torque else {"gravity": "none"}))
+    u = _u(rng)[:len(system.input_labels)]
+    x = np.zeros(system.nstates)
+    kp, kd = rng.uniform(1, 9, 5), rng.uniform(0.1, 2, 5)
+    given = system.output(0.0, x, u, params={"Kp": kp, "Kd": kd})
+    doubled = system.params["Kp"].copy() * 2, system.params["Kd"].copy()
+    system.params["Kp"] *= 2
+    changed = system.output(0.0, x, u)
+    for tau, (p, d) in ((given, (kp, kd)), (changed, doubled)):
+        e, ed = u[Q_REF] - u[Q], u[QD_REF] - u[QD]
+        if factory is computed_torque:
+            expected = dynamics.inverse_dynamics(robot, u[Q], u[QD], u[QDD_REF] + p * e + d * ed)
+        else:
+            expected = p * e + d * ed
+        np.testing.assert_allclose(tau, expected, rtol=1e-12, atol=1e-12)
+
+
 def test_velocity_gain_of_pd_is_kd_and_of_computed_torque_is_inertia_times_kd(robot, rng):
     u = _u(rng, robot)
     u[QD] = 0.0         # at rest the Coriolis term has no velocity derivative

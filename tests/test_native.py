@@ -52,6 +52,24 @@ def test_native_model_terms_equal_the_python_model_at_random_states(name, rng):
         np.testing.assert_array_equal(model.inverse_dynamics(q[3], qd[3], qdd[3]), tau[3])
 
 
+def test_one_sample_kernels_give_the_batch_numbers_and_outlive_their_model(rng):
+    robot = _variants("solid")[1]
+    model = native.NativeModel(robot)
+    q, qd, qdd = (rng.uniform(-2, 2, (20, 5)) for _ in range(3))
+    G, tau = model.gravity(q), model.inverse_dynamics(q, qd, qdd)
+    gravity, inverse = model.gravity_kernel(), model.inverse_dynamics_kernel()
+    del model
+    import gc
+    gc.collect()          # the kernels keep the parameters and buffers they point to
+    for k in range(20):
+        np.testing.assert_array_equal(gravity(q[k]), G[k])
+        np.testing.assert_array_equal(inverse(np.concatenate([q[k], qd[k]]), qdd[k]), tau[k])
+    # the Python model's kernels (no compiler) compute the same terms
+    terms = native._PythonTerms(robot)
+    _close(terms.gravity_kernel()(q[4]), G[4])
+    _close(terms.inverse_dynamics_kernel()(np.concatenate([q[4], qd[4]]), qdd[4]), tau[4])
+
+
 def test_native_inverse_dynamics_satisfies_the_lagrange_identity(rng):
     """tau(q, qd, qdd) - tau(q, qd, 0) = M(q) qdd: an identity the C code must keep."""
     model = native.NativeModel(_variants("cad")[1])

@@ -111,6 +111,25 @@ def test_continuous_nonlinear_state_follows_the_ode_over_a_step(rng):
     _check_against_python_control(system, solved, rng)
 
 
+def test_rk4_step_rounds_as_the_classical_formula_written_out(rng):
+    """Sampled's RK4 step, bit for bit the textbook expression (the native twins round alike)."""
+    def f(t, x, u, p):
+        return np.sin(3 * x + t) * u[:3] - x ** 3
+    system = ct.nlsys(f, lambda t, x, u, p: np.zeros(5), inputs=list(LAYOUT[:4]),
+                      outputs=TAU, states=3)
+    h = 0.37                # a long step: the increment as large as x, its rounding visible
+    sampled = Sampled(system, h)
+    for k in range(50):
+        x, uc, t = rng.uniform(-0.1, 0.1, 3), rng.uniform(-3, 3, 4), k * h
+        sampled.reset(x)
+        sampled.own_update(t, uc)
+        k1 = f(t, x, uc, None)
+        k2 = f(t + h / 2, x + h / 2 * k1, uc, None)
+        k3 = f(t + h / 2, x + h / 2 * k2, uc, None)
+        k4 = f(t + h, x + h * k3, uc, None)
+        np.testing.assert_array_equal(sampled.x, x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+
+
 def test_pid_law_is_the_clamped_integral_with_the_held_state_frozen(rng):
     """pid_gravity's output and state derivative against the law written out here."""
     robot = load("cad")
@@ -278,8 +297,9 @@ def test_a_refused_step_read_names_the_refusing_call_and_time(fmus, version, nat
         step_read(0, 0.0, 1e-4)
         with pytest.raises(FMUError, match=r"DoStep returned ERROR at t = 0.0001 s: .*tau\[3\]"):
             step_read(1, 1e-4, 1e-4)
-        with pytest.raises(IndexError, match="rows 2, 3 outside"):
-            step_read(2, 1e-4, 1e-4)
+        for k in (2, -1, 2 ** 40):
+            with pytest.raises(IndexError, match=f"rows {k}, {k + 1} outside"):
+                step_read(k, 1e-4, 1e-4)
 
 
 WRITER = '''
