@@ -9,7 +9,9 @@ case (the controller's G from the other set, native model terms in the Python lo
 pid_gravity and computed_torque. CPU (process) time of the loop only, setup and metrics
 excluded, so that other load on the machine does not count.
 Targets (issue 12): native <= 5 us per step; the Python-controller path <= 10 us per step
-for pd_gravity (both sets and the cross case), as low as it goes for the others.
+for pd_gravity (both sets and the cross case) and computed_torque, as low as it goes for
+pid_gravity (a continuous state: one RK4 step a sample, four calls of its updfcn and a
+dozen numpy operations on top of the output's).
 
 Usage: python benchmarks/bench_native_loop.py [--duration S] [--repeat N]
 """
@@ -27,7 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import describe  # noqa: E402
 
 #: Cases the Python-path target applies to (the others are reported, not judged).
-PYTHON_TARGET_CASES = ("pd_gravity cad", "pd_gravity solid", "pd_gravity cad, G of solid")
+PYTHON_TARGET_CASES = ("pd_gravity cad", "pd_gravity solid", "pd_gravity cad, G of solid",
+                       "computed_torque solid, model cad")
 NATIVE_TARGET, PYTHON_TARGET = 5.0, 10.0     # us per step
 
 CASES = {
