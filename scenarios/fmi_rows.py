@@ -74,9 +74,9 @@ class RealIO:
         self._step_0(0, t, h)
 
     def bind(self, out_rows: np.ndarray, out_start: int, in_rows: np.ndarray,
-             native: bool = True):
+             native: bool = True, copies=()):
         """``read(k)``, ``step(k, t, h)`` and ``step_read(k, t, h)`` on rows of two tables,
-        without copies.
+        without copies of the rows.
 
         Parameters
         ----------
@@ -89,6 +89,9 @@ class RealIO:
             ``step_read(k, t, h)``, which is ``step(k, t, h)`` then ``read(k + 1)``, makes
             the three FMI calls in one call of the native library
             (``fmu_src/c/fmi_exchange.c``) when it is available; False: always from Python.
+        copies : sequence of (int, int)
+            ``(dst, src)`` columns of ``out_rows``: after each read into row ``k``,
+            ``out_rows[k, dst] = out_rows[k, src]`` (in C with the native call).
 
         The functions hold references to the tables.
         """
@@ -105,6 +108,11 @@ class RealIO:
         out_base = out_rows.ctypes.data + out_start * 8
         out_stride, in_base, in_stride = out_rows.strides[0], in_rows.ctypes.data, in_rows.strides[0]
         n_out_rows, n_in_rows = len(out_rows), len(in_rows)
+        dst, src = (np.array([pair[i] for pair in copies], dtype=np.intc).reshape(-1)
+                    for i in (0, 1))
+        if np.any((dst < 0) | (dst >= out_rows.shape[1]) | (src < 0) | (src >= out_rows.shape[1])):
+            raise ValueError(f"RealIO.bind: copies {list(copies)} name columns outside the "
+                             f"{out_rows.shape[1]} of out_rows")
         set_, do, step_args, t_arg, h_arg = self._set, self._do, self._step_args, self._t, self._h
         set_name, do_name = self._names[1:]
 
@@ -119,6 +127,8 @@ class RealIO:
                 raise IndexError(f"row {k} outside the output table of {n_out_rows} rows")
             out_ptr.value = out_base + k * out_stride
             call(get, get_args, get_name)
+            if dst.size:
+                out_rows[k, dst] = out_rows[k, src]
 
         def step(k: int, t: float, h: float) -> None:
             if not 0 <= k < n_in_rows:
@@ -145,7 +155,11 @@ class RealIO:
             # row numbers are C ints: rows beyond 2**31 (terabytes) would be refused
             rows = _Rows(ctypes.addressof(struct), in_base, in_stride, min(n_in_rows, 2**31 - 1),
                          out_base, out_stride, min(n_out_rows, 2**31 - 1))
-            rows.keep = struct, out_rows, in_rows     # what its addresses point into
+            # the C counts columns from the first output column
+            copied = [np.ascontiguousarray(c - out_start, dtype=np.intc) for c in (dst, src)]
+            rows.n_copies = dst.size
+            rows.copy_dst, rows.copy_src = (c.ctypes.data for c in copied)
+            rows.keep = struct, out_rows, in_rows, copied     # what its addresses point into
             rows_ptr = ctypes.pointer(rows)
             failed_name = (None, set_name, do_name, get_name)
 
@@ -172,7 +186,8 @@ class _Rows(ctypes.Structure):
                 ("in_stride", ctypes.c_ssize_t), ("n_in_rows", ctypes.c_int),
                 ("out_base", ctypes.c_void_p), ("out_stride", ctypes.c_ssize_t),
                 ("n_out_rows", ctypes.c_int), ("t", ctypes.c_double), ("h", ctypes.c_double),
-                ("status", ctypes.c_int)]
+                ("status", ctypes.c_int), ("n_copies", ctypes.c_int),
+                ("copy_dst", ctypes.c_void_p), ("copy_src", ctypes.c_void_p)]
 
 
 class _Fmi2Exchange(ctypes.Structure):

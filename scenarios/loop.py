@@ -269,9 +269,9 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     h = spec.step
     n = len(t) - 1
     table = InputTable(sampled.system.input_labels, ref, n)
-    W, UC, copies = table.rows, table.inputs, table.copies
+    W, UC = table.rows, table.inputs
     TAU = np.full((n + 1, N), np.nan)
-    read, _, step_read = plant.bind(table.read_names, W, table.read_start, TAU)
+    read, _, step_read = plant.bind(table.read_names, W, table.read_start, TAU, table.copies)
     output, update = sampled.own_output, sampled.own_update
     q_cols, qd_cols = table.y_cols[_Q_OUT], table.y_cols[_QD_OUT]
     limit = spec.divergence_limit
@@ -293,14 +293,8 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
         for k, tk in enumerate(t.tolist()):
             timed = not k % TIMED_EVERY
             if timed:
-                c1 = clock()
-            if copies:
-                row = W[k]
-                for dst, src in copies:
-                    row[dst] = row[src]
-            uc = UC[k]
-            if timed:
                 c2 = clock()
+            uc = UC[k]
             TAU[k] = output(tk, uc)
             recorded = k + 1
             if k == n:

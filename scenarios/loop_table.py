@@ -24,7 +24,8 @@ class InputTable:
     controller's trailing plant-output inputs (``q``, ``qd``, ``G`` ...) first, then the
     other plant outputs, so that for the usual input order (references first) the
     controller's input vector ``rows[k, :n_in]`` is complete without a copy. Plant outputs
-    the controller reads before a reference input are copied into place (``copies``).
+    the controller reads before a reference input are copied into place after each read
+    (``copies``, done by the plant's bound read: in C on the native path).
 
     Attributes
     ----------
@@ -36,8 +37,8 @@ class InputTable:
         Plant outputs in the order read into ``rows[k, read_start:]``.
     y_cols : ndarray, shape (21,)
         Column of each :data:`PLANT_OUTPUTS` entry.
-    copies : list of (slice, slice)
-        ``rows[k, dst] = rows[k, src]`` after each read.
+    copies : list of (int, int)
+        ``rows[k, dst] = rows[k, src]`` after each read (column numbers).
     """
 
     def __init__(self, names, ref, n: int):
@@ -62,19 +63,9 @@ class InputTable:
             else:
                 group, _, index = name[:-1].partition("[")
                 self.rows[:, i] = getattr(ref, _REFERENCE[group])[:n + 1, int(index) - 1]
-        self.copies = _runs(pairs)
+        self.copies = pairs
 
     def plant_outputs(self, end: int) -> np.ndarray:
         """The plant outputs of samples ``[0, end)`` in :data:`PLANT_OUTPUTS` order, shape (end, 21)."""
         return self.rows[:end, self.y_cols]
 
-
-def _runs(pairs):
-    """(dst, src) column pairs as (dst slice, src slice) runs of consecutive columns."""
-    runs = []
-    for dst, src in pairs:
-        if runs and runs[-1][0][1] == dst and runs[-1][1][1] == src:
-            runs[-1] = ((runs[-1][0][0], dst + 1), (runs[-1][1][0], src + 1))
-        else:
-            runs.append(((dst, dst + 1), (src, src + 1)))
-    return [(slice(*d), slice(*s)) for d, s in runs]

@@ -135,7 +135,7 @@ class FMUPlant:
         self.host.reset()
         self.host.initialize(values, start_time)
 
-    def bind(self, names, out_rows, out_start: int, in_rows):
+    def bind(self, names, out_rows, out_start: int, in_rows, copies=()):
         """Per-step calls on tables: ``read(k)``, ``step(k, t, h)`` and ``step_read(k, t, h)``
         (``step`` then ``read(k + 1)``, one native call: the runner's hot path).
 
@@ -148,9 +148,12 @@ class FMUPlant:
         out_start : int
         in_rows : ndarray, shape (n, 5), C-contiguous float64
             ``step(k, t, h)`` sets ``tau`` to ``in_rows[k]`` [N·m] and steps from ``t`` over ``h`` [s].
+        copies : sequence of (int, int)
+            ``(dst, src)`` columns: after each read into row ``k``,
+            ``out_rows[k, dst] = out_rows[k, src]``.
         """
         io = self.host.real_io([BY_NAME[n].vr for n in names], vrs("tau"))
-        return io.bind(out_rows, out_start, in_rows)
+        return io.bind(out_rows, out_start, in_rows, copies=copies)
 
     def close(self) -> None:
         """Terminate and free the instance; remove the unpacked FMU."""
@@ -199,15 +202,18 @@ class ModelPlant:
     def step(self, t: float, h: float, tau) -> None:
         self.q, self.qd = advance(self.robot, self.q, self.qd, tau, h, self.h_max)
 
-    def bind(self, names, out_rows, out_start: int, in_rows):
+    def bind(self, names, out_rows, out_start: int, in_rows, copies=()):
         """``read(k)``, ``step(k, t, h)``, ``step_read(k, t, h)`` on tables, as :meth:`FMUPlant.bind`."""
         cols = [PLANT_OUTPUTS.index(name) for name in names]
         where = slice(out_start, out_start + len(cols))
         row = np.empty(len(PLANT_OUTPUTS))
+        dst, src = ([pair[i] for pair in copies] for i in (0, 1))
 
         def read(k):
             self.read(row)
             out_rows[k, where] = row[cols]
+            if dst:
+                out_rows[k, dst] = out_rows[k, src]
 
         def step(k, t, h):
             self.step(t, h, in_rows[k])

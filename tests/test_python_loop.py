@@ -284,6 +284,36 @@ def test_one_call_step_and_read_equals_the_three_calls_from_python(fmus, version
     assert not np.isnan(tables[True]).any()
 
 
+@pytest.mark.parametrize("version", (2, 3))
+def test_bound_reads_copy_the_named_columns_into_place_in_c_and_from_python(fmus, version, rng):
+    from rvm1.native import library
+    robot = load("cad")
+    q0 = np.array([0.4, 0.7, -1.1, 0.5, 0.3])
+    names = vrs("q") + vrs("G")
+    n, start = 12, 4
+    copies = [(0, start + 2), (1, start + 3), (3, start + 9)]       # q[3], q[4], G[5]
+    torques = dynamics.gravity(robot, q0) + rng.uniform(-0.5, 0.5, (n, 5))
+    tables = {}
+    for native in (False, True) if library() is not None else (False,):
+        with FMUHost(fmus[version], "copies") as host:
+            host.initialize({f"q0[{i + 1}]": v for i, v in enumerate(q0)})
+            rows = tables[native] = np.full((n + 1, start + len(names)), np.nan)
+            read, _, step_read = host.real_io(names, vrs("tau")).bind(
+                rows, start, torques, native=native, copies=copies)
+            read(0)
+            for k in range(n):
+                step_read(k, k * 1e-4, 1e-4)
+        for dst, src in copies:
+            np.testing.assert_array_equal(rows[:, dst], rows[:, src])
+        assert np.isnan(rows[:, 2]).all()                            # not named: untouched
+        assert not np.isnan(rows[:, start:]).any()
+    np.testing.assert_array_equal(tables[False], tables.get(True, tables[False]))
+    with FMUHost(fmus[version], "bad copies") as host:
+        host.initialize({})
+        with pytest.raises(ValueError, match=r"copies \[\(0, 9\)\] name columns outside the 9"):
+            host.real_io(vrs("q"), vrs("tau")).bind(np.zeros((3, 9)), 4, torques, copies=[(0, 9)])
+
+
 @pytest.mark.parametrize("native", (False, True))
 @pytest.mark.parametrize("version", (2, 3))
 def test_a_refused_step_read_names_the_refusing_call_and_time(fmus, version, native):

@@ -76,10 +76,11 @@ RVM1_API int rvm1_fmi3_set_step_get(Rvm1Fmi3Exchange *x, const double *in, doubl
 }
 
 /* The tables of RealIO.bind: step k sets the inputs to row k of the input table, steps from
- * t over h and reads the outputs into row k + 1 of the output table. The caller sets t and
- * h before each call; k is the only argument besides the struct, as ctypes passes a
- * Python int without conversion, and each argument set from Python costs about as much
- * as a getReal. */
+ * t over h, reads the outputs into row k + 1 of the output table and copies the columns
+ * a controller reads before its reference inputs into place (rvm1.scenarios.loop_table).
+ * The caller sets t and h before each call; k is the only argument besides the struct, as
+ * ctypes passes a Python int without conversion, and each argument set from Python costs
+ * about as much as a getReal. */
 typedef struct {
     void *exchange;             /* Rvm1Fmi2Exchange or Rvm1Fmi3Exchange */
     const char *in_base;        /* row 0 of the input table */
@@ -90,22 +91,37 @@ typedef struct {
     int n_out_rows;
     double t, h;
     int status;                 /* the failed call's status */
+    int n_copies;               /* after the read: out[copy_dst[i]] = out[copy_src[i]], */
+    const int *copy_dst;        /* columns counted from the first output column */
+    const int *copy_src;
 } Rvm1Rows;
+
+static int copied(const Rvm1Rows *r, double *out, int rc)
+{
+    int i;
+    if (rc == 0)
+        for (i = 0; i < r->n_copies; i++) out[r->copy_dst[i]] = out[r->copy_src[i]];
+    return rc;
+}
 
 /* Returns 0, the failed call (1 set, 2 doStep, 3 get, status in r->status), or -1 if row k
  * or k + 1 is outside its table. */
 RVM1_API int rvm1_fmi2_step_row(Rvm1Rows *r, int k)
 {
+    double *out;
     if (k < 0 || k >= r->n_in_rows || k + 1 >= r->n_out_rows) return -1;
-    return rvm1_fmi2_set_step_get((const Rvm1Fmi2Exchange *)r->exchange,
-                                  (const double *)(r->in_base + k * r->in_stride), r->t, r->h,
-                                  (double *)(r->out_base + (k + 1) * r->out_stride), &r->status);
+    out = (double *)(r->out_base + (k + 1) * r->out_stride);
+    return copied(r, out, rvm1_fmi2_set_step_get((const Rvm1Fmi2Exchange *)r->exchange,
+                                                 (const double *)(r->in_base + k * r->in_stride),
+                                                 r->t, r->h, out, &r->status));
 }
 
 RVM1_API int rvm1_fmi3_step_row(Rvm1Rows *r, int k)
 {
+    double *out;
     if (k < 0 || k >= r->n_in_rows || k + 1 >= r->n_out_rows) return -1;
-    return rvm1_fmi3_set_step_get((Rvm1Fmi3Exchange *)r->exchange,
-                                  (const double *)(r->in_base + k * r->in_stride), r->t, r->h,
-                                  (double *)(r->out_base + (k + 1) * r->out_stride), &r->status);
+    out = (double *)(r->out_base + (k + 1) * r->out_stride);
+    return copied(r, out, rvm1_fmi3_set_step_get((Rvm1Fmi3Exchange *)r->exchange,
+                                                 (const double *)(r->in_base + k * r->in_stride),
+                                                 r->t, r->h, out, &r->status));
 }
