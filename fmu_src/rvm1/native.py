@@ -204,9 +204,11 @@ class NativeModel:
     Notes
     -----
     Every method takes one sample (shape (5,)) or many (shape (n, 5)) and returns the same
-    leading shape. One sample of G costs a few microseconds (a ctypes call on
-    preallocated buffers), against tens for :mod:`rvm1.dynamics`; those buffers make an
-    instance unsafe to share between threads (make one per thread).
+    leading shape. One sample of G costs about a microsecond (a ctypes call on
+    preallocated buffers), against tens for :mod:`rvm1.dynamics`, and about half that
+    through :meth:`gravity_kernel` (no result copy: a controller's per-step form); those
+    buffers make an instance and its kernels unsafe to share between threads (make one
+    per thread).
     """
 
     def __init__(self, robot: Robot, values=None):
