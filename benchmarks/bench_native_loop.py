@@ -43,14 +43,15 @@ CASES = {
 }
 
 
-def loop_seconds(spec: RunSpec, repeat: int) -> float:
-    """Best of ``repeat`` runs: CPU seconds [s] of one run's loop (``timing["loop_cpu"]``)."""
-    best = float("inf")
+def best_timing(spec: RunSpec, repeat: int) -> dict:
+    """``timing`` of the best of ``repeat`` runs by CPU seconds [s] of the loop (``loop_cpu``)."""
+    best = None
     for _ in range(repeat):
         result = run(spec)
         if result.status != "ok" or result.loop != spec.loop:
             raise SystemExit(f"{spec.name}: {result.loop} loop {result.status}: {result.message}")
-        best = min(best, result.timing["loop_cpu"])
+        if best is None or result.timing["loop_cpu"] < best["loop_cpu"]:
+            best = result.timing
     return best
 
 
@@ -62,14 +63,20 @@ def main(argv=None) -> int:
     print(describe())
     fmu_path("native")
     steps = int(round(args.duration / 1e-4))
-    print(f"{'case':34s} {'native us/step':>15s} {'python us/step':>15s} {'python/native':>14s}")
+    # the Python loop's split (its own estimate, wall time of one step in 16): FMU
+    # set/doStep/get, controller output + update
+    print(f"{'case':34s} {'native us/step':>15s} {'python us/step':>15s} {'python/native':>14s}"
+          f" {'(fmu':>6s} {'ctrl)':>6s}")
     figures = {}
     for name, kw in CASES.items():
         spec = RunSpec(name=name, duration=args.duration, **kw)
-        native = loop_seconds(spec.replace(loop="native"), args.repeat) / steps * 1e6
-        python = loop_seconds(spec.replace(loop="python"), args.repeat) / steps * 1e6
+        per_step = 1e6 / steps
+        native = best_timing(spec.replace(loop="native"), args.repeat)["loop_cpu"] * per_step
+        timing = best_timing(spec.replace(loop="python"), args.repeat)
+        python = timing["loop_cpu"] * per_step
         figures[name] = native, python
-        print(f"{name:34s} {native:15.2f} {python:15.2f} {python / native:13.1f}x")
+        print(f"{name:34s} {native:15.2f} {python:15.2f} {python / native:13.1f}x"
+              f" {timing['fmu'] * per_step:6.2f} {timing['controller'] * per_step:6.2f}")
     worst_native = max(native for native, _ in figures.values())
     worst_python = max(figures[name][1] for name in PYTHON_TARGET_CASES)
     print(f"target: native <= {NATIVE_TARGET:g} us/step (every case): "
