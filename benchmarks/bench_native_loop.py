@@ -40,7 +40,21 @@ CASES = {
     "pid_gravity cad": dict(controller="pid_gravity"),
     "computed_torque solid, model cad": dict(plant_params="solid", controller="computed_torque",
                                              controller_model="cad"),
+    "user ct.ss PD + G cad": dict(controller="bench_native_loop:pd_ss",
+                                  controller_dir=str(Path(__file__).resolve().parent)),
 }
+
+
+def pd_ss(model, Kp=(18.0, 56.0, 20.0, 40.0, 6.0), Kd=(2.0, 8.0, 5.0, 2.0, 1.0)):
+    """A user's controller as a python-control ``ss``: ``tau = Kp e + Kd edot + G`` with the
+    plant's ``G`` input (static: D only), the paper's gains."""
+    import control as ct
+    import numpy as np
+    Kp, Kd = np.diag(Kp), np.diag(Kd)
+    D = np.hstack([Kp, Kd, -Kp, -Kd, np.eye(5)])
+    names = [f"{g}[{i}]" for g in ("q_ref", "qd_ref", "q", "qd", "G") for i in range(1, 6)]
+    return ct.ss(np.zeros((0, 0)), np.zeros((0, 25)), np.zeros((5, 0)), D, inputs=names,
+                 outputs=[f"tau[{i}]" for i in range(1, 6)])
 
 
 def best_timing(spec: RunSpec, repeat: int) -> dict:

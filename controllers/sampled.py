@@ -95,19 +95,27 @@ class Sampled:
 # call would be a visible share of it.
 
 def _ss_functions(sampled, A, B, C, D, reorder):
-    """``own_output``, ``own_update`` of a discrete state space ``x+ = A x + B u, y = C x + D u``."""
+    """``own_output``, ``own_update`` of a discrete state space ``x+ = A x + B u, y = C x + D u``.
+
+    Products by ``ndarray.dot``: the same BLAS call as ``@`` for a matrix times a vector,
+    at a third of its overhead on these sizes.
+    """
     if sampled.nstates == 0:
+        Du = D.dot
+
         def output(t, uc):
-            return D @ uc
+            return Du(uc)
 
         def update(t, uc):
             pass
     else:
+        Ax, Bu, Cx, Du = A.dot, B.dot, C.dot, D.dot
+
         def output(t, uc):
-            return C @ sampled.x + D @ uc
+            return Cx(sampled.x) + Du(uc)
 
         def update(t, uc):
-            sampled.x = A @ sampled.x + B @ uc
+            sampled.x = Ax(sampled.x) + Bu(uc)
     return _reordered(output, reorder), update
 
 
