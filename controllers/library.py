@@ -304,8 +304,7 @@ def lqr(model: Robot, q_op=(0.0,) * N, q_weight=(1e3,) * N, qd_weight=(1e-3,) * 
 
     def out(t, x, u, p):
         K_ = p["K"]
-        # ndarray.dot: the BLAS call of @ with less overhead (every step)
-        return K_[:, :N].dot(u[q_ref] - u[q]) + K_[:, N:].dot(u[qd_ref] - u[qd]) + g(u)
+        return K_[:, :N] @ (u[q_ref] - u[q]) + K_[:, N:] @ (u[qd_ref] - u[qd]) + g(u)
 
     return _with_twin(ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params,
                                name=name), "lqr", model, gravity)

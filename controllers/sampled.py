@@ -95,13 +95,9 @@ class Sampled:
 # call would be a visible share of it.
 
 def _ss_functions(sampled, A, B, C, D, reorder):
-    """``own_output``, ``own_update`` of a discrete state space ``x+ = A x + B u, y = C x + D u``.
-
-    Products by ``ndarray.dot``: the same BLAS call as ``@`` for a matrix times a vector,
-    at a third of its overhead on these sizes.
-    """
+    """``own_output``, ``own_update`` of a discrete state space ``x+ = A x + B u, y = C x + D u``."""
     if sampled.nstates == 0:
-        Du = D.dot
+        Du = _product(D)
 
         def output(t, uc):
             return Du(uc)
@@ -109,7 +105,7 @@ def _ss_functions(sampled, A, B, C, D, reorder):
         def update(t, uc):
             pass
     else:
-        Ax, Bu, Cx, Du = A.dot, B.dot, C.dot, D.dot
+        Ax, Bu, Cx, Du = (_product(M) for M in (A, B, C, D))
 
         def output(t, uc):
             return Cx(sampled.x) + Du(uc)
@@ -117,6 +113,13 @@ def _ss_functions(sampled, A, B, C, D, reorder):
         def update(t, uc):
             sampled.x = Ax(sampled.x) + Bu(uc)
     return _reordered(output, reorder), update
+
+
+def _product(M):
+    """``v -> M @ v``: for a C- or F-ordered ``M`` by ``M.dot``, the same BLAS call (the
+    same bits) at a third of the overhead on these sizes; otherwise ``@`` itself (for
+    reversed strides the two round differently)."""
+    return M.dot if M.flags.c_contiguous or M.flags.f_contiguous else M.__matmul__
 
 
 def _nl_functions(sampled, system, discrete, reorder):

@@ -111,6 +111,15 @@ def test_continuous_nonlinear_state_follows_the_ode_over_a_step(rng):
     _check_against_python_control(system, solved, rng)
 
 
+def test_state_space_products_round_as_matmul_for_any_matrix_layout(rng):
+    from rvm1.controllers.sampled import _product
+    for _ in range(200):
+        M = rng.normal(size=(rng.integers(1, 8), rng.integers(1, 30))) * 10.0 ** rng.integers(-6, 6)
+        v = rng.normal(size=M.shape[1])
+        for layout in (M, np.asfortranarray(M), M[::-1], M[:, ::-1]):
+            np.testing.assert_array_equal(_product(layout)(v), layout @ v)
+
+
 def test_rk4_step_rounds_as_the_classical_formula_written_out(rng):
     """Sampled's RK4 step, bit for bit the textbook expression (the native twins round alike)."""
     def f(t, x, u, p):
