@@ -2,12 +2,13 @@
 
 See :mod:`rvm1.controllers.signals` for the signal groups and the vectors laid out from
 them, :mod:`rvm1.controllers.library` for the interface and the shipped factories,
-and :mod:`rvm1.controllers.sampled` for running a controller at a communication step.
+:mod:`rvm1.controllers.lookup` for finding, calling and checking a factory, and
+:mod:`rvm1.controllers.sampled` for running a controller at a communication step.
 """
 
 from .library import (FACTORIES, PAPER_KD, PAPER_KP, SIGNALS, TAU, ControllerError,
-                      check_system, computed_torque, lqr, make_controller, pd_gravity,
-                      pid_gravity, plant_system, resolve_factory)
+                      computed_torque, lqr, pd_gravity, pid_gravity, plant_system)
+from .lookup import check_system, make_controller, resolve_factory
 from .plant import PLANT_SYSTEM_OUTPUTS
 from .sampled import Sampled, velocity_gain
 from .signals import INPUTS, LAYOUT, PLANT_OUTPUTS, Layout, controller_inputs
