@@ -9,7 +9,9 @@ case (the controller's G from the other set, native model terms in the Python lo
 pid_gravity and computed_torque. CPU (process) time of the loop only, setup and metrics
 excluded, so that other load on the machine does not count.
 Targets (issue 12): native <= 5 us per step; the Python-controller path <= 10 us per step
-for pd_gravity (both sets and the cross case), as low as it goes for the others.
+for pd_gravity (both sets and the cross case) and computed_torque, as low as it goes for
+pid_gravity (a continuous state: one RK4 step a sample, four calls of its updfcn and a
+dozen numpy operations on top of the output's).
 
 Usage: python benchmarks/bench_native_loop.py [--duration S] [--repeat N]
 """
@@ -27,7 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import describe  # noqa: E402
 
 #: Cases the Python-path target applies to (the others are reported, not judged).
-PYTHON_TARGET_CASES = ("pd_gravity cad", "pd_gravity solid", "pd_gravity cad, G of solid")
+PYTHON_TARGET_CASES = ("pd_gravity cad", "pd_gravity solid", "pd_gravity cad, G of solid",
+                       "computed_torque solid, model cad")
 NATIVE_TARGET, PYTHON_TARGET = 5.0, 10.0     # us per step
 
 CASES = {
@@ -37,17 +40,32 @@ CASES = {
     "pid_gravity cad": dict(controller="pid_gravity"),
     "computed_torque solid, model cad": dict(plant_params="solid", controller="computed_torque",
                                              controller_model="cad"),
+    "user ct.ss PD + G cad": dict(controller="bench_native_loop:pd_ss",
+                                  controller_dir=str(Path(__file__).resolve().parent)),
 }
 
 
-def loop_seconds(spec: RunSpec, repeat: int) -> float:
-    """Best of ``repeat`` runs: CPU seconds [s] of one run's loop (``timing["loop_cpu"]``)."""
-    best = float("inf")
+def pd_ss(model, Kp=(18.0, 56.0, 20.0, 40.0, 6.0), Kd=(2.0, 8.0, 5.0, 2.0, 1.0)):
+    """A user's controller as a python-control ``ss``: ``tau = Kp e + Kd edot + G`` with the
+    plant's ``G`` input (static: D only), the paper's gains."""
+    import control as ct
+    import numpy as np
+    Kp, Kd = np.diag(Kp), np.diag(Kd)
+    D = np.hstack([Kp, Kd, -Kp, -Kd, np.eye(5)])
+    names = [f"{g}[{i}]" for g in ("q_ref", "qd_ref", "q", "qd", "G") for i in range(1, 6)]
+    return ct.ss(np.zeros((0, 0)), np.zeros((0, 25)), np.zeros((5, 0)), D, inputs=names,
+                 outputs=[f"tau[{i}]" for i in range(1, 6)])
+
+
+def best_timing(spec: RunSpec, repeat: int) -> dict:
+    """``timing`` of the best of ``repeat`` runs by CPU seconds [s] of the loop (``loop_cpu``)."""
+    best = None
     for _ in range(repeat):
         result = run(spec)
         if result.status != "ok" or result.loop != spec.loop:
             raise SystemExit(f"{spec.name}: {result.loop} loop {result.status}: {result.message}")
-        best = min(best, result.timing["loop_cpu"])
+        if best is None or result.timing["loop_cpu"] < best["loop_cpu"]:
+            best = result.timing
     return best
 
 
@@ -59,14 +77,20 @@ def main(argv=None) -> int:
     print(describe())
     fmu_path("native")
     steps = int(round(args.duration / 1e-4))
-    print(f"{'case':34s} {'native us/step':>15s} {'python us/step':>15s} {'python/native':>14s}")
+    # the Python loop's split (its own estimate, wall time of one step in 16): FMU
+    # set/doStep/get, controller output + update
+    print(f"{'case':34s} {'native us/step':>15s} {'python us/step':>15s} {'python/native':>14s}"
+          f" {'(fmu':>6s} {'ctrl)':>6s}")
     figures = {}
     for name, kw in CASES.items():
         spec = RunSpec(name=name, duration=args.duration, **kw)
-        native = loop_seconds(spec.replace(loop="native"), args.repeat) / steps * 1e6
-        python = loop_seconds(spec.replace(loop="python"), args.repeat) / steps * 1e6
+        per_step = 1e6 / steps
+        native = best_timing(spec.replace(loop="native"), args.repeat)["loop_cpu"] * per_step
+        timing = best_timing(spec.replace(loop="python"), args.repeat)
+        python = timing["loop_cpu"] * per_step
         figures[name] = native, python
-        print(f"{name:34s} {native:15.2f} {python:15.2f} {python / native:13.1f}x")
+        print(f"{name:34s} {native:15.2f} {python:15.2f} {python / native:13.1f}x"
+              f" {timing['fmu'] * per_step:6.2f} {timing['controller'] * per_step:6.2f}")
     worst_native = max(native for native, _ in figures.values())
     worst_python = max(figures[name][1] for name in PYTHON_TARGET_CASES)
     print(f"target: native <= {NATIVE_TARGET:g} us/step (every case): "

@@ -1,4 +1,4 @@
-"""The shipped joint controllers, the plant as a python-control system, and factory lookup.
+"""The shipped joint controllers and the plant as a python-control system.
 
 Every controller is a python-control I/O system (``ct.nlsys`` or ``ct.ss``) whose inputs
 are named from :data:`SIGNALS` and whose outputs are ``tau[1]`` .. ``tau[5]`` [N·m]:
@@ -11,14 +11,11 @@ are named from :data:`SIGNALS` and whose outputs are ``tau[1]`` .. ``tau[5]`` [N
 
 A factory is called as ``factory(model=robot, **params)`` with gains as lists of 5
 numbers (and ``dt=step`` [s] if it has a ``dt`` parameter) and returns such a system; a
-scenario names a shipped factory (:data:`FACTORIES`) or ``module:function``, the module
-a file next to the scenario file or an installed one (:func:`resolve_factory`).
+scenario names a shipped factory (:data:`FACTORIES`) or ``module:function``
+(:mod:`rvm1.controllers.lookup`).
 """
 
 from __future__ import annotations
-
-import importlib
-import inspect
 
 import control as ct
 import numpy as np
@@ -28,7 +25,6 @@ from rvm1.native import model_terms
 from rvm1.parameters import Robot
 
 from .plant import PLANT_SYSTEM_OUTPUTS, plant_system
-from .user_modules import load_file_module, module_file
 from .signals import (N, REQUIRED_INPUTS, SIGNALS, TAU, Layout, controller_inputs,
                       signal_names)
 
@@ -47,10 +43,6 @@ __all__ = [
     "pid_gravity",
     "computed_torque",
     "lqr",
-    "resolve_factory",
-    "accepts",
-    "make_controller",
-    "check_system",
 ]
 
 #: Paper gains (eq. 44-46, docs/model.md erratum 7).
@@ -113,8 +105,9 @@ def _gravity_term(model, gravity, inputs: Layout):
     terms, :func:`rvm1.native.model_terms`, so another set's G costs about what the plant's
     G output does)."""
     if gravity == "model":
-        q, terms = inputs.find("q"), model_terms(model)
-        return lambda u: terms.gravity(u[q])
+        # the kernel returns its own buffer: fine here, every law adds it into a new array
+        q, gravity_of = inputs.find("q"), model_terms(model).gravity_kernel()
+        return lambda u: gravity_of(u[q])
     if gravity == "input":
         g = inputs.find("G")
         return lambda u: u[g]
@@ -130,6 +123,24 @@ def _error_slices(inputs: Layout):
     floating-point result.
     """
     return inputs.find("q_ref", "qd_ref"), inputs.find("q", "qd")
+
+
+def _pd_gains(Kp, Kd, units):
+    """``Kp``, ``Kd`` (the ``params`` entries) as views of one array, and a function
+    ``p -> (Kp, Kd)`` stacked, shape (10,): the law's gains on ``(e, edot)``, one product.
+
+    The law's ``p`` is ``params`` itself unless a caller overrides entries (python-control
+    merges them into a new dict): then the stacked gains are built from ``p``. The views
+    keep the stacked array current when a gain is changed in place.
+    """
+    both = np.concatenate([_vector(Kp, "Kp", units[0]), _vector(Kd, "Kd", units[1])])
+    kp, kd = both[:N], both[N:]
+
+    def gains(p):
+        if p["Kp"] is kp and p["Kd"] is kd:
+            return both
+        return np.concatenate([np.broadcast_to(p["Kp"], (N,)), np.broadcast_to(p["Kd"], (N,))])
+    return kp, kd, gains
 
 
 # --------------------------------------------------------------------------- controllers
@@ -151,14 +162,15 @@ def pd_gravity(model: Robot, Kp=PAPER_KP, Kd=PAPER_KD, gravity: str = "model",
         FMU's output, valid when the plant's set is ``model``) or not compensated.
     """
     model = _model(model)
-    params = {"Kp": _vector(Kp, "Kp", "N·m/rad"), "Kd": _vector(Kd, "Kd", "N·m·s/rad")}
+    kp, kd, gains = _pd_gains(Kp, Kd, ("N·m/rad", "N·m·s/rad"))
+    params = {"Kp": kp, "Kd": kd}
     inputs = _inputs(gravity)
     g = _gravity_term(model, gravity, inputs)
     refs, meas = _error_slices(inputs)
 
     def out(t, x, u, p):
-        d = u[refs] - u[meas]
-        return p["Kp"] * d[:N] + p["Kd"] * d[N:] + g(u)
+        w = gains(p) * (u[refs] - u[meas])      # (Kp e, Kd edot)
+        return w[:N] + w[N:] + g(u)
 
     return _with_twin(ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params,
                                name=name), "pd_gravity", model, gravity)
@@ -184,26 +196,29 @@ def pid_gravity(model: Robot, Kp=PAPER_KP, Ki=PAPER_KP, Kd=PAPER_KD,
     gravity : see :func:`pd_gravity`
     """
     model = _model(model)
-    params = {"Kp": _vector(Kp, "Kp", "N·m/rad"), "Ki": _vector(Ki, "Ki", "N·m/(rad·s)"),
-              "Kd": _vector(Kd, "Kd", "N·m·s/rad"),
+    kp, kd, gains = _pd_gains(Kp, Kd, ("N·m/rad", "N·m·s/rad"))
+    params = {"Kp": kp, "Ki": _vector(Ki, "Ki", "N·m/(rad·s)"), "Kd": kd,
               "limit": _vector(integral_limit, "integral_limit", "N·m", positive=True)}
     inputs = _inputs(gravity)
     g = _gravity_term(model, gravity, inputs)
     q_ref, q = inputs.find("q_ref"), inputs.find("q")
     refs, meas = _error_slices(inputs)
 
+    zero = np.zeros(N)      # compared with an array: numpy is slower with a scalar 0
+
     def upd(t, x, u, p):
         e = u[q_ref] - u[q]
-        clamped = np.abs(p["Ki"] * x) >= p["limit"]
+        ki = p["Ki"]
+        clamped = abs(ki * x) >= p["limit"]
         if np.count_nonzero(clamped):       # the rest only for a clamped joint (RK4: 4 calls a step)
-            e[clamped & (e * x * p["Ki"] > 0)] = 0.0
+            e[clamped & (e * x * ki > zero)] = 0.0
         return e
 
     def out(t, x, u, p):
         # np.clip's result for limit >= 0, at half its cost (it is called every step)
         integral = np.minimum(np.maximum(p["Ki"] * x, -p["limit"]), p["limit"])
-        d = u[refs] - u[meas]
-        return p["Kp"] * d[:N] + integral + p["Kd"] * d[N:] + g(u)
+        w = gains(p) * (u[refs] - u[meas])      # (Kp e, Kd edot)
+        return w[:N] + integral + w[N:] + g(u)
 
     return _with_twin(ct.nlsys(upd, out, inputs=list(inputs.names), outputs=TAU,
                                states=signal_names("z"), params=params, name=name),
@@ -226,16 +241,17 @@ def computed_torque(model: Robot, Kp=(400.0,) * N, Kd=(40.0,) * N,
         Outer-loop gains (default: natural frequency 20 rad/s, critically damped).
     """
     model = _model(model)
-    params = {"Kp": _vector(Kp, "Kp", "1/s²"), "Kd": _vector(Kd, "Kd", "1/s")}
+    kp, kd, gains = _pd_gains(Kp, Kd, ("1/s²", "1/s"))
+    params = {"Kp": kp, "Kd": kd}
     inputs = _inputs("none", extra=("qdd_ref",))
-    q, qd, qdd_ref = inputs.find("q"), inputs.find("qd"), inputs.find("qdd_ref")
-    refs, meas = _error_slices(inputs)
-    terms = model_terms(model)
+    qdd_ref = inputs.find("qdd_ref")
+    refs, state = _error_slices(inputs)         # state: (q, qd)
+    inverse = model_terms(model).inverse_dynamics_kernel()
 
     def out(t, x, u, p):
-        d = u[refs] - u[meas]
-        v = u[qdd_ref] + p["Kp"] * d[:N] + p["Kd"] * d[N:]
-        return terms.inverse_dynamics(u[q], u[qd], v)
+        w = gains(p) * (u[refs] - u[state])     # (Kp e, Kd edot)
+        # a copy: the kernel's buffer is overwritten by the next call
+        return inverse(u[state], u[qdd_ref] + w[:N] + w[N:]).copy()
 
     return _with_twin(ct.nlsys(None, out, inputs=list(inputs.names), outputs=TAU, params=params,
                                name=name), "computed_torque", model, "none")
@@ -289,115 +305,3 @@ def lqr(model: Robot, q_op=(0.0,) * N, q_weight=(1e3,) * N, qd_weight=(1e-3,) * 
 #: Shipped factories by scenario name.
 FACTORIES = {"pd_gravity": pd_gravity, "pid_gravity": pid_gravity,
              "computed_torque": computed_torque, "lqr": lqr}
-
-
-# --------------------------------------------------------------------------- lookup
-
-def resolve_factory(name: str, search_dir=None):
-    """A shipped factory by name, or ``module:function``.
-
-    ``module`` is looked up first as a file in ``search_dir`` (the scenario file's
-    folder: ``myctrl`` is ``search_dir/myctrl.py``, ``pkg.mod`` is
-    ``search_dir/pkg/mod.py``), then on ``sys.path``; ``sys.path`` is left as it was.
-    """
-    if name in FACTORIES:
-        return FACTORIES[name]
-    if not isinstance(name, str) or ":" not in name:
-        raise ControllerError(f"unknown controller {name!r}: expected one of "
-                              f"{', '.join(FACTORIES)} or 'module:factory' (a module file next "
-                              "to the scenario file, or an installed package)")
-    module_name, _, attr = name.partition(":")
-    path = module_file(module_name, search_dir)
-    try:
-        module = (load_file_module(path, module_name, search_dir) if path is not None
-                  else importlib.import_module(module_name))
-    except ImportError as exc:
-        where = "" if search_dir is None else \
-            f" (not found as a file in {search_dir} either)"
-        raise ControllerError(f"controller {name!r}: cannot import {module_name!r}{where}: "
-                              f"{exc}") from None
-    except Exception as exc:  # noqa: BLE001 - a user's module may raise anything on import
-        raise ControllerError(f"controller {name!r}: importing {path or module_name} failed: "
-                              f"{type(exc).__name__}: {exc}") from None
-    factory = getattr(module, attr, None)
-    if not callable(factory):
-        raise ControllerError(f"controller {name!r}: {module_name} has no callable {attr!r}")
-    return factory
-
-
-def accepts(factory, keyword: str) -> bool:
-    """Whether ``factory`` takes the keyword argument ``keyword``."""
-    try:
-        sig = inspect.signature(factory)
-    except (TypeError, ValueError):
-        return False
-    return keyword in sig.parameters or any(
-        p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
-
-
-def _names_keyword(factory, keyword: str) -> bool:
-    """Whether ``factory`` names ``keyword`` itself (a ``**kwargs`` catch-all does not count)."""
-    try:
-        return keyword in inspect.signature(factory).parameters
-    except (TypeError, ValueError):
-        return False
-
-
-def make_controller(name: str, model: Robot, params: dict | None = None,
-                    gravity_input: bool = False, dt: float | None = None, search_dir=None):
-    """Build and check the controller ``name`` for ``model`` with keyword ``params``.
-
-    The factory contract: ``factory(model=robot, **params)``, plus ``dt=step`` [s] when
-    the factory has a ``dt`` parameter (a discrete controller then samples at the
-    communication step) and ``params`` does not give it. ``gravity_input=True`` asks a
-    factory that has a ``gravity`` keyword (and was not given one in ``params``) for
-    ``gravity="input"``, i.e. to read the plant's ``G[i]``. ``search_dir``: where the
-    module of a ``module:factory`` is looked for first (:func:`resolve_factory`).
-
-    Raises
-    ------
-    ControllerError
-        Unknown factory or parameter, or a system that does not fit the interface.
-    """
-    factory = resolve_factory(name, search_dir)
-    kwargs = dict(params or {})
-    if gravity_input and "gravity" not in kwargs and accepts(factory, "gravity"):
-        kwargs["gravity"] = "input"
-    if dt is not None and "dt" not in kwargs and _names_keyword(factory, "dt"):
-        kwargs["dt"] = dt
-    try:
-        sig = inspect.signature(factory)
-        sig.bind(model=model, **kwargs)
-    except TypeError as exc:
-        allowed = [p for p in inspect.signature(factory).parameters if p not in ("model", "name")]
-        raise ControllerError(f"controller {name!r}: {exc} (parameters: {', '.join(allowed)})") from None
-    except ValueError:
-        pass
-    try:
-        system = factory(model=model, **kwargs)
-    except ControllerError as exc:
-        raise ControllerError(f"controller {name!r}: {exc}") from None
-    except Exception as exc:  # noqa: BLE001 - a user's factory may raise anything
-        raise ControllerError(f"controller {name!r}: the factory failed: "
-                              f"{type(exc).__name__}: {exc}") from None
-    check_system(system, name)
-    return system
-
-
-def check_system(system, name: str = "controller") -> None:
-    """Raise :class:`ControllerError` unless ``system`` fits the controller interface."""
-    if not isinstance(system, (ct.NonlinearIOSystem, ct.StateSpace)):
-        raise ControllerError(f"controller {name!r}: factory returned {type(system).__name__}, "
-                              "expected a python-control nlsys or ss")
-    allowed = {s for names in SIGNALS.values() for s in names}
-    inputs = list(system.input_labels)
-    unknown = [s for s in inputs if s not in allowed]
-    if unknown:
-        raise ControllerError(
-            f"controller {name!r}: unknown input signal(s) {unknown}; inputs must be named "
-            "q_ref[i], qd_ref[i], q[i], qd[i] (optionally qdd_ref[i], G[i]), i = 1..5")
-    if len(set(inputs)) != len(inputs):
-        raise ControllerError(f"controller {name!r}: duplicate input names {inputs}")
-    outputs = list(system.output_labels)
-    if sorted(outputs) != sorted(TAU):
-        raise ControllerError(f"controller {name!r}: outputs must be exactly {TAU}, got {outputs}")

@@ -74,9 +74,9 @@ class RealIO:
         self._step_0(0, t, h)
 
     def bind(self, out_rows: np.ndarray, out_start: int, in_rows: np.ndarray,
-             native: bool = True):
+             native: bool = True, copies=()):
         """``read(k)``, ``step(k, t, h)`` and ``step_read(k, t, h)`` on rows of two tables,
-        without copies.
+        without copies of the rows.
 
         Parameters
         ----------
@@ -89,6 +89,9 @@ class RealIO:
             ``step_read(k, t, h)``, which is ``step(k, t, h)`` then ``read(k + 1)``, makes
             the three FMI calls in one call of the native library
             (``fmu_src/c/fmi_exchange.c``) when it is available; False: always from Python.
+        copies : sequence of (int, int)
+            ``(dst, src)`` columns of ``out_rows``: after each read into row ``k``,
+            ``out_rows[k, dst] = out_rows[k, src]`` (in C with the native call).
 
         The functions hold references to the tables.
         """
@@ -105,6 +108,11 @@ class RealIO:
         out_base = out_rows.ctypes.data + out_start * 8
         out_stride, in_base, in_stride = out_rows.strides[0], in_rows.ctypes.data, in_rows.strides[0]
         n_out_rows, n_in_rows = len(out_rows), len(in_rows)
+        dst, src = (np.array([pair[i] for pair in copies], dtype=np.intc).reshape(-1)
+                    for i in (0, 1))
+        if np.any((dst < 0) | (dst >= out_rows.shape[1]) | (src < 0) | (src >= out_rows.shape[1])):
+            raise ValueError(f"RealIO.bind: copies {list(copies)} name columns outside the "
+                             f"{out_rows.shape[1]} of out_rows")
         set_, do, step_args, t_arg, h_arg = self._set, self._do, self._step_args, self._t, self._h
         set_name, do_name = self._names[1:]
 
@@ -119,6 +127,8 @@ class RealIO:
                 raise IndexError(f"row {k} outside the output table of {n_out_rows} rows")
             out_ptr.value = out_base + k * out_stride
             call(get, get_args, get_name)
+            if dst.size:
+                out_rows[k, dst] = out_rows[k, src]
 
         def step(k: int, t: float, h: float) -> None:
             if not 0 <= k < n_in_rows:
@@ -141,26 +151,43 @@ class RealIO:
                 step(k, t, h)
                 read(k + 1)
         else:
-            one_call, struct = exchange
-            status = ctypes.c_int()
-            args = (ctypes.pointer(struct), in_ptr, t_arg, h_arg, out_ptr, ctypes.pointer(status))
+            step_row, struct = exchange
+            # row numbers are C ints: rows beyond 2**31 (terabytes) would be refused
+            rows = _Rows(ctypes.addressof(struct), in_base, in_stride, min(n_in_rows, 2**31 - 1),
+                         out_base, out_stride, min(n_out_rows, 2**31 - 1))
+            # the C counts columns from the first output column
+            copied = [np.ascontiguousarray(c - out_start, dtype=np.intc) for c in (dst, src)]
+            rows.n_copies = dst.size
+            rows.copy_dst, rows.copy_src = (c.ctypes.data for c in copied)
+            rows.keep = struct, out_rows, in_rows, copied     # what its addresses point into
+            rows_ptr = ctypes.pointer(rows)
             failed_name = (None, set_name, do_name, get_name)
 
             def step_read(k: int, t: float, h: float) -> None:
-                if not (0 <= k < n_in_rows and k + 1 < n_out_rows):
+                if k >> 31:     # negative, or beyond the C int (ctypes would truncate it)
                     raise pair_error(k)
-                in_ptr.value = in_base + k * in_stride
-                out_ptr.value = out_base + (k + 1) * out_stride
-                t_arg.value = t
-                h_arg.value = h
+                rows.t = t
+                rows.h = h
                 mark = host._logged
-                failed = one_call(*args)
+                failed = step_row(rows_ptr, k)
                 if failed:
-                    raise host.failure(failed_name[failed], status.value, mark,
+                    if failed < 0:
+                        raise pair_error(k)
+                    raise host.failure(failed_name[failed], rows.status, mark,
                                        f" at t = {t:.6g} s" if failed < 3 else "")
 
         read.tables = step.tables = step_read.tables = (out_rows, in_rows)
         return read, step, step_read
+
+
+class _Rows(ctypes.Structure):
+    """``Rvm1Rows`` of fmu_src/c/fmi_exchange.c: the tables of one :meth:`RealIO.bind`."""
+    _fields_ = [("exchange", ctypes.c_void_p), ("in_base", ctypes.c_void_p),
+                ("in_stride", ctypes.c_ssize_t), ("n_in_rows", ctypes.c_int),
+                ("out_base", ctypes.c_void_p), ("out_stride", ctypes.c_ssize_t),
+                ("n_out_rows", ctypes.c_int), ("t", ctypes.c_double), ("h", ctypes.c_double),
+                ("status", ctypes.c_int), ("n_copies", ctypes.c_int),
+                ("copy_dst", ctypes.c_void_p), ("copy_src", ctypes.c_void_p)]
 
 
 class _Fmi2Exchange(ctypes.Structure):
@@ -176,17 +203,18 @@ class _Fmi3Exchange(_Fmi2Exchange):
 
 
 def _exchange(io: RealIO):
-    """The native library's one-call set/doStep/get for ``io`` (function, struct), or None
-    without the library (the three calls are then made from Python)."""
+    """The native library's one-call set/doStep/get on table rows for ``io`` (function of
+    (:class:`_Rows` pointer, k), struct), or None without the library (the three calls
+    are then made from Python)."""
     from rvm1.native import library
     lib = library()
     if lib is None:
         return None
     raw = ctypes.CDLL(lib._name, handle=lib._handle)
     if io.host.fmi_version == 2:
-        struct, call = _Fmi2Exchange(), raw.rvm1_fmi2_set_step_get
+        struct, call = _Fmi2Exchange(), raw.rvm1_fmi2_step_row
     else:
-        struct, call = _Fmi3Exchange(), raw.rvm1_fmi3_set_step_get
+        struct, call = _Fmi3Exchange(), raw.rvm1_fmi3_step_row
     address = lambda fn: ctypes.cast(fn, ctypes.c_void_p).value  # noqa: E731
     struct.instance = io._c.value
     struct.set, struct.step, struct.get = address(io._set), address(io._do), address(io._get)

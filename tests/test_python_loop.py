@@ -111,6 +111,34 @@ def test_continuous_nonlinear_state_follows_the_ode_over_a_step(rng):
     _check_against_python_control(system, solved, rng)
 
 
+def test_state_space_products_round_as_matmul_for_any_matrix_layout(rng):
+    from rvm1.controllers.sampled import _product
+    for _ in range(200):
+        M = rng.normal(size=(rng.integers(1, 8), rng.integers(1, 30))) * 10.0 ** rng.integers(-6, 6)
+        v = rng.normal(size=M.shape[1])
+        for layout in (M, np.asfortranarray(M), M[::-1], M[:, ::-1]):
+            np.testing.assert_array_equal(_product(layout)(v), layout @ v)
+
+
+def test_rk4_step_rounds_as_the_classical_formula_written_out(rng):
+    """Sampled's RK4 step, bit for bit the textbook expression (the native twins round alike)."""
+    def f(t, x, u, p):
+        return np.sin(3 * x + t) * u[:3] - x ** 3
+    system = ct.nlsys(f, lambda t, x, u, p: np.zeros(5), inputs=list(LAYOUT[:4]),
+                      outputs=TAU, states=3)
+    h = 0.37                # a long step: the increment as large as x, its rounding visible
+    sampled = Sampled(system, h)
+    for k in range(50):
+        x, uc, t = rng.uniform(-0.1, 0.1, 3), rng.uniform(-3, 3, 4), k * h
+        sampled.reset(x)
+        sampled.own_update(t, uc)
+        k1 = f(t, x, uc, None)
+        k2 = f(t + h / 2, x + h / 2 * k1, uc, None)
+        k3 = f(t + h / 2, x + h / 2 * k2, uc, None)
+        k4 = f(t + h, x + h * k3, uc, None)
+        np.testing.assert_array_equal(sampled.x, x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+
+
 def test_pid_law_is_the_clamped_integral_with_the_held_state_frozen(rng):
     """pid_gravity's output and state derivative against the law written out here."""
     robot = load("cad")
@@ -265,6 +293,36 @@ def test_one_call_step_and_read_equals_the_three_calls_from_python(fmus, version
     assert not np.isnan(tables[True]).any()
 
 
+@pytest.mark.parametrize("version", (2, 3))
+def test_bound_reads_copy_the_named_columns_into_place_in_c_and_from_python(fmus, version, rng):
+    from rvm1.native import library
+    robot = load("cad")
+    q0 = np.array([0.4, 0.7, -1.1, 0.5, 0.3])
+    names = vrs("q") + vrs("G")
+    n, start = 12, 4
+    copies = [(0, start + 2), (1, start + 3), (3, start + 9)]       # q[3], q[4], G[5]
+    torques = dynamics.gravity(robot, q0) + rng.uniform(-0.5, 0.5, (n, 5))
+    tables = {}
+    for native in (False, True) if library() is not None else (False,):
+        with FMUHost(fmus[version], "copies") as host:
+            host.initialize({f"q0[{i + 1}]": v for i, v in enumerate(q0)})
+            rows = tables[native] = np.full((n + 1, start + len(names)), np.nan)
+            read, _, step_read = host.real_io(names, vrs("tau")).bind(
+                rows, start, torques, native=native, copies=copies)
+            read(0)
+            for k in range(n):
+                step_read(k, k * 1e-4, 1e-4)
+        for dst, src in copies:
+            np.testing.assert_array_equal(rows[:, dst], rows[:, src])
+        assert np.isnan(rows[:, 2]).all()                            # not named: untouched
+        assert not np.isnan(rows[:, start:]).any()
+    np.testing.assert_array_equal(tables[False], tables.get(True, tables[False]))
+    with FMUHost(fmus[version], "bad copies") as host:
+        host.initialize({})
+        with pytest.raises(ValueError, match=r"copies \[\(0, 9\)\] name columns outside the 9"):
+            host.real_io(vrs("q"), vrs("tau")).bind(np.zeros((3, 9)), 4, torques, copies=[(0, 9)])
+
+
 @pytest.mark.parametrize("native", (False, True))
 @pytest.mark.parametrize("version", (2, 3))
 def test_a_refused_step_read_names_the_refusing_call_and_time(fmus, version, native):
@@ -278,8 +336,9 @@ def test_a_refused_step_read_names_the_refusing_call_and_time(fmus, version, nat
         step_read(0, 0.0, 1e-4)
         with pytest.raises(FMUError, match=r"DoStep returned ERROR at t = 0.0001 s: .*tau\[3\]"):
             step_read(1, 1e-4, 1e-4)
-        with pytest.raises(IndexError, match="rows 2, 3 outside"):
-            step_read(2, 1e-4, 1e-4)
+        for k in (2, -1, 2 ** 40):
+            with pytest.raises(IndexError, match=f"rows {k}, {k + 1} outside"):
+                step_read(k, 1e-4, 1e-4)
 
 
 WRITER = '''
