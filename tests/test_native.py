@@ -155,15 +155,15 @@ def test_native_loop_equals_the_python_loop_over_the_native_fmu(case):
 
 
 @pytest.mark.slow     # compiles the library a second time (~3 s)
-def test_native_library_optimisation_gives_the_bits_of_the_fmus_flags(monkeypatch, tmp_path):
-    """-O3 (LIB_CFLAGS) reorders no floating-point operation: the loop's signals are the
-    bits of the same sources built with the FMUs' CFLAGS (-O2)."""
+def test_optimisation_level_changes_no_bit_of_the_loop(monkeypatch, tmp_path):
+    """-O3 (the FMUs' and the library's CFLAGS) reorders no floating-point operation: the
+    loop's signals are the bits of the same sources built with -O2."""
     from rvm1.native_build import CFLAGS
 
-    assert native.LIB_CFLAGS != CFLAGS
+    assert "-O3" in CFLAGS
     specs = [RunSpec(duration=0.1, move_time=0.08, loop="native", **case) for case in CASES]
     optimised = [run(spec) for spec in specs]
-    monkeypatch.setattr(native, "LIB_CFLAGS", CFLAGS)
+    monkeypatch.setattr(native, "CFLAGS", tuple("-O2" if f == "-O3" else f for f in CFLAGS))
     monkeypatch.setattr(native, "build_dir", lambda: tmp_path)
     monkeypatch.setattr(native, "_LIBRARY", {})
     assert native.library_path().parent == tmp_path and not native.library_path().exists()

@@ -37,11 +37,6 @@ log = logging.getLogger(__name__)
 #: C files of the native library (the closed loop, the model terms, and the one-call
 #: set/doStep/get of the Python loop, ``fmi_exchange.c``).
 LIB_SOURCES = ("model.c", "control.c", "native_api.c", "fmi_exchange.c")
-#: The FMUs' flags with -O3: the closed loop of a sweep spends nearly all its time in
-#: model_step, which -O3 (loop peeling, SLP vectorisation of the 3-vector algebra) runs
-#: about a third faster. Still ISO C mode (no floating-point contraction, no fast-math):
-#: the same operations in the same order, so the same bits as -O2 and the FMU.
-LIB_CFLAGS = (*CFLAGS, "-O3")
 _HEADERS = ("model.h", "control.h")
 _dp = ctypes.POINTER(ctypes.c_double)
 _MSG = 1024
@@ -65,7 +60,7 @@ def values_array(robot: Robot, **start) -> np.ndarray:
 
 def _source_digest() -> str:
     src = c_source_dir()
-    h = hashlib.sha256(repr(LIB_CFLAGS).encode())
+    h = hashlib.sha256(repr(CFLAGS).encode())
     for name in LIB_SOURCES + _HEADERS:
         h.update((src / name).read_bytes())
     h.update(repr([(v.name, v.vr, v.causality) for v in VARIABLES]).encode())
@@ -105,7 +100,7 @@ def build_library(out_dir=None) -> Path:
         (tmp / "rvm1_variables.h").write_text(
             generate_header(start_values(load("cad")), "{native-library}", "any"))
         binary = tmp / path.name
-        cmd = [compiler, *LIB_CFLAGS, f"-I{tmp}", *(str(tmp / f) for f in LIB_SOURCES),
+        cmd = [compiler, *CFLAGS, f"-I{tmp}", *(str(tmp / f) for f in LIB_SOURCES),
                "-o", str(binary), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:

@@ -54,8 +54,12 @@ __all__ = [
     "reference_run",
 ]
 
-#: Compiler flags of the binary (warnings are errors: the sources must stay clean).
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
+#: Compiler flags of the binary (warnings are errors: the sources must stay clean). -O3:
+#: a step spends nearly all its time in model_step, which -O3 (loop peeling, SLP
+#: vectorisation of the 3-vector algebra) runs about a fifth faster than -O2. Still ISO C
+#: mode (no floating-point contraction, no fast-math): the same operations in the same
+#: order, so the bits of -O2 (tests/test_native.py builds both and compares).
+CFLAGS = ("-std=c99", "-O3", "-fPIC", "-shared", "-fvisibility=hidden",
           "-Wall", "-Wextra", "-Wpedantic", "-Werror")
 _COMMON_SOURCES = ("model.c", "fmu_core.c")
 _HEADERS = ("model.h", "fmu_core.h")
