@@ -25,6 +25,7 @@ the same result object from one piece of code.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -93,8 +94,20 @@ def check_sampled_loop(plant_robot: Robot, system, u0, h: float, q0, strict: boo
     return info
 
 
+class _NoBar:
+    """What :func:`_progress_bar` gives where no bar is shown (tqdm is not even imported)."""
+
+    def update(self, n):
+        pass
+
+    def close(self):
+        pass
+
+
 def _progress_bar(label, total, enabled):
     """A tqdm bar on stderr for a run that takes over a second, on a terminal only."""
+    if not (enabled and sys.stderr.isatty()):
+        return _NoBar()
     from tqdm import tqdm
 
     class Bar(tqdm):
@@ -103,7 +116,7 @@ def _progress_bar(label, total, enabled):
         monitor_interval = 0
 
     return Bar(total=total, desc=label[:30], unit="step", unit_scale=True, delay=1.0,
-               mininterval=0.2, leave=True, disable=None if enabled else True)
+               mininterval=0.2, leave=True)
 
 
 _SHIPPED: dict = {}
