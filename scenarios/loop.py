@@ -95,10 +95,13 @@ def check_sampled_loop(plant_robot: Robot, system, u0, h: float, q0, strict: boo
 
 
 class _NoBar:
-    """What :func:`_progress_bar` gives where no bar is shown (tqdm is not even imported)."""
+    """What :func:`_progress_bar` gives where no bar is shown (tqdm is not even imported):
+    the count of a tqdm bar, nothing drawn."""
+
+    n = 0
 
     def update(self, n):
-        pass
+        self.n += n
 
     def close(self):
         pass
