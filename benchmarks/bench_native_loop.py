@@ -8,10 +8,10 @@ of the native library; docs/scenario.md, the Python loop). Cases: both parameter
 case (the controller's G from the other set, native model terms in the Python loop),
 pid_gravity and computed_torque. CPU (process) time of the loop only, setup and metrics
 excluded, so that other load on the machine does not count.
-Targets (issue 12): native <= 5 us per step; the Python-controller path <= 10 us per step
-for pd_gravity (both sets and the cross case) and computed_torque, as low as it goes for
-pid_gravity (a continuous state: one RK4 step a sample, four calls of its updfcn and a
-dozen numpy operations on top of the output's).
+Targets (issue 12): native <= 5 us per step; the Python-controller path <= 10 us per step,
+judged on every case. pid_gravity forced onto the Python path does not meet it: its
+continuous state takes one RK4 step a sample, four calls of its updfcn and a dozen numpy
+operations on top of the output's (the runner takes its native twin unless told not to).
 
 Usage: python benchmarks/bench_native_loop.py [--duration S] [--repeat N]
 """
@@ -28,9 +28,6 @@ from rvm1.scenarios.plants import fmu_path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import describe  # noqa: E402
 
-#: Cases the Python-path target applies to (the others are reported, not judged).
-PYTHON_TARGET_CASES = ("pd_gravity cad", "pd_gravity solid", "pd_gravity cad, G of solid",
-                       "computed_torque solid, model cad")
 NATIVE_TARGET, PYTHON_TARGET = 5.0, 10.0     # us per step
 
 CASES = {
@@ -92,11 +89,13 @@ def main(argv=None) -> int:
         print(f"{name:34s} {native:15.2f} {python:15.2f} {python / native:13.1f}x"
               f" {timing['fmu'] * per_step:6.2f} {timing['controller'] * per_step:6.2f}")
     worst_native = max(native for native, _ in figures.values())
-    worst_python = max(figures[name][1] for name in PYTHON_TARGET_CASES)
+    over = [f"{name} {python:.2f}" for name, (_, python) in figures.items()
+            if python > PYTHON_TARGET]
     print(f"target: native <= {NATIVE_TARGET:g} us/step (every case): "
           f"{'met' if worst_native <= NATIVE_TARGET else 'NOT met'}, worst {worst_native:.2f}")
-    print(f"target: python <= {PYTHON_TARGET:g} us/step ({', '.join(PYTHON_TARGET_CASES)}): "
-          f"{'met' if worst_python <= PYTHON_TARGET else 'NOT met'}, worst {worst_python:.2f}")
+    print(f"target: python <= {PYTHON_TARGET:g} us/step (every case): "
+          + (f"NOT met for {'; '.join(over)}" if over else "met")
+          + f"; met for {len(figures) - len(over)} of {len(figures)} cases")
     return 0
 
 
