@@ -23,7 +23,6 @@ What the formats cannot say, said as XML comments in the files:
 from __future__ import annotations
 
 import math
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -128,10 +127,18 @@ def _rpy_from_axis_angle(axis, angle):
             math.atan2(R[1, 0], R[0, 0]))
 
 
+def _name_attr(robot: Robot) -> str:
+    """The model's name as an XML attribute value, quoted. Imported here: xml.sax.saxutils
+    loads urllib and ssl, ~8 ms that every ``rvm1 run`` would pay (the replay imports this
+    module for :data:`WAIST_COLUMN`)."""
+    from xml.sax.saxutils import quoteattr
+    return quoteattr("rvm1_" + robot.name)
+
+
 def to_urdf(robot: Robot) -> str:
     """URDF text of ``robot`` (links ``base``, the five link names, ``tool``)."""
     lines = ['<?xml version="1.0"?>', *_header(robot, "urdf"),
-             f"<robot name={quoteattr('rvm1_' + robot.name)}>",
+             f"<robot name={_name_attr(robot)}>",
              '  <link name="base"/>']
     segments = _segments(robot)
     parent = "base"
@@ -198,7 +205,7 @@ def to_mjcf(robot: Robot, timestep: float = 1e-4, integrator: str = "RK4") -> st
     """
     g = robot.gravity
     lines = [*_header(robot, "mjcf"),
-             f"<mujoco model={quoteattr('rvm1_' + robot.name)}>",
+             f"<mujoco model={_name_attr(robot)}>",
              '  <compiler angle="radian" inertiafromgeom="false" autolimits="false"/>',
              f'  <option timestep="{_f(timestep)}" integrator="{integrator}" gravity="{_v(g)}"/>',
              "  <!-- visual geoms only: no contacts, no mass (inertiafromgeom=false) -->",
