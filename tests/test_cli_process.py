@@ -38,6 +38,10 @@ def test_piped_output_and_exit_status_survive_the_fast_exit():
     refused = console("", "ik", "--position", "5", "5", "5")
     assert refused.returncode == 2
     assert "unreachable" in refused.stderr
+    version = console("", "--version")                  # argparse ends these by SystemExit
+    assert version.returncode == 0 and version.stdout.startswith("rvm1 ")
+    missing = console("", "fk")
+    assert missing.returncode == 2 and "--q" in missing.stderr
 
 
 def test_exit_handlers_run_before_the_process_ends():

@@ -260,7 +260,14 @@ def console() -> None:
     """
     global _EXECUTABLE
     _EXECUTABLE = True
-    code = main()
+    try:
+        code = main()
+    except SystemExit as exc:           # argparse: --help, --version, a usage error
+        if exc.code is None or isinstance(exc.code, int):
+            code = exc.code or 0
+        else:
+            print(exc.code, file=sys.stderr)
+            code = 1
     if threading.active_count() > 1:
         sys.exit(code)
     atexit._run_exitfuncs()
