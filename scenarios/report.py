@@ -256,6 +256,11 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
             ax.relim()
             ax.autoscale_view()
             ax.set_ylabel(ylabel(i))
+            # fixed label places (clear of 7-character tick labels), which also lines the
+            # y labels up: matplotlib's own placing measures every tick label of every
+            # shared axis, a tenth of the figure's time
+            ax.yaxis.set_label_coords(-0.08, 0.5)
+            ax.xaxis.set_label_coords(0.5, -0.14)
             ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize=8)
         # y given: matplotlib otherwise measures every tick label to lift the title over
