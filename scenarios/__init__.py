@@ -10,6 +10,12 @@ files; :mod:`~rvm1.scenarios.report` writes CSV, figures and summaries; ``rvm1 r
 (:mod:`~rvm1.scenarios.sweep`) runs parameter studies.
 """
 
+# python-control before the modules below: imported after them (config, references, the
+# model), the same set of modules loads ~0.1-0.15 s slower here, measured in every process
+# timing of `rvm1 run` (benchmarks/bench_peers.py --parts process); the time goes to the
+# bodies of numpy.f2py and scipy modules. The cause is not pinned down; the order is free.
+import control  # noqa: F401
+
 from .config import Scenario, load_scenario
 from .host import FMUError, FMUHost
 from .loop import check_sampled_loop, run
