@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import sys
 import threading
-from pathlib import Path
 
 from .html_report import write_views
 from .replay import tracks_from_results

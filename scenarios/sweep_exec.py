@@ -206,12 +206,11 @@ def dask_setup(worker=None) -> None:
     """Ready a Dask worker for runs as it starts (the local cluster's preload).
 
     Imports the runner (python-control, scipy: about 1.5 s of CPU) and what its first run
-    would load (fmpy's model description reader, tqdm, the native library), and sets
+    would load (fmpy's model description reader, the native library), and sets
     :func:`retain_freed_memory`, beside the other workers rather than inside the first
     task (a first run cost twice the others).
     """
     import fmpy.model_description  # noqa: F401 - import only
-    import tqdm  # noqa: F401 - import only
 
     import rvm1.scenarios.loop  # noqa: F401 - import only
     from rvm1.native import library
