@@ -243,6 +243,13 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
             figures[n] = fig, fig.subplots(
                 n, 1, sharex=True, gridspec_kw=dict(left=0.11, right=0.98, top=1 - 0.4 / height,
                                                     bottom=0.55 / height, hspace=0.12))
+            for ax in figures[n][1]:
+                # fixed label places (clear of 7-character tick labels), which also lines
+                # the y labels up: matplotlib's own placing measures every tick label of
+                # every shared axis, a tenth of the figure's time
+                ax.yaxis.set_label_coords(-0.08, 0.5)
+                ax.xaxis.set_label_coords(0.5, -0.14)
+                ax.grid(True, alpha=0.3)
         fig, axes = figures[n]
         for ax, i in zip(axes, indices):
             for line in list(ax.lines):
@@ -256,12 +263,6 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
             ax.relim()
             ax.autoscale_view()
             ax.set_ylabel(ylabel(i))
-            # fixed label places (clear of 7-character tick labels), which also lines the
-            # y labels up: matplotlib's own placing measures every tick label of every
-            # shared axis, a tenth of the figure's time
-            ax.yaxis.set_label_coords(-0.08, 0.5)
-            ax.xaxis.set_label_coords(0.5, -0.14)
-            ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize=8)
         # y given: matplotlib otherwise measures every tick label to lift the title over
         # any above the axes (there are none here, so it lands at 1.0 either way)
