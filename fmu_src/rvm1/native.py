@@ -232,6 +232,7 @@ class NativeModel:
         self._gravity_1 = raw.rvm1_gravity_one
         self._inverse_1 = raw.rvm1_inverse_dynamics_one
         self._sample_ptr = ctypes.pointer(self._sample)
+        self._gravity_one = self.gravity_kernel()
 
     def gravity_kernel(self):
         """``G(q)`` of one sample, the per-step form: a function ``q -> G`` [N·m].
@@ -267,9 +268,7 @@ class NativeModel:
     def gravity(self, q) -> np.ndarray:
         """G(q) [N·m], shape (5,) or (n, 5)."""
         if _one_sample(q):
-            self._q1[...] = q
-            self._gravity_1(self._sample_ptr)
-            return self._out1.copy()
+            return self._gravity_one(q).copy()
         q = _samples(q, "q")
         out = np.empty_like(q)
         self.lib.rvm1_gravity(self.params_ptr, q.size // 5, _ptr(q), _ptr(out))
