@@ -232,18 +232,19 @@ def part_step(repeat: int) -> None:
           "sampled loop)")
 
 
-def _children_cpu() -> float:
+def _process_cpu(children: bool = False) -> float:
+    """CPU seconds (user + system) of this process, or of its finished children."""
     import resource
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN if children else resource.RUSAGE_SELF)
     return usage.ru_utime + usage.ru_stime
 
 
 def _timed_process(cmd, cwd) -> tuple:
     """Wall time [s] of ``cmd`` and the CPU time [s] of it and its children (user + system)."""
-    cpu0, t0 = _children_cpu(), time.perf_counter()
+    cpu0, t0 = _process_cpu(children=True), time.perf_counter()
     done = subprocess.run(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                           text=True)
-    wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
+    wall, cpu = time.perf_counter() - t0, _process_cpu(children=True) - cpu0
     if done.returncode != 0:
         raise SystemExit(f"bench_peers: {' '.join(map(str, cmd))} failed:\n{done.stderr}")
     return wall, cpu
@@ -290,12 +291,6 @@ def _machine_cpu() -> float | None:
     except (OSError, ValueError):
         return None
     return (user + nice + system + irq + softirq) / os.sysconf("SC_CLK_TCK")
-
-
-def _process_cpu() -> float:
-    import resource
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
 
 
 class _OtherLoad:
