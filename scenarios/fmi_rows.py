@@ -12,14 +12,15 @@ import ctypes
 
 import numpy as np
 
-from .host import WARNING, FMUHost
+from .fmi_status import WARNING
 
-__all__ = ["RealIO"]
+__all__ = ["RealIO", "exchange_struct"]
 
 
 class RealIO:
     """Per-step calls through the FMU's C functions and preallocated ctypes arrays.
 
+    ``host`` is the :class:`~rvm1.scenarios.host.FMUHost` of an instantiated FMU.
     ``read(row)`` copies the outputs into ``row``; ``step(t, h, values)`` sets the inputs
     and calls doStep. Both raise :class:`FMUError` on a status above WARNING.
     :meth:`bind` gives the same two calls on rows of the caller's tables, with no copy.
@@ -32,7 +33,7 @@ class RealIO:
     microsecond a call, as much as a getReal of the plant's outputs itself.
     """
 
-    def __init__(self, host: FMUHost, out_vrs, in_vrs):
+    def __init__(self, host, out_vrs, in_vrs):
         self.host = host
         dll = host.fmu.dll
         # the same loaded library, fresh function objects without fmpy's argtypes
@@ -40,8 +41,9 @@ class RealIO:
         self._c = ctypes.c_void_p(host.fmu.component)
         prefix = "fmi2" if host.fmi_version == 2 else "fmi3"
         real = "Real" if host.fmi_version == 2 else "Float64"
-        self._names = (f"{prefix}Get{real}", f"{prefix}Set{real}", f"{prefix}DoStep")
-        self._get, self._set, self._do = (getattr(raw, name) for name in self._names)
+        #: the FMU's get, set and doStep functions' names, in the words of its FMI version
+        self.function_names = (f"{prefix}Get{real}", f"{prefix}Set{real}", f"{prefix}DoStep")
+        self._get, self._set, self._do = (getattr(raw, name) for name in self.function_names)
         Vr, Real = ctypes.c_uint, ctypes.c_double
         self._n_out, self._n_in = len(out_vrs), len(in_vrs)
         self._vr_out = (Vr * self._n_out)(*out_vrs)
@@ -101,7 +103,7 @@ class RealIO:
                     or not arr.flags.c_contiguous or arr.shape[1] < width):
                 raise ValueError(f"RealIO.bind: {name} must be a C-contiguous float64 table "
                                  f"with at least {width} columns")
-        get, get_name, host = self._get, self._names[0], self.host
+        get, get_name, host = self._get, self.function_names[0], self.host
         out_ptr, in_ptr = ctypes.c_void_p(), ctypes.c_void_p()
         get_args = (self._c, self._vr_out, ctypes.c_size_t(self._n_out), out_ptr, *self._get_tail)
         set_args = (self._c, self._vr_in, ctypes.c_size_t(self._n_in), in_ptr, *self._set_tail)
@@ -114,10 +116,10 @@ class RealIO:
             raise ValueError(f"RealIO.bind: copies {list(copies)} name columns outside the "
                              f"{out_rows.shape[1]} of out_rows")
         set_, do, step_args, t_arg, h_arg = self._set, self._do, self._step_args, self._t, self._h
-        set_name, do_name = self._names[1:]
+        set_name, do_name = self.function_names[1:]
 
         def call(fn, args, name, where=""):
-            mark = host._logged
+            mark = host.log_mark()
             status = fn(*args)
             if status > WARNING:
                 raise host.failure(name, status, mark, where)
@@ -168,7 +170,7 @@ class RealIO:
                     raise pair_error(k)
                 rows.t = t
                 rows.h = h
-                mark = host._logged
+                mark = host.log_mark()
                 failed = step_row(rows_ptr, k)
                 if failed:
                     if failed < 0:
@@ -191,15 +193,29 @@ class _Rows(ctypes.Structure):
 
 
 class _Fmi2Exchange(ctypes.Structure):
-    """``Rvm1Fmi2Exchange`` of fmu_src/c/fmi_exchange.c."""
+    """``Rvm1Fmi2Exchange`` of fmu_src/c/fmi_exchange.h."""
     _fields_ = [("instance", ctypes.c_void_p), ("set", ctypes.c_void_p), ("step", ctypes.c_void_p),
                 ("get", ctypes.c_void_p), ("vr_in", ctypes.c_void_p), ("n_in", ctypes.c_size_t),
-                ("vr_out", ctypes.c_void_p), ("n_out", ctypes.c_size_t)]
+                ("vr_out", ctypes.c_void_p), ("n_out", ctypes.c_size_t), ("status", ctypes.c_int)]
 
 
 class _Fmi3Exchange(_Fmi2Exchange):
     """``Rvm1Fmi3Exchange``: the FMI 2.0 fields, then doStep's output arguments."""
     _fields_ = [("flags", ctypes.c_bool * 3), ("last_successful_time", ctypes.c_double)]
+
+
+def exchange_struct(io: RealIO) -> ctypes.Structure:
+    """``Rvm1Fmi2Exchange`` / ``Rvm1Fmi3Exchange`` (fmu_src/c/fmi_exchange.h) of ``io``:
+    the instance, the FMU's own set/doStep/get functions and the value references, for
+    the native library's calls through them. The struct keeps ``io`` alive."""
+    struct = _Fmi2Exchange() if io.host.fmi_version == 2 else _Fmi3Exchange()
+    address = lambda fn: ctypes.cast(fn, ctypes.c_void_p).value  # noqa: E731
+    struct.instance = io._c.value
+    struct.set, struct.step, struct.get = address(io._set), address(io._do), address(io._get)
+    struct.vr_in, struct.n_in = ctypes.addressof(io._vr_in), io._n_in
+    struct.vr_out, struct.n_out = ctypes.addressof(io._vr_out), io._n_out
+    struct.keep = io        # the value-reference arrays live as long as the struct
+    return struct
 
 
 def _exchange(io: RealIO):
@@ -211,14 +227,5 @@ def _exchange(io: RealIO):
     if lib is None:
         return None
     raw = ctypes.CDLL(lib._name, handle=lib._handle)
-    if io.host.fmi_version == 2:
-        struct, call = _Fmi2Exchange(), raw.rvm1_fmi2_step_row
-    else:
-        struct, call = _Fmi3Exchange(), raw.rvm1_fmi3_step_row
-    address = lambda fn: ctypes.cast(fn, ctypes.c_void_p).value  # noqa: E731
-    struct.instance = io._c.value
-    struct.set, struct.step, struct.get = address(io._set), address(io._do), address(io._get)
-    struct.vr_in, struct.n_in = ctypes.addressof(io._vr_in), io._n_in
-    struct.vr_out, struct.n_out = ctypes.addressof(io._vr_out), io._n_out
-    struct.keep = io        # the value-reference arrays live as long as the struct
-    return call, struct
+    call = raw.rvm1_fmi2_step_row if io.host.fmi_version == 2 else raw.rvm1_fmi3_step_row
+    return call, exchange_struct(io)

@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .fmi_rows import RealIO
+from .fmi_status import DISCARD, ERROR, FATAL, OK, STATUS_NAMES, WARNING
+
 __all__ = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "STATUS_NAMES", "FMUError",
            "FMUHost"]
 
-#: FMI status codes (identical in FMI 2.0 and 3.0).
-OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
-STATUS_NAMES = {OK: "OK", WARNING: "WARNING", DISCARD: "DISCARD", ERROR: "ERROR", FATAL: "FATAL"}
 _LEVELS = {OK: logging.INFO, WARNING: logging.WARNING, DISCARD: logging.WARNING,
            ERROR: logging.ERROR, FATAL: logging.CRITICAL}
 _KEEP = 200
@@ -158,6 +158,10 @@ class FMUHost:
         n = min(self._logged - mark, len(self.log))
         return [m for _, m, _ in list(self.log)[len(self.log) - n:]] if n > 0 else []
 
+    def log_mark(self) -> int:
+        """A mark of the log's position: :meth:`failure` quotes the messages after it."""
+        return self._logged
+
     def log_text(self) -> str:
         """The kept log messages, one a line."""
         return "\n".join(m for _, m, _ in self.log)
@@ -277,5 +281,4 @@ class FMUHost:
     def real_io(self, outputs, inputs):
         """Preallocated per-step access: read ``outputs``, write ``inputs`` and step
         (:class:`rvm1.scenarios.fmi_rows.RealIO`)."""
-        from .fmi_rows import RealIO
         return RealIO(self, self.refs(outputs), self.refs(inputs))

@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -41,8 +40,8 @@ from rvm1.parameters import SHIPPED_SETS, ParameterError, Robot, load
 
 from .loop_table import InputTable
 from .metrics import RunResult, empty_metrics, metrics
-from .native_loop import CHUNK, NativeLoop, native_twin, plant_values
-from .plants import FMU_KINDS, FMUPlant, ModelPlant, fmu_path, same_parameters
+from .native_loop import BLOCK, CHUNK, NativeLoop, native_twin
+from .plants import FMUPlant, ModelPlant, fmu_path, same_parameters
 from .references import reference
 from .spec import JOINT_NAMES, RunSpec, SampledLoopError, ScenarioError, check_spec
 
@@ -176,9 +175,9 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
     progress : bool
         Show a progress bar on stderr for runs longer than a second.
     fmus : dict, optional
-        Without ``plant``: FMUs opened for earlier runs, by the spec's ``fmu``; a run on
-        the Python loop reuses one or adds it, and the caller closes them. A run on the
-        native loop opens none (opening one costs more than the paper run's loop).
+        Without ``plant``: FMUs opened for earlier runs, by the spec's ``fmu``; a run
+        reuses one or adds it, and the caller closes them (opening an FMU costs more than
+        the paper run's loop).
 
     Returns
     -------
@@ -196,10 +195,10 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
         result.sampled_loop = check_sampled_loop(plant_robot, system, u0, spec.step, q0,
                                                  strict=spec.check_step)
         result.loop = _loop_kind(spec, sampled, plant)
-        own = plant is None and result.loop == "python" and fmus is None
+        own = plant is None and fmus is None
         if own:
             plant = FMUPlant(fmu_path(spec.fmu))
-        elif plant is None and result.loop == "python":
+        elif plant is None:
             if spec.fmu not in fmus:
                 fmus[spec.fmu] = FMUPlant(fmu_path(spec.fmu))
             plant = fmus[spec.fmu]
@@ -212,10 +211,10 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
         result.timing = {"total": time.perf_counter() - t_start}
         return result
     try:
+        plant.reset(start_values(plant_robot, q0=q0, qd0=np.zeros(N), h_max=spec.h_max))
         if result.loop == "native":
-            _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start)
+            _native(spec, plant, sampled, t, ref, result, progress, t_start)
         else:
-            plant.reset(start_values(plant_robot, q0=q0, qd0=np.zeros(N), h_max=spec.h_max))
             _loop(spec, plant, sampled, t, ref, result, progress, t_start)
     except Exception as exc:  # noqa: BLE001 - a user's controller may raise anything
         result.status, result.message = "error", f"{type(exc).__name__}: {exc}"
@@ -233,48 +232,23 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
     return result
 
 
-_NATIVE_FMU: dict = {}
-
-
-def _native_plant(spec, plant) -> bool:
-    """Whether the run's plant is the native C FMU (whose model core the native loop runs)."""
-    if plant is not None:
-        host = getattr(plant, "host", None)
-        return host is not None and host.md.generationTool == "rvm1.native_build"
-    if spec.fmu == "native":
-        return True
-    if spec.fmu in FMU_KINDS:
-        return False
-    path = Path(spec.fmu)
-    key = (str(path.resolve()), path.stat().st_mtime_ns if path.is_file() else None)
-    if key not in _NATIVE_FMU:
-        from fmpy import read_model_description
-        try:
-            _NATIVE_FMU[key] = read_model_description(str(path)).generationTool == "rvm1.native_build"
-        except Exception:  # noqa: BLE001 - not an FMU: the Python loop reports it
-            _NATIVE_FMU[key] = False
-    return _NATIVE_FMU[key]
-
-
 def _loop_kind(spec, sampled, plant) -> str:
     """``"native"`` or ``"python"`` for the spec's ``loop`` (auto: native when the
-    controller has a native form and the plant is the native FMU)."""
+    controller has a C form, the library is there and the plant is an FMU)."""
     if spec.loop == "python":
         return "python"
     why = native_twin(sampled)
+    if isinstance(plant, ModelPlant):
+        why = why or "the plant is the model package (ModelPlant), not an FMU"
     if spec.loop == "native":
         if why:
             raise ScenarioError(f"loop: 'native' asked for, but {why}; use loop = 'python' or 'auto'")
-        if not _native_plant(spec, plant):
-            raise ScenarioError(f"loop: 'native' steps the native FMU's model core, but the plant "
-                                f"is another FMU (fmu = {str(spec.fmu)!r}); use fmu = 'native' or "
-                                "loop = 'python'")
         try:
             library(required=True)
         except NativeError as exc:
             raise ScenarioError(f"loop: 'native' asked for, but {exc}") from None
         return "native"
-    return "native" if not why and _native_plant(spec, plant) and library() is not None else "python"
+    return "native" if not why and library() is not None else "python"
 
 
 #: One step in this many is timed piece by piece (``timing["fmu"]``, ``["controller"]``).
@@ -298,7 +272,7 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
     # every step would cost about 0.4 us, a twentieth of the step) and scaled
     split = np.zeros((n // TIMED_EVERY + 1, 2))
     timed_steps = 0
-    block = 64
+    block = BLOCK
     stop = None
     failure = ""
     loop_start, cpu_start = clock(), time.process_time()
@@ -365,26 +339,26 @@ def _robust_mean(samples):
     return np.minimum(samples, 10 * np.median(samples, axis=0)).mean(axis=0)
 
 
-def _native(spec, plant_robot, sampled, t, ref, q0, result, progress, t_start):
-    """:func:`_loop` in C (:class:`~rvm1.scenarios.native_loop.NativeLoop`), CHUNK samples a call."""
-    native = NativeLoop(plant_values(plant_robot, q0, spec.h_max), sampled, ref, spec.step)
+def _native(spec, plant, sampled, t, ref, result, progress, t_start):
+    """:func:`_loop` in C (:class:`~rvm1.scenarios.native_loop.NativeLoop`) on the same
+    plant FMU instance, CHUNK samples a call."""
+    native = NativeLoop(plant, sampled, ref, spec.step)
     n = len(t) - 1
     bar = _progress_bar(spec.name, n, progress)
     loop_start, cpu_start = time.perf_counter(), time.process_time()
     result.timing["setup"] = loop_start - t_start
     stop, failure = None, ""
     for k0 in range(0, n + 1, CHUNK):
-        code, stop, message = native.run(k0, min(k0 + CHUNK, n + 1), spec.divergence_limit)
+        code, stop, error = native.run(k0, min(k0 + CHUNK, n + 1), spec.divergence_limit)
         if code == -1:
-            # keep what was recorded (rows up to the failed step; the state is never NaN)
-            missing = np.isnan(native.Y[:, 0])
-            recorded = int(missing.argmax()) if missing.any() else len(t)
+            # keep what was recorded (the samples before the failed call), as _loop does
+            recorded = stop[0]
             bar.close()
             result.time = t[:recorded].copy()
             result.signals = _signals(native.Y[:recorded], native.TAU[:recorded], ref, recorded)
-            raise RuntimeError(f"the plant step failed: {message}")
+            raise error
         if code == 2:
-            failure = f" (then the plant step failed: {message})"
+            failure = f" (then the FMU failed: {error})"
         if stop is not None:
             break
         bar.update(min(k0 + CHUNK, n) - bar.n)

@@ -1,13 +1,16 @@
-"""The native closed loop: plant, controller and reference stepped in C, blocks of steps per call.
+"""The fast closed loop: the controller and the reference in C, the plant FMU stepped through
+its own FMI functions, blocks of steps per call.
 
 For a controller that is a python-control ``ss`` (discretised as
-:class:`~rvm1.controllers.Sampled` does) or a shipped controller with a native twin in
+:class:`~rvm1.controllers.Sampled` does) or a shipped controller with a C form in
 ``fmu_src/c/control.c`` (``pd_gravity``, ``pid_gravity``, ``computed_torque``, ``lqr``; marked
 ``system.native_twin`` by their factories), the loop of :mod:`rvm1.scenarios.loop` runs
-in ``rvm1_loop_run`` (``fmu_src/c/native_api.c``): the plant is the native FMU's model
-core (``model_outputs`` / ``model_step``, the same RK4 substeps), the reference comes
-sampled on the grid, and the same signals are recorded. The divergence check runs on the
-same blocks of samples, so both loops stop at the same sample.
+in ``rvm1_loop_run`` (``fmu_src/c/native_api.c``, the sampled loop of ``loop.h``): the
+plant is the run's FMU instance, its getReal/setReal/doStep (or the FMI 3.0 ones) called
+through the function pointers fmpy loaded from the FMU's binary, with the value
+references of its modelDescription. So the FMU a user names is the FMU that runs. The
+reference comes sampled on the grid; the same signals are recorded, and the divergence
+check runs on the same blocks of samples, so both loops stop at the same sample.
 """
 
 from __future__ import annotations
@@ -18,18 +21,22 @@ import control as ct
 import numpy as np
 
 from rvm1.controllers.signals import PLANT_OUTPUTS, N
-from rvm1.fmu_interface import vrs
-from rvm1.native import NativeError, NativeModel, library, values_array
+from rvm1.native import NativeError, NativeModel, library
 
-__all__ = ["CHUNK", "NativeLoop", "native_twin", "plant_values"]
+from .fmi_rows import exchange_struct
+from .plants import TAU_NAMES
+
+__all__ = ["BLOCK", "CHUNK", "NativeLoop", "native_twin"]
 
 _GRAVITY = {"none": 0, "input": 1, "model": 2}
 _MSG = 1024
-#: Samples per C call (a multiple of the divergence block of 64): the progress bar's grain.
-CHUNK = 64 * 1024
-_OUT_VR = np.array([v for g in PLANT_OUTPUTS.groups for v in vrs(g)], dtype=np.uint32)
-_Q_COL = np.arange(PLANT_OUTPUTS.find("q").start, PLANT_OUTPUTS.find("q").stop, dtype=np.intc)
-_QD_COL = np.arange(PLANT_OUTPUTS.find("qd").start, PLANT_OUTPUTS.find("qd").stop, dtype=np.intc)
+#: Samples per divergence check, in both loops: the runs stop at the same sample.
+BLOCK = 64
+#: Samples per C call (a multiple of BLOCK): the progress bar's grain.
+CHUNK = BLOCK * 1024
+_COL = {g: PLANT_OUTPUTS.find(g).start for g in ("q", "qd", "G")}
+# rvm1_loop_run's plant codes (fmu_src/c/fmi_exchange.h: RVM1_FMI_SET, _DO_STEP, _GET)
+_FAILED_CALL = {1: 1, 2: 2, 3: 0}
 
 
 def native_twin(sampled) -> str:
@@ -52,13 +59,13 @@ def _gains(params, keys):
 
 
 class NativeLoop:
-    """One run's native closed loop (plant start values, controller, reference).
+    """One run's fast closed loop (plant FMU instance, controller, reference).
 
     Parameters
     ----------
-    plant_values : ndarray
-        The plant FMU's variable table by value reference
-        (:func:`rvm1.native.values_array`).
+    plant : FMUPlant
+        The plant, reset and initialised for the run; its FMU must have the inputs
+        ``tau[1..5]`` and the outputs of :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`.
     sampled : Sampled
         The controller, for which :func:`native_twin` returned ``""``.
     ref : Reference
@@ -69,25 +76,30 @@ class NativeLoop:
     Raises
     ------
     NativeError
-        Library unavailable, or the plant's parameters refused (message from the C checks).
+        Library unavailable, or a controller the C loop cannot run.
     """
 
-    def __init__(self, plant_values, sampled, ref, h: float):
+    def __init__(self, plant, sampled, ref, h: float):
         self.lib = lib = library(required=True)
+        self.host = plant.host
         self.h = float(h)
         self.n = len(ref.q) - 1
         self._ref = np.ascontiguousarray(np.hstack([ref.q, ref.qd, ref.qdd]), dtype=float)
         self._loop = ctypes.create_string_buffer(lib.rvm1_loop_size())
         self._msg = ctypes.create_string_buffer(_MSG)
         self._keep = []  # arrays and models the C struct points to
-        values = np.ascontiguousarray(plant_values, dtype=float)
-        if lib.rvm1_loop_init(self._loop, values.ctypes.data, self._msg, _MSG) != 0:
-            raise NativeError(f"plant: invalid parameter: {self._msg.value.decode()}")
+        self._io = self.host.real_io(PLANT_OUTPUTS.names, TAU_NAMES)
+        self._exchange = exchange_struct(self._io)
+        if lib.rvm1_loop_set_plant(self._loop, self.host.fmi_version,
+                                   ctypes.addressof(self._exchange), _COL["q"], _COL["qd"],
+                                   _COL["G"]) != 0:
+            raise NativeError(f"plant: FMI version {self.host.fmi_version} has no C loop plant")
         self._set_controller(sampled)
         self.Y = np.full((self.n + 1, len(PLANT_OUTPUTS)), np.nan)
         self.TAU = np.full((self.n + 1, N), np.nan)
-        self._stop = np.zeros(2, dtype=np.int_)
+        self._stop = np.zeros(3, dtype=np.int_)
         self._err = np.zeros(1)
+        self._plant_rc = ctypes.c_int()
 
     def _hold(self, arr, dtype=float):
         arr = np.ascontiguousarray(arr, dtype=dtype)
@@ -136,19 +148,35 @@ class NativeLoop:
         Returns
         -------
         tuple
-            ``(code, stop, message)``: code 0 (done), 1 (diverged at ``stop = (sample,
-            joint, |error|)``), 2 (diverged, then the plant failed: message), -1 (the
-            plant step failed: message).
+            ``(code, stop, failure)``: code 0 (done), 1 (diverged at ``stop = (sample,
+            joint, |error|)``), 2 (diverged, then the plant failed), -1 (the plant failed:
+            ``stop = (samples recorded,)``, the samples before the failed call). ``failure`` is the plant's
+            :class:`~rvm1.scenarios.host.FMUError` (codes 2 and -1), quoting the FMU's log,
+            as the Python loop raises it.
+
+        Raises
+        ------
+        NativeError
+            Bad arguments or a controller the C loop refuses (its message).
         """
+        mark = self.host.log_mark()
         rc = self.lib.rvm1_loop_run(
-            self._loop, self._ref.ctypes.data, self.n, k_begin, k_end, self.h, limit,
-            _OUT_VR.ctypes.data, len(_OUT_VR), _Q_COL.ctypes.data, _QD_COL.ctypes.data,
-            self.Y.ctypes.data, self.TAU.ctypes.data, self._stop.ctypes.data,
-            self._err.ctypes.data, self._msg, _MSG)
-        stop = (int(self._stop[0]), int(self._stop[1]), float(self._err[0])) if rc in (1, 2) else None
-        return rc, stop, self._msg.value.decode() if rc in (2, -1) else ""
+            self._loop, self._ref.ctypes.data, self.n, k_begin, k_end, BLOCK, self.h, limit,
+            len(PLANT_OUTPUTS), self.Y.ctypes.data, self.TAU.ctypes.data,
+            self._stop.ctypes.data, self._err.ctypes.data, ctypes.byref(self._plant_rc),
+            self._msg, _MSG)
+        if rc == -2:
+            raise NativeError(self._msg.value.decode())
+        if rc in (1, 2):
+            stop = (int(self._stop[0]), int(self._stop[1]), float(self._err[0]))
+        else:
+            stop = (int(self._stop[2]),) if rc == -1 else None
+        return rc, stop, self._failure(mark) if rc in (2, -1) else None
 
-
-def plant_values(robot, q0, h_max: float) -> np.ndarray:
-    """The variable table the runner sets on the plant FMU, by value reference."""
-    return values_array(robot, q0=q0, qd0=np.zeros(N), h_max=h_max)
+    def _failure(self, mark):
+        """The FMUError of the plant call that failed (the Python loop's words)."""
+        code = self._plant_rc.value
+        name = self._io.function_names[_FAILED_CALL[code]]
+        # a get fails reading the next sample, after the step of the one before
+        where = "" if code == 3 else f" at t = {(int(self._stop[2]) - 1) * self.h:.6g} s"
+        return self.host.failure(name, self._exchange.status, mark, where)

@@ -16,7 +16,7 @@ import numpy as np
 
 from rvm1 import artifacts
 from rvm1.controllers.signals import PLANT_OUTPUTS, N
-from rvm1.fmu_interface import BY_NAME, DEFAULT_H_MAX, VARIABLES, outputs, start_values, vrs
+from rvm1.fmu_interface import BY_NAME, DEFAULT_H_MAX, VARIABLES, outputs, start_values
 from rvm1.integrate import advance
 from rvm1.parameters import Robot
 
@@ -72,13 +72,29 @@ def _is_pythonfmu(path: Path) -> bool:
         return False
 
 
+#: The torque inputs, by name.
+TAU_NAMES = tuple(f"tau[{i + 1}]" for i in range(N))
+
+
+def _interface_mismatch(md) -> list:
+    """Names of the plant interface's variables the modelDescription ``md`` lacks or
+    declares with another causality."""
+    have = {v.name: v.causality for v in md.modelVariables}
+    want = {name: "input" for name in TAU_NAMES}
+    want.update({name: "output" for name in PLANT_OUTPUTS.names})
+    want.update({v.name: "parameter" for v in VARIABLES if v.causality == "parameter"})
+    return [name for name, causality in want.items() if have.get(name) != causality]
+
+
 class FMUPlant:
     """One instantiated plant FMU (FMI 2.0 or 3.0 co-simulation), reusable across runs.
 
     Parameters
     ----------
     fmu_path : str or Path
-        The ``.fmu`` file; its variables must be those of :mod:`rvm1.fmu_interface`.
+        The ``.fmu`` file: any FMU with the plant's interface, by name (the inputs
+        ``tau[1..5]``, the outputs of :data:`~rvm1.controllers.signals.PLANT_OUTPUTS`,
+        the parameters of :mod:`rvm1.fmu_interface`); its own value references are used.
     instance_name : str
         Also names the logger of the FMU's messages, ``rvm1.fmu.<instance_name>``.
 
@@ -103,12 +119,13 @@ class FMUPlant:
             self.host = FMUHost(self.path, instance_name, logging_on=_is_pythonfmu(self.path))
         except FMUError as exc:
             raise ScenarioError(str(exc)) from None
-        wrong = [v.name for v in VARIABLES if self.host.vr.get(v.name) != v.vr]
+        wrong = _interface_mismatch(self.host.md)
         if wrong:
             self.host.close()
-            raise ScenarioError(f"fmu: {self.path} does not have the rvm1 plant's variables "
-                                f"(missing or other value reference: {', '.join(wrong[:5])} ...)")
-        self._io = self.host.real_io([BY_NAME[n].vr for n in PLANT_OUTPUTS.names], vrs("tau"))
+            raise ScenarioError(f"fmu: {self.path} does not have the rvm1 plant's interface "
+                                f"(missing or of another causality: {', '.join(wrong[:5])}"
+                                f"{' ...' if len(wrong) > 5 else ''})")
+        self._io = self.host.real_io(PLANT_OUTPUTS.names, TAU_NAMES)
         self.read, self.step = self._io.read, self._io.step
 
     def reset(self, parameters: dict | None = None, q0=None, qd0=None,
@@ -152,7 +169,7 @@ class FMUPlant:
             ``(dst, src)`` columns: after each read into row ``k``,
             ``out_rows[k, dst] = out_rows[k, src]``.
         """
-        io = self.host.real_io([BY_NAME[n].vr for n in names], vrs("tau"))
+        io = self.host.real_io(list(names), TAU_NAMES)
         return io.bind(out_rows, out_start, in_rows, copies=copies)
 
     def close(self) -> None:

@@ -92,8 +92,8 @@ class RunSpec:
         Refuse a step that fails the sampled-loop estimate (False: run anyway, e.g. to
         watch the divergence; the run still stops when it diverges).
     loop : str
-        ``"auto"`` (native closed loop when the controller has a native form and the
-        plant is the native FMU), ``"native"`` (required: an error otherwise) or
+        ``"auto"`` (the loop in C, stepping the FMU through its FMI functions, when the
+        controller has a C form), ``"native"`` (required: an error otherwise) or
         ``"python"`` (the Python loop over the FMU).
     source : str
         Where the spec came from (scenario file and run), for messages.

@@ -207,8 +207,8 @@ class RunnerBackend:
 
     # ------------------------------------------------------------------- worker side
     def open_plant(self, fmu_path: str):
-        # FMUs opened by the batch's runs on the Python loop (run(..., fmus=)): the native
-        # loop steps the FMU's model core and needs no instance (10-50 ms to open one)
+        # FMUs opened by the batch's runs (run(..., fmus=)): opened by the first run that
+        # names one, reset by each later one (10-50 ms to open an FMU)
         return {}
 
     def close_plant(self, plant) -> None:

@@ -1,8 +1,7 @@
 """Execution of sweep runs: serially in-process, or in batches on a Dask cluster.
 
-A *batch* is a list of ``(run index, job)`` pairs that share one FMU. Its runs on the
-Python loop share one instance of it (reset between runs), as an FMI master does; runs on
-the native loop step the FMU's model core and need none (the backend decides). The FMU travels to the workers as bytes (scattered once to every worker);
+A *batch* is a list of ``(run index, job)`` pairs that share one FMU. Its runs share one
+instance of it (reset between runs), as an FMI master does. The FMU travels to the workers as bytes (scattered once to every worker);
 each worker process writes it to a private temporary file keyed by its SHA-256, so no
 run needs a file that exists only on the submitting machine. Everything else a run
 needs travels inside the task.

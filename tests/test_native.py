@@ -257,8 +257,20 @@ def test_loop_key_is_validated_and_a_forced_native_loop_says_why_not(tmp_path, m
     forced = run(spec.replace(loop="native"))
     assert forced.status == "error"
     assert "loop: 'native'" in forced.message and "native twin" in forced.message
-    other = run(RunSpec(duration=0.002, fmu="python", loop="native"))
-    assert other.status == "error" and "fmu = 'python'" in other.message
+    from rvm1.scenarios import ModelPlant
+    model = run(RunSpec(duration=0.002, loop="native"), ModelPlant(rvm1.load("cad")))
+    assert model.status == "error" and "ModelPlant" in model.message
+
+
+def test_the_fast_loop_steps_any_plant_fmu_with_the_interface_here_the_pythonfmu_one():
+    """No FMU is special: the C loop steps the pythonfmu plant through its FMI functions,
+    and its run is the Python loop's on that FMU."""
+    spec = RunSpec(duration=0.05, move_time=0.04, fmu="python")
+    assert run(spec).loop == "native"                      # auto takes it
+    py, nat = _both(spec)
+    assert py.status == nat.status == "ok", (py.message, nat.message)
+    assert np.ptp(nat.signals["q[2]"]) > 1e-4
+    assert _max_diff(py, nat) <= 1e-12
 
 
 # ------------------------------------------------------------ lazy qdd in the FMU

@@ -605,8 +605,7 @@ def fmu_serial(tmp_path_factory, plant_fmu):
     return path, sw.run_sweep(path, folder / "serial", workers=0, progress=False)
 
 
-def test_native_loop_runs_open_no_fmu_instance_and_python_loop_runs_share_one(tmp_path,
-                                                                             plant_fmu):
+def test_the_runs_of_a_batch_share_one_fmu_instance_on_either_loop(tmp_path, plant_fmu):
     from rvm1.native import library
     if library() is None:
         pytest.skip("no native library (C compiler) here")
@@ -615,14 +614,12 @@ def test_native_loop_runs_open_no_fmu_instance_and_python_loop_runs_share_one(tm
     runs = [p for p in backend.prepare(sweep, expand(sweep)) if p.error is None][:2]
     plant = backend.open_plant(runs[0].fmu)
     native = [backend.run(p.job, p.fmu, plant) for p in runs]
-    assert not plant                                # the C loop stepped the model core
-    python = []
+    (first,) = plant.values()                       # opened by the first run: the C loop
+    python = []                                     # steps the sweep's FMU, not a copy
     for p in runs:
         spec, values = p.job
         python.append(backend.run((spec.replace(loop="python"), values), p.fmu, plant))
-        if len(python) == 1:
-            (first,) = plant.values()               # opened by the first run
-    assert list(plant.values()) == [first]          # and reused by the second
+    assert list(plant.values()) == [first]          # and every later run reuses it
     backend.close_plant(plant)
     assert not plant
     for (status_n, _, m_n), (status_p, _, m_p) in zip(native, python):

@@ -139,34 +139,24 @@ void rvm1_sf_output(const Rvm1StateFeedback *c, const double *u, double *tau)
 
 /* -------------------------------------------------------------------- dispatch */
 
-void rvm1_ctrl_output(const Rvm1Controller *c, const double *u, double *tau)
+int rvm1_ctrl_output(const Rvm1Controller *c, const double *u, double *tau)
 {
     switch (c->kind) {
-    case RVM1_CTRL_LTI: rvm1_lti_output(&c->c.lti, u, tau); break;
-    case RVM1_CTRL_PID_GRAVITY: rvm1_pid_output(&c->c.pid, u, tau); break;
-    case RVM1_CTRL_COMPUTED_TORQUE: rvm1_ct_output(&c->c.ct, u, tau); break;
-    case RVM1_CTRL_STATE_FEEDBACK: rvm1_sf_output(&c->c.sf, u, tau); break;
+    case RVM1_CTRL_LTI: rvm1_lti_output(&c->c.lti, u, tau); return 0;
+    case RVM1_CTRL_PID_GRAVITY: rvm1_pid_output(&c->c.pid, u, tau); return 0;
+    case RVM1_CTRL_COMPUTED_TORQUE: rvm1_ct_output(&c->c.ct, u, tau); return 0;
+    case RVM1_CTRL_STATE_FEEDBACK: rvm1_sf_output(&c->c.sf, u, tau); return 0;
     }
+    return -1;
 }
 
-void rvm1_ctrl_update(Rvm1Controller *c, const double *u)
+int rvm1_ctrl_update(Rvm1Controller *c, const double *u)
 {
     switch (c->kind) {
-    case RVM1_CTRL_LTI: rvm1_lti_update(&c->c.lti, u); break;
-    case RVM1_CTRL_PID_GRAVITY: rvm1_pid_update(&c->c.pid, u); break;
+    case RVM1_CTRL_LTI: rvm1_lti_update(&c->c.lti, u); return 0;
+    case RVM1_CTRL_PID_GRAVITY: rvm1_pid_update(&c->c.pid, u); return 0;
     case RVM1_CTRL_COMPUTED_TORQUE:
-    case RVM1_CTRL_STATE_FEEDBACK: break;
+    case RVM1_CTRL_STATE_FEEDBACK: return 0;
     }
-}
-
-void rvm1_ctrl_reset(Rvm1Controller *c)
-{
-    switch (c->kind) {
-    case RVM1_CTRL_LTI:
-        if (c->c.lti.nx) memset(c->c.lti.x, 0, (size_t)c->c.lti.nx * sizeof *c->c.lti.x);
-        break;
-    case RVM1_CTRL_PID_GRAVITY: memset(c->c.pid.z, 0, sizeof c->c.pid.z); break;
-    case RVM1_CTRL_COMPUTED_TORQUE:
-    case RVM1_CTRL_STATE_FEEDBACK: break;
-    }
+    return -1;
 }

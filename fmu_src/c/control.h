@@ -109,11 +109,9 @@ RVM1_INTERNAL void rvm1_pid_update(Rvm1PidGravity *c, const double *u);
 RVM1_INTERNAL void rvm1_ct_output(const Rvm1ComputedTorque *c, const double *u, double *tau);
 RVM1_INTERNAL void rvm1_sf_output(const Rvm1StateFeedback *c, const double *u, double *tau);
 
-/* Dispatch on c->kind. output never changes the state; update is a no-op for stateless
- * controllers. */
-RVM1_INTERNAL void rvm1_ctrl_output(const Rvm1Controller *c, const double *u, double *tau);
-RVM1_INTERNAL void rvm1_ctrl_update(Rvm1Controller *c, const double *u);
-/* Zero the controller state (LTI x, PID z). */
-RVM1_INTERNAL void rvm1_ctrl_reset(Rvm1Controller *c);
+/* Dispatch on c->kind: 0, or -1 for a kind that is none of the above (nothing done).
+ * output never changes the state; update is a no-op for stateless controllers. */
+RVM1_INTERNAL int rvm1_ctrl_output(const Rvm1Controller *c, const double *u, double *tau);
+RVM1_INTERNAL int rvm1_ctrl_update(Rvm1Controller *c, const double *u);
 
 #endif

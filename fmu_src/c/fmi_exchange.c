@@ -1,16 +1,16 @@
-/* One call per communication step for a loop driven from Python over any FMU.
+/* FMI calls through an FMU's own function pointers (fmi_exchange.h): the plant of the
+ * fast loop (native_api.c), and one call per communication step for a loop driven from
+ * Python over any FMU.
  *
  * The Python loop (rvm1.scenarios.loop) sets the plant's inputs, steps it and reads its
  * outputs every step: three FMI calls. Each ctypes call costs a few tenths of a
  * microsecond of the interpreter, about as much as the FMI function's own work, so the
- * three are made here, through the FMU's own function pointers, in one ctypes call.
- * Nothing here knows the rvm1 plant: it works for any FMI 2.0 or 3.0 co-simulation FMU.
- * Part of the native library (rvm1.native), not of the FMUs.
+ * three are made here in one ctypes call.
  */
 
-#include <stdbool.h>
-#include <stddef.h>
-#include <stdint.h>
+#include "fmi_exchange.h"
+
+#include <stdio.h>
 
 #if defined(_WIN32)
 #define RVM1_API __declspec(dllexport)
@@ -18,61 +18,75 @@
 #define RVM1_API __attribute__((visibility("default")))
 #endif
 
-typedef int (*Fmi2SetReal)(void *, const unsigned int *, size_t, const double *);
-typedef int (*Fmi2GetReal)(void *, const unsigned int *, size_t, double *);
-typedef int (*Fmi2DoStep)(void *, double, double, int);
-typedef int (*Fmi3SetFloat64)(void *, const uint32_t *, size_t, const double *, size_t);
-typedef int (*Fmi3GetFloat64)(void *, const uint32_t *, size_t, double *, size_t);
-typedef int (*Fmi3DoStep)(void *, double, double, bool, bool *, bool *, bool *, double *);
-
-/* The FMI 2.0 calls of one instance (filled by rvm1.scenarios.host.RealIO). */
-typedef struct {
-    void *instance;
-    Fmi2SetReal set;
-    Fmi2DoStep step;
-    Fmi2GetReal get;
-    const unsigned int *vr_in;
-    size_t n_in;
-    const unsigned int *vr_out;
-    size_t n_out;
-} Rvm1Fmi2Exchange;
-
-typedef struct {
-    void *instance;
-    Fmi3SetFloat64 set;
-    Fmi3DoStep step;
-    Fmi3GetFloat64 get;
-    const uint32_t *vr_in;
-    size_t n_in;
-    const uint32_t *vr_out;
-    size_t n_out;
-    bool flags[3];             /* eventHandlingNeeded, terminateSimulation, earlyReturn */
-    double last_successful_time;
-} Rvm1Fmi3Exchange;
-
 /* Status above which a call failed (fmi2Warning = fmi3Warning = 1). */
 #define WARNING 1
 
+/* One plant read and step of each FMI version (loop.h: read, step). */
+static int fmi2_read(void *ctx, double *y, char *msg, size_t len)
+{
+    Rvm1Fmi2Exchange *x = ctx;
+    if ((x->status = x->get(x->instance, x->vr_out, x->n_out, y)) <= WARNING) return 0;
+    snprintf(msg, len, "fmi2GetReal returned status %d", x->status);
+    return RVM1_FMI_GET;
+}
+
+static int fmi2_step(void *ctx, const double *tau, double t, double h, char *msg, size_t len)
+{
+    Rvm1Fmi2Exchange *x = ctx;
+    if ((x->status = x->set(x->instance, x->vr_in, x->n_in, tau)) > WARNING) {
+        snprintf(msg, len, "fmi2SetReal returned status %d", x->status);
+        return RVM1_FMI_SET;
+    }
+    if ((x->status = x->step(x->instance, t, h, 1)) > WARNING) {
+        snprintf(msg, len, "fmi2DoStep returned status %d", x->status);
+        return RVM1_FMI_DO_STEP;
+    }
+    return 0;
+}
+
+static int fmi3_read(void *ctx, double *y, char *msg, size_t len)
+{
+    Rvm1Fmi3Exchange *x = ctx;
+    if ((x->status = x->get(x->instance, x->vr_out, x->n_out, y, x->n_out)) <= WARNING) return 0;
+    snprintf(msg, len, "fmi3GetFloat64 returned status %d", x->status);
+    return RVM1_FMI_GET;
+}
+
+static int fmi3_step(void *ctx, const double *tau, double t, double h, char *msg, size_t len)
+{
+    Rvm1Fmi3Exchange *x = ctx;
+    if ((x->status = x->set(x->instance, x->vr_in, x->n_in, tau, x->n_in)) > WARNING) {
+        snprintf(msg, len, "fmi3SetFloat64 returned status %d", x->status);
+        return RVM1_FMI_SET;
+    }
+    x->status = x->step(x->instance, t, h, true, &x->flags[0], &x->flags[1], &x->flags[2],
+                        &x->last_successful_time);
+    if (x->status > WARNING || x->flags[1] || x->flags[2]) {
+        snprintf(msg, len, "fmi3DoStep returned status %d%s%s", x->status,
+                 x->flags[1] ? ", terminateSimulation" : "", x->flags[2] ? ", earlyReturn" : "");
+        return RVM1_FMI_DO_STEP;
+    }
+    return 0;
+}
+
 /* Set the inputs to in[], step from t over h, read the outputs into out[].
  * Returns 0, or which call failed (1 set, 2 doStep, 3 get) with its status in *status. */
-RVM1_API int rvm1_fmi2_set_step_get(const Rvm1Fmi2Exchange *x, const double *in, double t,
-                                    double h, double *out, int *status)
+RVM1_API int rvm1_fmi2_set_step_get(Rvm1Fmi2Exchange *x, const double *in, double t, double h,
+                                    double *out, int *status)
 {
-    if ((*status = x->set(x->instance, x->vr_in, x->n_in, in)) > WARNING) return 1;
-    if ((*status = x->step(x->instance, t, h, 1)) > WARNING) return 2;
-    if ((*status = x->get(x->instance, x->vr_out, x->n_out, out)) > WARNING) return 3;
-    return 0;
+    int rc = fmi2_step(x, in, t, h, NULL, 0);
+    if (rc == 0) rc = fmi2_read(x, out, NULL, 0);
+    *status = x->status;
+    return rc;
 }
 
 RVM1_API int rvm1_fmi3_set_step_get(Rvm1Fmi3Exchange *x, const double *in, double t, double h,
                                     double *out, int *status)
 {
-    if ((*status = x->set(x->instance, x->vr_in, x->n_in, in, x->n_in)) > WARNING) return 1;
-    if ((*status = x->step(x->instance, t, h, true, &x->flags[0], &x->flags[1], &x->flags[2],
-                           &x->last_successful_time)) > WARNING)
-        return 2;
-    if ((*status = x->get(x->instance, x->vr_out, x->n_out, out, x->n_out)) > WARNING) return 3;
-    return 0;
+    int rc = fmi3_step(x, in, t, h, NULL, 0);
+    if (rc == 0) rc = fmi3_read(x, out, NULL, 0);
+    *status = x->status;
+    return rc;
 }
 
 /* The tables of RealIO.bind: step k sets the inputs to row k of the input table, steps from
@@ -111,7 +125,7 @@ RVM1_API int rvm1_fmi2_step_row(Rvm1Rows *r, int k)
     double *out;
     if (k < 0 || k >= r->n_in_rows || k + 1 >= r->n_out_rows) return -1;
     out = (double *)(r->out_base + (k + 1) * r->out_stride);
-    return copied(r, out, rvm1_fmi2_set_step_get((const Rvm1Fmi2Exchange *)r->exchange,
+    return copied(r, out, rvm1_fmi2_set_step_get((Rvm1Fmi2Exchange *)r->exchange,
                                                  (const double *)(r->in_base + k * r->in_stride),
                                                  r->t, r->h, out, &r->status));
 }
@@ -124,4 +138,20 @@ RVM1_API int rvm1_fmi3_step_row(Rvm1Rows *r, int k)
     return copied(r, out, rvm1_fmi3_set_step_get((Rvm1Fmi3Exchange *)r->exchange,
                                                  (const double *)(r->in_base + k * r->in_stride),
                                                  r->t, r->h, out, &r->status));
+}
+
+/* ------------------------------------------------------------------ loop plants */
+
+void rvm1_fmi2_plant(Rvm1LoopPlant *plant, Rvm1Fmi2Exchange *x)
+{
+    plant->ctx = x;
+    plant->read = fmi2_read;
+    plant->step = fmi2_step;
+}
+
+void rvm1_fmi3_plant(Rvm1LoopPlant *plant, Rvm1Fmi3Exchange *x)
+{
+    plant->ctx = x;
+    plant->read = fmi3_read;
+    plant->step = fmi3_step;
 }

@@ -1,16 +1,15 @@
 /* The rvm1_* API of the native library loaded by rvm1.native (ctypes): model terms of a
- * parameter set, vectorised over samples, and the native closed loop (plant, controller
- * and reference stepped in C). Built from the same model.c and control.c as the FMUs;
- * only the functions below are exported (the library is compiled -fvisibility=hidden).
+ * parameter set, vectorised over samples, and the fast closed loop. Built from the same
+ * model.c and control.c as the FMUs; only the functions below are exported (the library
+ * is compiled -fvisibility=hidden).
  *
- * The closed loop is rvm1.scenarios.loop._loop in C: at sample k it takes the plant
- * outputs (model_outputs, as the FMU's getReal), builds the controller input vector of
- * control.h from them and the reference row k, evaluates tau_k, steps the plant with
- * model_step (the FMU's doStep: the same RK4 substeps), and updates the controller. The
- * divergence check runs on the same blocks of samples as the Python loop, so both stop
- * at the same sample with the same verdict.
+ * The fast loop is the sampled loop of loop.h with a controller of control.h, closed on
+ * a plant FMU through the FMU's own FMI functions (fmi_exchange.h): the FMU an importer
+ * loaded is the plant that runs. The divergence check runs on the same blocks of samples
+ * as the Python loop (rvm1.scenarios.loop), so both stop at the same sample.
  */
-#include "control.h"
+#include "fmi_exchange.h"
+#include "loop.h"
 #include "rvm1_variables.h"
 
 #include <math.h>
@@ -22,12 +21,6 @@
 #else
 #define RVM1_API __attribute__((visibility("default")))
 #endif
-
-/* Samples per divergence check (rvm1.scenarios.loop: block). */
-#define RVM1_BLOCK 64
-/* Reference row: q_ref, qd_ref, qdd_ref. */
-#define REF_COLS (3 * RVM1_NJ)
-#define MAX_OUT 64
 
 /* ------------------------------------------------------------------ model terms */
 
@@ -84,23 +77,30 @@ RVM1_API void rvm1_inverse_dynamics_one(const Rvm1OneSample *s)
 /* ------------------------------------------------------------------ closed loop */
 
 /* One closed loop's state between calls of rvm1_loop_run (caller-allocated,
- * rvm1_loop_size() bytes; the controller's arrays stay caller-owned). */
+ * rvm1_loop_size() bytes; the controller's arrays and the FMU exchange stay caller-owned). */
 typedef struct {
-    ModelData plant;
-    double values[RVM1_N_VARIABLES];
-    double u[RVM1_CTRL_NU];
+    Rvm1LoopPlant plant;
     Rvm1Controller ctrl;
 } Rvm1Loop;
 
 RVM1_API size_t rvm1_loop_size(void) { return sizeof(Rvm1Loop); }
 
-/* Set up the plant from values (the FMU's start values by value reference, as the
- * runner sets them before initialisation). The controller is set by one rvm1_loop_set_*. */
-RVM1_API int rvm1_loop_init(Rvm1Loop *L, const double *values, char *msg, size_t len)
+/* The plant: the FMU instance of exchange (an Rvm1Fmi2Exchange for fmi_version 2, an
+ * Rvm1Fmi3Exchange for 3) whose outputs hold q, qd and G from columns q_col, qd_col,
+ * g_col (g_col < 0: no G). Returns 0, or -1 for another FMI version. */
+RVM1_API int rvm1_loop_set_plant(Rvm1Loop *L, int fmi_version, void *exchange, int q_col,
+                                 int qd_col, int g_col)
 {
-    memset(L, 0, sizeof *L);
-    memcpy(L->values, values, sizeof L->values);
-    return model_setup(&L->plant, L->values, msg, len);
+    if (fmi_version == 2)
+        rvm1_fmi2_plant(&L->plant, exchange);
+    else if (fmi_version == 3)
+        rvm1_fmi3_plant(&L->plant, exchange);
+    else
+        return -1;
+    L->plant.q_col = q_col;
+    L->plant.qd_col = qd_col;
+    L->plant.g_col = g_col;
+    return 0;
 }
 
 RVM1_API void rvm1_loop_set_lti(Rvm1Loop *L, int nx, int nv, int ny, const double *A, const double *B,
@@ -159,80 +159,49 @@ RVM1_API void rvm1_loop_set_sf(Rvm1Loop *L, const double *K, int gravity, const 
     c->model = model;
 }
 
-/* First (sample, joint) in samples [lo, hi) whose error |q_ref - q| is not <= limit, or
- * whose tau or qd is non-finite (rvm1.scenarios.loop._divergence); 1 if found. */
-static int divergence(const double *ref, const double *Y, const double *TAU, int n_out,
-                      const int *q_col, const int *qd_col, long lo, long hi, double limit,
-                      long *stop, double *err_out)
-{
-    long k;
-    int j;
-    for (k = lo; k < hi; k++)
-        for (j = 0; j < RVM1_NJ; j++) {
-            double err = fabs(ref[k * REF_COLS + j] - Y[k * n_out + q_col[j]]);
-            if (!(err <= limit) || !isfinite(TAU[k * RVM1_NJ + j]) || !isfinite(Y[k * n_out + qd_col[j]])) {
-                stop[0] = k;
-                stop[1] = j;
-                *err_out = err;
-                return 1;
-            }
-        }
-    return 0;
-}
-
 /* Run samples k_begin .. k_end - 1 of a loop of n steps of h [s] (k_begin a multiple of
- * RVM1_BLOCK, k_end <= n + 1; the last sample k = n is recorded without a step).
- * ref: (n+1) x 15 (q_ref, qd_ref, qdd_ref); out_vr: the n_out plant outputs recorded in
- * Y ((n+1) x n_out), of which q_col/qd_col are the columns of q and qd; TAU: (n+1) x 5.
- * Returns 0 (samples done), 1 (diverged at stop = (sample, joint), |error| in *stop_err),
- * 2 (diverged, then the plant step failed: msg), -1 (the plant step failed, no
- * divergence: msg; samples up to stop[0] are recorded). */
-RVM1_API int rvm1_loop_run(Rvm1Loop *L, const double *ref, long n, long k_begin, long k_end, double h,
-                           double limit, const unsigned int *out_vr, int n_out, const int *q_col,
-                           const int *qd_col, double *Y, double *TAU, long *stop, double *stop_err,
-                           char *msg, size_t len)
+ * block, the samples per divergence check; k_end <= n + 1; the last sample k = n is
+ * recorded without a step).
+ * ref: (n+1) x RVM1_REF_COLS; Y: (n+1) x n_out, the plant's outputs (the FMU's vr_out);
+ * TAU: (n+1) x 5; stop: 3 entries. Returns 0 (samples done), 1 (diverged at stop[0..1] =
+ * (sample, joint), |error| in *stop_err), 2 (diverged, then the plant failed), -1 (the
+ * plant failed, no divergence), -2 (bad arguments or controller: msg). After a plant
+ * failure (2, -1) *plant_rc says which call failed, msg says how, and the samples before
+ * stop[2] are recorded. */
+RVM1_API int rvm1_loop_run(Rvm1Loop *L, const double *ref, long n, long k_begin, long k_end, long block, double h,
+                           double limit, int n_out, double *Y, double *TAU, long *stop, double *stop_err,
+                           int *plant_rc, char *msg, size_t len)
 {
+    const Rvm1LoopPlant *P = &L->plant;
     long k;
-    int i;
-    if (n_out > MAX_OUT || k_end > n + 1) {
-        snprintf(msg, len, "rvm1_loop_run: bad arguments (n_out %d, k_end %ld, n %ld)", n_out, k_end, n);
-        return -1;
+    if (block < 1 || k_begin < 0 || k_end > n + 1 || k_begin % block) {
+        snprintf(msg, len, "rvm1_loop_run: bad arguments (k_begin %ld, k_end %ld, n %ld, block %ld)",
+                 k_begin, k_end, n, block);
+        return -2;
     }
     for (k = k_begin; k < k_end; k++) {
-        const double *r = ref + k * REF_COLS;
-        double *row = Y + k * n_out, *tau = TAU + k * RVM1_NJ;
-        int rc;
-        model_outputs(&L->plant, L->values, msg, len);
-        for (i = 0; i < n_out; i++) row[i] = L->values[out_vr[i]];
-        for (i = 0; i < RVM1_NJ; i++) {
-            L->u[RVM1_IN_Q_REF + i] = r[i];
-            L->u[RVM1_IN_QD_REF + i] = r[RVM1_NJ + i];
-            L->u[RVM1_IN_Q + i] = L->values[VR_q[i]];
-            L->u[RVM1_IN_QD + i] = L->values[VR_qd[i]];
-            L->u[RVM1_IN_QDD_REF + i] = r[2 * RVM1_NJ + i];
-            L->u[RVM1_IN_G + i] = L->values[VR_G[i]];
-        }
-        rvm1_ctrl_output(&L->ctrl, L->u, tau);
-        if (k == n) break;
-        for (i = 0; i < RVM1_NJ; i++) L->values[VR_tau[i]] = tau[i];
-        rc = model_step(&L->plant, L->values, h, msg, len);
-        if (rc != MODEL_OK) {
+        int rc = rvm1_loop_sample(&L->ctrl, P, ref + k * RVM1_REF_COLS, (double)k * h, h, k == n,
+                                  Y + k * n_out, TAU + k * RVM1_NJ, plant_rc, msg, len);
+        if (rc == RVM1_LOOP_BAD_CONTROLLER) return -2;
+        if (rc != RVM1_LOOP_OK) {
             /* a blown-up state can make the plant fail: report it as divergence if it is one */
-            long lo = (k / RVM1_BLOCK) * RVM1_BLOCK;
-            if (divergence(ref, Y, TAU, n_out, q_col, qd_col, lo, k + 1, limit, stop, stop_err))
+            long lo = (k / block) * block;
+            long hi = rc == RVM1_LOOP_READ_FAILED ? k : k + 1;
+            stop[2] = hi;
+            if (rvm1_loop_divergence(ref, Y, TAU, n_out, P->q_col, P->qd_col, lo, hi, limit, stop,
+                                     stop_err))
                 return 2;
-            stop[0] = k + 1;
+            stop[0] = stop[2] = hi;
             return -1;
         }
-        rvm1_ctrl_update(&L->ctrl, L->u);
-        if (k % RVM1_BLOCK == RVM1_BLOCK - 1 &&
-            divergence(ref, Y, TAU, n_out, q_col, qd_col, k - RVM1_BLOCK + 1, k + 1, limit, stop,
-                       stop_err))
+        if (k % block == block - 1 &&
+            rvm1_loop_divergence(ref, Y, TAU, n_out, P->q_col, P->qd_col, k - block + 1,
+                                 k + 1, limit, stop, stop_err))
             return 1;
     }
     if (k_end == n + 1 &&
-        divergence(ref, Y, TAU, n_out, q_col, qd_col, (n / RVM1_BLOCK) * RVM1_BLOCK, n + 1, limit,
-                   stop, stop_err))
+        rvm1_loop_divergence(ref, Y, TAU, n_out, P->q_col, P->qd_col, (n / block) * block,
+                             n + 1, limit, stop, stop_err))
         return 1;
     return 0;
 }

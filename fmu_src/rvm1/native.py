@@ -36,8 +36,8 @@ log = logging.getLogger(__name__)
 
 #: C files of the native library (the closed loop, the model terms, and the one-call
 #: set/doStep/get of the Python loop, ``fmi_exchange.c``).
-LIB_SOURCES = ("model.c", "control.c", "native_api.c", "fmi_exchange.c")
-_HEADERS = ("model.h", "control.h")
+LIB_SOURCES = ("model.c", "control.c", "loop.c", "native_api.c", "fmi_exchange.c")
+_HEADERS = ("model.h", "control.h", "loop.h", "fmi_exchange.h")
 _dp = ctypes.POINTER(ctypes.c_double)
 _MSG = 1024
 
@@ -123,14 +123,13 @@ def _declare(lib):
         "rvm1_mass_matrix": ([vp, c_long, vp, vp], None),
         "rvm1_inverse_dynamics": ([vp, c_long, vp, vp, vp, vp], None),
         "rvm1_loop_size": ([], ctypes.c_size_t),
-        "rvm1_loop_init": ([vp, vp, ctypes.c_char_p, ctypes.c_size_t], c_int),
+        "rvm1_loop_set_plant": ([vp, c_int, vp, c_int, c_int, c_int], c_int),
         "rvm1_loop_set_lti": ([vp, c_int, c_int, c_int] + [vp] * 8, None),
         "rvm1_loop_set_pid": ([vp, vp, c_int, c_int, vp, ctypes.c_double], None),
         "rvm1_loop_set_ct": ([vp, vp, vp], None),
         "rvm1_loop_set_sf": ([vp, vp, c_int, vp], None),
-        "rvm1_loop_run": ([vp, vp, c_long, c_long, c_long, ctypes.c_double, ctypes.c_double,
-                           vp, c_int, vp, vp, vp, vp, vp, vp, ctypes.c_char_p, ctypes.c_size_t],
-                          c_int),
+        "rvm1_loop_run": ([vp, vp, c_long, c_long, c_long, c_long, ctypes.c_double, ctypes.c_double,
+                           c_int, vp, vp, vp, vp, vp, ctypes.c_char_p, ctypes.c_size_t], c_int),
     }
     for name, (args, res) in sigs.items():
         fn = getattr(lib, name)
