@@ -1,21 +1,26 @@
 /* Component FMUs of the controlled arm (see component.h): the model hooks of fmu_core.c
  * for a reference table, a controller of control.h, the arm and/or a model's dynamics.
  *
- * Sample k at t_k: the controller input u_k is the reference row k, the arm's q, qd and
- * G(q) at t_k (closed loop) or the FMU's inputs (controller FMU); tau_k = output(u_k);
- * the arm is stepped over [t_k, t_k + CMP_STEP] with tau_k held; the controller state is
- * updated with u_k. This is rvm1.scenarios.loop's order, so the closed-loop FMU
- * reproduces `rvm1 run`.
+ * The closed loop takes the sampled loop's step of loop.h (the one the fast loop of `rvm1
+ * run` takes) with the arm linked in as its plant: the arm's q, qd and G(q) at t_k, the
+ * reference row k, tau_k = output(u_k), the arm stepped over [t_k, t_k + CMP_STEP] with
+ * tau_k held, the controller updated with u_k; so the closed-loop FMU reproduces `rvm1
+ * run`. A controller FMU evaluates the same controller on its inputs.
  */
 #define RVM1_COMPONENT_IMPL /* fmu_variables.h: no renaming of ModelData and the hooks here */
 #include "fmu_variables.h"
 #include "component_config.h"
+#include "loop.h"
 
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
 
 #define FAIL(...) do { snprintf(msg, len, __VA_ARGS__); return MODEL_BAD_INPUT; } while (0)
+
+/* Samples one doStep may take: a longer step is refused rather than left to run for
+ * hours (as the plant's RK4 substeps are, model.c). */
+#define CMP_MAX_SAMPLES 1000000.0
 
 /* The controller with its pointers into d (a copied FMU state must not point elsewhere). */
 static Rvm1Controller bound(const ComponentData *d)
@@ -126,28 +131,67 @@ int component_setup(ComponentData *d, const double *values, char *msg, size_t le
     return MODEL_OK;
 }
 
-/* Reference row of sample k (held after the last one): q_ref, qd_ref, qdd_ref. */
+/* Reference row of sample k (held after the last one); NULL for k < 0 (a corrupt FMU state). */
 static const double *reference_row(long k)
 {
+    if (k < 0) return NULL;
     return CMP_REF[k < CMP_REF_ROWS ? k : CMP_REF_ROWS - 1];
 }
 
-/* The controller input u_k (rvm1.controllers.signals.INPUTS layout) of sample k. */
-static void controller_input(const ComponentData *d, const double *values, double u[RVM1_CTRL_NU])
+/* The arm as the loop's plant (loop.h): y = q, qd, G; ctx is the ComponentData. */
+enum { ARM_Q = 0, ARM_QD = RVM1_NJ, ARM_G = 2 * RVM1_NJ, ARM_NY = 3 * RVM1_NJ };
+
+static int arm_read(void *ctx, double *y, char *msg, size_t len)
 {
+    const ComponentData *d = ctx;
+    (void)msg;
+    (void)len;
+    memcpy(y + ARM_Q, d->plant.q, RVM1_NJ * sizeof *y);
+    memcpy(y + ARM_QD, d->plant.qd, RVM1_NJ * sizeof *y);
+    if (CMP_READS_G) model_gravity(CMP_G_FROM_MODEL ? &d->model : &d->plant.p, d->plant.q, y + ARM_G);
+    return MODEL_OK;
+}
+
+static int arm_step(void *ctx, const double *tau, double t, double h, char *msg, size_t len)
+{
+    ComponentData *d = ctx;
     int i;
-    if (!CMP_PLANT) {
-        read_vector(values, CMP_CTRL_IN_VR, RVM1_CTRL_NU, u);
-        return;
+    (void)t;
+    for (i = 0; i < RVM1_NJ; i++) d->pv[CMP_PLANT_TAU[i]] = tau[i];
+    return model_step(&d->plant, d->pv, h, msg, len);
+}
+
+static Rvm1LoopPlant arm_plant(const ComponentData *d)
+{
+    Rvm1LoopPlant plant = {NULL, arm_read, arm_step, ARM_Q, ARM_QD, CMP_READS_G ? ARM_G : -1};
+    plant.ctx = (void *)d; /* arm_read only reads; arm_step gets the instance's own copy */
+    return plant;
+}
+
+/* Sample k of the closed loop (loop.h); the last = 1: tau_k only. */
+static int loop_sample(ComponentData *d, int last, double *tau, char *msg, size_t len)
+{
+    const double *row = reference_row(d->k);
+    Rvm1Controller c = bound(d);
+    Rvm1LoopPlant plant = arm_plant(d);
+    double y[ARM_NY];
+    char inner[512];
+    int plant_rc = MODEL_OK, rc;
+    if (row == NULL) FAIL("sample counter %ld is negative (an FMU state that is not this FMU's)", d->k);
+    rc = rvm1_loop_sample(&c, &plant, row, d->k * CMP_STEP, CMP_STEP, last, y, tau, &plant_rc, inner,
+                          sizeof inner);
+    if (rc != RVM1_LOOP_OK) {
+        snprintf(msg, len, "sample %ld (t = %.17g s): %s", d->k, d->k * CMP_STEP, inner);
+        return rc == RVM1_LOOP_STEP_FAILED ? plant_rc : MODEL_BAD_INPUT;
     }
-    memset(u, 0, RVM1_CTRL_NU * sizeof u[0]);
-    memcpy(u + RVM1_IN_Q_REF, reference_row(d->k), 2 * RVM1_NJ * sizeof u[0]);
-    memcpy(u + RVM1_IN_QDD_REF, reference_row(d->k) + 2 * RVM1_NJ, RVM1_NJ * sizeof u[0]);
-    for (i = 0; i < RVM1_NJ; i++) {
-        u[RVM1_IN_Q + i] = d->plant.q[i];
-        u[RVM1_IN_QD + i] = d->plant.qd[i];
-    }
-    if (CMP_READS_G) model_gravity(CMP_G_FROM_MODEL ? &d->model : &d->plant.p, d->plant.q, u + RVM1_IN_G);
+    d->ctrl = c;
+    return MODEL_OK;
+}
+
+/* The controller FMU's input u (rvm1.controllers.signals.INPUTS layout): its inputs. */
+static void controller_input(const double *values, double u[RVM1_CTRL_NU])
+{
+    read_vector(values, CMP_CTRL_IN_VR, RVM1_CTRL_NU, u);
 }
 
 static int finite(const double *x, int n)
@@ -167,12 +211,16 @@ int component_outputs(const ComponentData *d, double *values, char *msg, size_t 
         for (i = 0; i < 3 * RVM1_NJ; i++)
             if (CMP_REF_OUT_VR[i] >= 0) values[CMP_REF_OUT_VR[i]] = row[i];
     }
-    if (CMP_CONTROLLER >= 0) {
+    if (CMP_CONTROLLER >= 0 && CMP_PLANT) {
+        ComponentData now = *d; /* output changes no state */
+        int rc = loop_sample(&now, 1, tau, msg, len);
+        if (rc != MODEL_OK) return rc;
+        for (i = 0; i < RVM1_NJ; i++) values[CMP_TAU_VR[i]] = tau[i];
+    } else if (CMP_CONTROLLER >= 0) {
         Rvm1Controller c = bound(d);
-        controller_input(d, values, u);
-        if (!CMP_PLANT && !finite(u, RVM1_CTRL_NU))
-            FAIL("an input of the controller is not finite");
-        rvm1_ctrl_output(&c, u, tau);
+        controller_input(values, u);
+        if (!finite(u, RVM1_CTRL_NU)) FAIL("an input of the controller is not finite");
+        if (rvm1_ctrl_output(&c, u, tau)) FAIL("controller kind %d has no C form", (int)c.kind);
         for (i = 0; i < RVM1_NJ; i++) values[CMP_TAU_VR[i]] = tau[i];
     }
     if (CMP_PLANT) {
@@ -184,6 +232,7 @@ int component_outputs(const ComponentData *d, double *values, char *msg, size_t 
             int vr = CMP_PLANT_VR[j];
             if (vr >= 0 && RVM1_CAUSALITY[vr] == RVM1_OUTPUT) values[vr] = pv[j];
         }
+        if (reference_row(d->k) == NULL) FAIL("sample counter %ld is negative (an FMU state that is not this FMU's)", d->k);
         for (i = 0; i < RVM1_NJ; i++) values[CMP_E_VR[i]] = reference_row(d->k)[i] - d->plant.q[i];
     }
     if (CMP_DYNAMICS) {
@@ -219,28 +268,22 @@ int component_step(ComponentData *d, const double *values, double h, char *msg, 
     ComponentData next = *d; /* all or nothing: a failed sample leaves d as it was */
     double m = h / CMP_STEP, u[RVM1_CTRL_NU], tau[RVM1_NJ];
     long s, samples;
-    int i, rc;
+    int rc;
     if (!isfinite(h) || !(h > 0.0) || fabs(m - floor(m + 0.5)) > 1e-6 || m < 0.5)
         FAIL("communication step size %.17g s must be a whole multiple of the sample period %.17g s",
              h, (double)CMP_STEP);
+    if (!(m <= CMP_MAX_SAMPLES))
+        FAIL("communication step size %.17g s is %.3g samples of %.17g s (limit %.0f); use shorter steps",
+             h, m, (double)CMP_STEP, CMP_MAX_SAMPLES);
     samples = (long)floor(m + 0.5);
     for (s = 0; s < samples; s++) {
-        if (CMP_CONTROLLER >= 0) {
+        if (CMP_CONTROLLER >= 0 && CMP_PLANT) {
+            if ((rc = loop_sample(&next, 0, tau, msg, len)) != MODEL_OK) return rc;
+        } else if (CMP_CONTROLLER >= 0) {
             Rvm1Controller c = bound(&next);
-            controller_input(&next, values, u);
+            controller_input(values, u);
             if (!finite(u, RVM1_CTRL_NU)) FAIL("an input of the controller is not finite");
-            rvm1_ctrl_output(&c, u, tau);
-            if (CMP_PLANT) {
-                for (i = 0; i < RVM1_NJ; i++) next.pv[CMP_PLANT_TAU[i]] = tau[i];
-                rc = model_step(&next.plant, next.pv, CMP_STEP, msg, len);
-                if (rc != MODEL_OK) {
-                    char inner[512];
-                    snprintf(inner, sizeof inner, "%s", msg);
-                    snprintf(msg, len, "sample %ld (t = %.17g s): %s", next.k, next.k * CMP_STEP, inner);
-                    return rc;
-                }
-            }
-            rvm1_ctrl_update(&c, u);
+            if (rvm1_ctrl_update(&c, u)) FAIL("controller kind %d has no C form", (int)c.kind);
             next.ctrl = c;
         }
         next.k++;
