@@ -26,6 +26,8 @@ import control as ct
 import numpy as np
 
 from rvm1.component_build import Component, plant_map, table
+from rvm1.controllers import ControllerError
+from rvm1.controllers.c_forms import C_LAWS, GRAVITY_SOURCES
 from rvm1.controllers.signals import INPUTS, SIGNALS, TAU, N
 from rvm1.fmu_interface import BY_NAME, VARIABLES, start_values, vrs
 
@@ -35,8 +37,7 @@ from .spec import ScenarioError
 __all__ = ["ExportError", "ControllerLaw", "controller_law", "reference_component",
            "controller_component", "model_component", "closed_loop_component"]
 
-_LTI, _PID, _CT = 0, 1, 2
-_GRAVITY = {"none": 0, "input": 1, "model": 2}
+_LTI, _PID, _CT = (C_LAWS[name].code for name in ("LTI", "PID_GRAVITY", "COMPUTED_TORQUE"))
 #: Plant parameters that are a parameter set's (not the run's q0, qd0, h_max).
 _SET_PARAMETERS = tuple(v for v in VARIABLES if v.causality == "parameter"
                         and v.group not in ("q0", "qd0", "h_max"))
@@ -137,7 +138,10 @@ def controller_law(sampled, g_port: bool = False) -> ControllerLaw:
         A controller that is neither an ``ss`` nor a shipped controller with a native twin.
     """
     system = sampled.system
-    why = native_twin(sampled)
+    try:
+        why = native_twin(sampled)
+    except ControllerError as exc:
+        raise ExportError(f"{exc}. What can be exported: {EXPORTABLE}") from None
     if why:
         raise ExportError(f"controller {system.name!r} cannot be exported: {why}. What can be "
                           f"exported: {EXPORTABLE}")
@@ -171,9 +175,12 @@ def controller_law(sampled, g_port: bool = False) -> ControllerLaw:
     if kind == "computed_torque":
         return ControllerLaw(_CT, system.input_labels, params, model,
                              {"CMP_CTRL_MODEL": 1})
+    if kind not in ("pd_gravity", "pid_gravity"):
+        raise ExportError(f"controller {system.name!r}: kind {kind!r} has no exported form. What "
+                          f"can be exported: {EXPORTABLE}")
     return ControllerLaw(_PID, system.input_labels, params,
                          model if gravity == "model" else None,
-                         {"CMP_CTRL_MODEL": int(gravity == "model"), "CMP_GRAVITY": _GRAVITY[gravity],
+                         {"CMP_CTRL_MODEL": int(gravity == "model"), "CMP_GRAVITY": GRAVITY_SOURCES[gravity],
                           "CMP_INTEGRAL": int(kind == "pid_gravity")})
 
 

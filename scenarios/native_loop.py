@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import ctypes
 
-import control as ct
 import numpy as np
 
+from rvm1.controllers import ControllerError
+from rvm1.controllers.c_forms import C_FORMS, C_LAWS, GRAVITY_SOURCES, c_form, gain_vector
 from rvm1.controllers.signals import PLANT_OUTPUTS, N
 from rvm1.native import NativeError, NativeModel, library
 
@@ -28,7 +29,6 @@ from .plants import TAU_NAMES
 
 __all__ = ["BLOCK", "CHUNK", "NativeLoop", "native_twin"]
 
-_GRAVITY = {"none": 0, "input": 1, "model": 2}
 _MSG = 1024
 #: Samples per divergence check, in both loops: the runs stop at the same sample.
 BLOCK = 64
@@ -40,22 +40,20 @@ _FAILED_CALL = {1: 1, 2: 2, 3: 0}
 
 
 def native_twin(sampled) -> str:
-    """Why ``sampled``'s controller cannot run natively, or ``""`` if it can."""
+    """Why ``sampled``'s controller cannot run natively, or ``""`` if it can.
+
+    Raises
+    ------
+    ControllerError
+        A system marked with a controller kind that has no C form (named in the message).
+    """
     system = sampled.system
-    if isinstance(system, ct.StateSpace):
+    if c_form(system, sampled.discrete) is not None:
         return ""
-    twin = getattr(system, "native_twin", None)
-    if twin is None:
-        return (f"controller {system.name!r} is neither a python-control ss nor a shipped "
-                "controller with a native twin (pd_gravity, pid_gravity, computed_torque, lqr)")
-    if twin["kind"] == "pid_gravity" and sampled.discrete:
-        return f"controller {system.name!r}: a discrete-time pid_gravity has no native twin"
-    return ""
-
-
-def _gains(params, keys):
-    return np.ascontiguousarray(np.concatenate([np.asarray(params[k], dtype=float).reshape(N)
-                                                for k in keys]))
+    if getattr(system, "native_twin", None) is not None:
+        return f"controller {system.name!r}: a discrete-time {system.native_twin['kind']} has no C form"
+    return (f"controller {system.name!r} is neither a python-control ss nor a shipped "
+            f"controller with a C form ({', '.join(C_FORMS)})")
 
 
 class NativeLoop:
@@ -113,7 +111,8 @@ class NativeLoop:
 
     def _set_controller(self, sampled):
         lib, system = self.lib, sampled.system
-        if isinstance(system, ct.StateSpace):
+        form = c_form(system, sampled.discrete)
+        if form is C_LAWS["LTI"]:
             perm, out = sampled.input_index, sampled.output_index
             A, B, C, D = sampled.matrices
             nx = sampled.nstates
@@ -123,24 +122,19 @@ class NativeLoop:
                                   self._hold(perm, np.intc), self._hold(out, np.intc),
                                   self._hold(self.x), self._hold(np.zeros(max(nx, 1))))
             return
-        twin, p = system.native_twin, system.params
-        if twin["kind"] == "computed_torque":
-            lib.rvm1_loop_set_ct(self._loop, self._hold(_gains(p, ("Kp", "Kd"))),
-                                 self._model_ptr(twin["model"]))
-            return
-        model = self._model_ptr(twin["model"]) if twin["gravity"] == "model" else None
-        if twin["kind"] == "lqr":
-            K = np.asarray(p["K"], dtype=float)
-            if K.shape != (N, 2 * N):
-                raise NativeError(f"controller {system.name!r}: gain K has shape {K.shape}, "
-                                  f"expected ({N}, {2 * N})")
-            lib.rvm1_loop_set_sf(self._loop, self._hold(K), _GRAVITY[twin["gravity"]], model)
-            return
-        integral = twin["kind"] == "pid_gravity"
-        gains = (_gains(p, ("Kp", "Ki", "Kd", "limit")) if integral else
-                 _gains({**p, "Ki": np.zeros(N), "limit": np.zeros(N)}, ("Kp", "Ki", "Kd", "limit")))
-        lib.rvm1_loop_set_pid(self._loop, self._hold(gains), int(integral),
-                              _GRAVITY[twin["gravity"]], model, self.h)
+        twin = system.native_twin
+        try:
+            gains = gain_vector(form, system.params, f"controller {system.name!r}")
+        except ControllerError as exc:
+            raise NativeError(str(exc)) from None
+        uses_model = form.inverse_dynamics or twin.get("gravity") == "model"
+        model = self._model_ptr(twin["model"]) if uses_model else None
+        rc = lib.rvm1_loop_set_gains(self._loop, form.law.code, self._hold(gains), gains.size,
+                                     int(form.integral), GRAVITY_SOURCES[twin.get("gravity", "none")],
+                                     model, self.h)
+        if rc != 0:
+            raise NativeError(f"controller {system.name!r}: the native library refused law "
+                              f"{form.law.name} ({'unknown law' if rc == -1 else 'gain vector size'})")
 
     def run(self, k_begin: int, k_end: int, limit: float) -> tuple:
         """Samples ``k_begin .. k_end - 1`` into :attr:`Y` and :attr:`TAU`.

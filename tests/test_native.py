@@ -1,6 +1,7 @@
 """The native library: C model terms against the Python model, the native closed loop
 against the Python loop over the native FMU, loop selection, and the fallback without cc."""
 
+import ctypes
 import logging
 import textwrap
 
@@ -256,7 +257,7 @@ def test_loop_key_is_validated_and_a_forced_native_loop_says_why_not(tmp_path, m
     assert run(spec).loop == "python"                          # no native twin: auto -> Python
     forced = run(spec.replace(loop="native"))
     assert forced.status == "error"
-    assert "loop: 'native'" in forced.message and "native twin" in forced.message
+    assert "loop: 'native'" in forced.message and "C form" in forced.message
     from rvm1.scenarios import ModelPlant
     model = run(RunSpec(duration=0.002, loop="native"), ModelPlant(rvm1.load("cad")))
     assert model.status == "error" and "ModelPlant" in model.message
@@ -300,3 +301,16 @@ def test_a_run_on_a_reused_native_fmu_plant_takes_the_native_loop():
     assert (reused.loop, python.loop) == ("native", "python")
     assert reused.status == python.status == "ok"
     assert _max_diff(reused, python) <= 1e-12
+
+
+def test_ctypes_prototypes_come_from_the_c_definitions():
+    from rvm1.native_build import c_source_dir
+    source = (c_source_dir() / "native_api.c").read_text()
+    protos = native.prototypes(source)
+    # every exported definition is declared, with the C argument count
+    assert len(protos) == source.count("RVM1_API ") - 2 >= 10   # less the two #define lines
+    args, res = protos["rvm1_loop_run"]
+    assert res is ctypes.c_int and len(args) == 16 and args[-2] is ctypes.c_char_p
+    assert protos["rvm1_params_size"] == ([], ctypes.c_size_t)
+    with pytest.raises(native.NativeError, match="rvm1_odd.*float"):
+        native.prototypes("RVM1_API int rvm1_odd(float x)\n{")

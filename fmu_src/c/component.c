@@ -27,7 +27,8 @@ static Rvm1Controller bound(const ComponentData *d)
 {
     Rvm1Controller c = d->ctrl;
     ComponentData *w = (ComponentData *)d; /* x and work are written by update only */
-    if (c.kind == RVM1_CTRL_LTI) {
+    switch (c.kind) {
+    case RVM1_CTRL_LTI:
         c.c.lti.A = d->A;
         c.c.lti.B = d->B;
         c.c.lti.C = d->C;
@@ -36,10 +37,11 @@ static Rvm1Controller bound(const ComponentData *d)
         c.c.lti.out_index = CMP_LTI_OUT;
         c.c.lti.x = w->x;
         c.c.lti.work = w->work;
-    } else if (c.kind == RVM1_CTRL_PID_GRAVITY) {
-        c.c.pid.model = &d->model;
-    } else if (c.kind == RVM1_CTRL_COMPUTED_TORQUE) {
-        c.c.ct.model = &d->model;
+        break;
+    case RVM1_CTRL_PID_GRAVITY: c.c.pid.model = &d->model; break;
+    case RVM1_CTRL_COMPUTED_TORQUE: c.c.ct.model = &d->model; break;
+    case RVM1_CTRL_STATE_FEEDBACK: c.c.sf.model = &d->model; break;
+    default: break; /* refused by setup_controller: no instance holds another kind */
     }
     return c;
 }
@@ -106,9 +108,11 @@ static int setup_controller(ComponentData *d, const double *values, char *msg, s
         p->integral = CMP_INTEGRAL;
         p->gravity = (Rvm1GravitySource)CMP_GRAVITY;
         p->h = CMP_STEP;
-    } else {
+    } else if (c->kind == RVM1_CTRL_COMPUTED_TORQUE) {
         read_vector(values, CMP_KP_VR, RVM1_NJ, c->c.ct.Kp);
         read_vector(values, CMP_KD_VR, RVM1_NJ, c->c.ct.Kd);
+    } else {
+        FAIL("controller law %d has no component form (CMP_CONTROLLER of this build)", (int)CMP_CONTROLLER);
     }
     return MODEL_OK;
 }

@@ -17,23 +17,12 @@
 
 #include "model.h"
 
-/* Offsets of the signal groups in the input vector (rvm1.controllers.signals.INPUTS). */
-enum {
-    RVM1_IN_Q_REF = 0 * RVM1_NJ,
-    RVM1_IN_QD_REF = 1 * RVM1_NJ,
-    RVM1_IN_Q = 2 * RVM1_NJ,
-    RVM1_IN_QD = 3 * RVM1_NJ,
-    RVM1_IN_QDD_REF = 4 * RVM1_NJ,
-    RVM1_IN_G = 5 * RVM1_NJ,
-    RVM1_CTRL_NU = 6 * RVM1_NJ
-};
+/* Input offsets (RVM1_IN_*), the law codes (Rvm1CtrlKind), the gravity sources and each
+ * law's gain layout, generated from rvm1.controllers.c_forms. */
+#include "rvm1_controllers.h"
 
-/* Where a controller's gravity term G(q) comes from (the factories' `gravity` keyword). */
-typedef enum {
-    RVM1_GRAVITY_NONE = 0,  /* not compensated */
-    RVM1_GRAVITY_INPUT = 1, /* the input group G (the plant's G output) */
-    RVM1_GRAVITY_MODEL = 2  /* model_gravity() of the controller's own parameter set */
-} Rvm1GravitySource;
+/* compile-time check (C99 has no static_assert): the header's joint count is model.h's */
+typedef char rvm1_controllers_h_matches_model_h[RVM1_CTRL_NU == 6 * RVM1_NJ ? 1 : -1];
 
 /* Discrete linear state space, python-control's `ss` after ZOH discretisation:
  *     y = C x + D v,   x <- A x + B v,   v[i] = u[in_index[i]],   tau[i] = y[out_index[i]]
@@ -82,13 +71,6 @@ typedef struct {
     Rvm1GravitySource gravity;
     const Rvm1Params *model;
 } Rvm1StateFeedback;
-
-typedef enum {
-    RVM1_CTRL_LTI = 0,
-    RVM1_CTRL_PID_GRAVITY = 1,
-    RVM1_CTRL_COMPUTED_TORQUE = 2,
-    RVM1_CTRL_STATE_FEEDBACK = 3
-} Rvm1CtrlKind;
 
 /* Any of the above behind one interface (what a closed loop or a controller FMU holds). */
 typedef struct {

@@ -122,41 +122,46 @@ RVM1_API void rvm1_loop_set_lti(Rvm1Loop *L, int nx, int nv, int ny, const doubl
     c->work = work;
 }
 
-/* gains: Kp, Ki, Kd, limit (4 x 5). */
-RVM1_API void rvm1_loop_set_pid(Rvm1Loop *L, const double *gains, int integral, int gravity,
-                                const Rvm1Params *model, double h)
+/* A law with a gain vector (rvm1_controllers.h: RVM1_GAIN_*, n_gains = RVM1_GAINS_<law>):
+ * integral, gravity, model and h as the law's struct takes them (model caller-owned).
+ * Returns 0, -1 for a kind without a gain vector, -2 for a gain vector of another size. */
+RVM1_API int rvm1_loop_set_gains(Rvm1Loop *L, int kind, const double *gains, int n_gains, int integral,
+                                 int gravity, const Rvm1Params *model, double h)
 {
-    Rvm1PidGravity *c = &L->ctrl.c.pid;
-    L->ctrl.kind = RVM1_CTRL_PID_GRAVITY;
-    memcpy(c->Kp, gains, sizeof c->Kp);
-    memcpy(c->Ki, gains + RVM1_NJ, sizeof c->Ki);
-    memcpy(c->Kd, gains + 2 * RVM1_NJ, sizeof c->Kd);
-    memcpy(c->limit, gains + 3 * RVM1_NJ, sizeof c->limit);
-    c->integral = integral;
-    c->gravity = (Rvm1GravitySource)gravity;
-    c->model = model;
-    c->h = h;
-    memset(c->z, 0, sizeof c->z);
-}
-
-/* gains: Kp, Kd (2 x 5). */
-RVM1_API void rvm1_loop_set_ct(Rvm1Loop *L, const double *gains, const Rvm1Params *model)
-{
-    Rvm1ComputedTorque *c = &L->ctrl.c.ct;
-    L->ctrl.kind = RVM1_CTRL_COMPUTED_TORQUE;
-    memcpy(c->Kp, gains, sizeof c->Kp);
-    memcpy(c->Kd, gains + RVM1_NJ, sizeof c->Kd);
-    c->model = model;
-}
-
-/* K: 5 x 10 row-major. */
-RVM1_API void rvm1_loop_set_sf(Rvm1Loop *L, const double *K, int gravity, const Rvm1Params *model)
-{
-    Rvm1StateFeedback *c = &L->ctrl.c.sf;
-    L->ctrl.kind = RVM1_CTRL_STATE_FEEDBACK;
-    memcpy(c->K, K, sizeof c->K);
-    c->gravity = (Rvm1GravitySource)gravity;
-    c->model = model;
+    Rvm1Controller *c = &L->ctrl;
+    int i, j;
+    switch (kind) {
+    case RVM1_CTRL_PID_GRAVITY:
+        if (n_gains != RVM1_GAINS_PID_GRAVITY) return -2;
+        memcpy(c->c.pid.Kp, gains + RVM1_GAIN_PID_GRAVITY_KP, sizeof c->c.pid.Kp);
+        memcpy(c->c.pid.Ki, gains + RVM1_GAIN_PID_GRAVITY_KI, sizeof c->c.pid.Ki);
+        memcpy(c->c.pid.Kd, gains + RVM1_GAIN_PID_GRAVITY_KD, sizeof c->c.pid.Kd);
+        memcpy(c->c.pid.limit, gains + RVM1_GAIN_PID_GRAVITY_LIMIT, sizeof c->c.pid.limit);
+        c->c.pid.integral = integral;
+        c->c.pid.gravity = (Rvm1GravitySource)gravity;
+        c->c.pid.model = model;
+        c->c.pid.h = h;
+        memset(c->c.pid.z, 0, sizeof c->c.pid.z);
+        break;
+    case RVM1_CTRL_COMPUTED_TORQUE:
+        if (n_gains != RVM1_GAINS_COMPUTED_TORQUE) return -2;
+        memcpy(c->c.ct.Kp, gains + RVM1_GAIN_COMPUTED_TORQUE_KP, sizeof c->c.ct.Kp);
+        memcpy(c->c.ct.Kd, gains + RVM1_GAIN_COMPUTED_TORQUE_KD, sizeof c->c.ct.Kd);
+        c->c.ct.model = model;
+        break;
+    case RVM1_CTRL_STATE_FEEDBACK:
+        if (n_gains != RVM1_GAINS_STATE_FEEDBACK) return -2;
+        for (i = 0; i < RVM1_NJ; i++)
+            for (j = 0; j < 2 * RVM1_NJ; j++)
+                c->c.sf.K[i][j] = gains[RVM1_GAIN_STATE_FEEDBACK_K + i * 2 * RVM1_NJ + j];
+        c->c.sf.gravity = (Rvm1GravitySource)gravity;
+        c->c.sf.model = model;
+        break;
+    default:
+        return -1;
+    }
+    c->kind = (Rvm1CtrlKind)kind;
+    return 0;
 }
 
 /* Run samples k_begin .. k_end - 1 of a loop of n steps of h [s] (k_begin a multiple of

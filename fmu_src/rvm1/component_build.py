@@ -40,7 +40,7 @@ __all__ = ["Component", "COMPONENT_SOURCES", "build_component_fmu", "plant_map",
 _COMMON = ("model.c", "control.c", "loop.c", "component.c", "fmu_core.c")
 #: C files compiled per FMI version.
 COMPONENT_SOURCES = {2: _COMMON + ("fmi2_glue.c",), 3: _COMMON + ("fmi3_glue.c",)}
-_HEADERS = ("model.h", "control.h", "loop.h", "component.h", "fmu_core.h")
+_HEADERS = ("model.h", "rvm1_controllers.h", "control.h", "loop.h", "component.h", "fmu_core.h")
 #: The plant's units and those of controller gains.
 COMPONENT_UNITS = {
     **UNITS,

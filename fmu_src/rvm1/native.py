@@ -17,6 +17,7 @@ import ctypes
 import hashlib
 import logging
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -37,7 +38,7 @@ log = logging.getLogger(__name__)
 #: C files of the native library (the closed loop, the model terms, and the one-call
 #: set/doStep/get of the Python loop, ``fmi_exchange.c``).
 LIB_SOURCES = ("model.c", "control.c", "loop.c", "native_api.c", "fmi_exchange.c")
-_HEADERS = ("model.h", "control.h", "loop.h", "fmi_exchange.h")
+_HEADERS = ("model.h", "rvm1_controllers.h", "control.h", "loop.h", "fmi_exchange.h")
 _dp = ctypes.POINTER(ctypes.c_double)
 _MSG = 1024
 
@@ -113,25 +114,35 @@ def build_library(out_dir=None) -> Path:
     return path
 
 
+#: C types of the exported functions' arguments and results (anything with a * is a pointer).
+_C_TYPES = {"void": None, "int": ctypes.c_int, "long": ctypes.c_long, "double": ctypes.c_double,
+            "size_t": ctypes.c_size_t}
+_EXPORTED = re.compile(r"RVM1_API\s+(\w+\s*\**)\s*(rvm1_\w+)\s*\(([^)]*)\)")
+
+
+def _ctype(declaration: str, where: str):
+    """The ctypes type of one C declaration (``const double *q``, ``long n``, ``size_t``)."""
+    if "*" in declaration:
+        return ctypes.c_char_p if declaration.split("*")[0].split()[-1] == "char" else ctypes.c_void_p
+    words = [w for w in declaration.replace("const ", " ").split() if w]
+    if not words or words[0] not in _C_TYPES:
+        raise NativeError(f"{where}: C type {declaration!r} has no ctypes equivalent here")
+    return _C_TYPES[words[0]]
+
+
+def prototypes(source: str) -> dict:
+    """``{name: (argtypes, restype)}`` of the ``RVM1_API`` functions defined in C ``source``:
+    the ctypes prototypes come from the C definitions, not from a second copy of them."""
+    out = {}
+    for ret, name, args in _EXPORTED.findall(source):
+        params = [a.strip() for a in args.split(",")]
+        params = [] if params in ([""], ["void"]) else params
+        out[name] = ([_ctype(a, name) for a in params], _ctype(ret, name))
+    return out
+
+
 def _declare(lib):
-    c_long, c_int, vp = ctypes.c_long, ctypes.c_int, ctypes.c_void_p
-    sigs = {
-        "rvm1_params_size": ([], ctypes.c_size_t),
-        "rvm1_n_variables": ([], c_int),
-        "rvm1_params_init": ([vp, vp, ctypes.c_char_p, ctypes.c_size_t], c_int),
-        "rvm1_gravity": ([vp, c_long, vp, vp], None),
-        "rvm1_mass_matrix": ([vp, c_long, vp, vp], None),
-        "rvm1_inverse_dynamics": ([vp, c_long, vp, vp, vp, vp], None),
-        "rvm1_loop_size": ([], ctypes.c_size_t),
-        "rvm1_loop_set_plant": ([vp, c_int, vp, c_int, c_int, c_int], c_int),
-        "rvm1_loop_set_lti": ([vp, c_int, c_int, c_int] + [vp] * 8, None),
-        "rvm1_loop_set_pid": ([vp, vp, c_int, c_int, vp, ctypes.c_double], None),
-        "rvm1_loop_set_ct": ([vp, vp, vp], None),
-        "rvm1_loop_set_sf": ([vp, vp, c_int, vp], None),
-        "rvm1_loop_run": ([vp, vp, c_long, c_long, c_long, c_long, ctypes.c_double, ctypes.c_double,
-                           c_int, vp, vp, vp, vp, vp, ctypes.c_char_p, ctypes.c_size_t], c_int),
-    }
-    for name, (args, res) in sigs.items():
+    for name, (args, res) in prototypes((c_source_dir() / "native_api.c").read_text()).items():
         fn = getattr(lib, name)
         fn.argtypes, fn.restype = args, res
     if lib.rvm1_n_variables() != len(VARIABLES):
