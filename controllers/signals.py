@@ -14,13 +14,14 @@ name (``layout.find("q")`` -> ``slice(10, 15)``), as python-control's
 from __future__ import annotations
 
 from rvm1.fmu_interface import vrs
+from rvm1.parameters import N_JOINTS
 
 __all__ = ["N", "Layout", "SIGNALS", "REQUIRED_INPUTS", "TAU", "INPUTS", "LAYOUT",
            "PLANT_OUTPUTS", "controller_inputs",
            "signal_names"]
 
-#: Joints of the arm.
-N = 5
+#: Joints of the arm (rvm1.parameters.N_JOINTS).
+N = N_JOINTS
 
 
 def signal_names(prefix: str, n: int = N) -> list:

@@ -15,6 +15,7 @@ import numpy as np
 
 from rvm1.controllers.signals import N
 from rvm1.fmu_interface import DEFAULT_H_MAX
+from rvm1.parameters import JOINT_NAMES
 
 from rvm1.excitation import FourierTrajectory
 
@@ -25,9 +26,6 @@ LOOP_KINDS = ("auto", "native", "python")
 
 __all__ = ["LOOP_KINDS", "ScenarioError", "SampledLoopError", "RunSpec", "check_spec", "JOINT_NAMES"]
 
-#: Joint labels for messages.
-JOINT_NAMES = ("phi1 (waist)", "theta2 (shoulder)", "theta3 (elbow)", "theta4 (wrist pitch)",
-               "theta5 (wrist roll)")
 
 
 class ScenarioError(ValueError):

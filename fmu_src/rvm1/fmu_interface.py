@@ -18,7 +18,7 @@ import numpy as np
 
 from .dynamics import forward_dynamics, gravity
 from .kinematics import rpy_from_rotation, tool_pose
-from .parameters import LINK_NAMES, Link, ParameterError, Robot, validate
+from .parameters import JOINT_NAMES, LINK_NAMES, N_JOINTS, Link, ParameterError, Robot, validate
 
 __all__ = [
     "Variable",
@@ -102,8 +102,7 @@ class Variable:
         return {"output": "calculated", "parameter": "exact", "input": None}[self.causality]
 
 
-_JOINT = ("waist phi1", "shoulder theta2", "elbow theta3", "wrist pitch theta4",
-          "wrist roll theta5")
+_JOINT = JOINT_NAMES
 _AXIS = ("x", "y", "z")
 _INERTIA_INDEX = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 #: Inputs and parameters that are not part of a parameter set: the run's settings.
@@ -118,14 +117,14 @@ def _build():
         rows.append(Variable(name, len(rows), causality, variability, unit, description, field,
                              feedthrough, paths))
 
-    for i in range(5):
+    for i in range(N_JOINTS):
         add(f"tau[{i+1}]", "input", "N.m",
             f"Joint torque of {_JOINT[i]}, held constant over each communication step",
             f"tau.{i}", ("tau", i))
     for key, unit, what in (("q", "rad", "angle"), ("qd", "rad/s", "velocity"),
                             ("qdd", "rad/s2", "acceleration (forward dynamics at the current "
                                               "state and input)")):
-        for i in range(5):
+        for i in range(N_JOINTS):
             # qdd = M(q)^-1 (tau - ...): the one output the torque reaches without a step
             add(f"{key}[{i+1}]", "output", unit, f"Joint {what} of {_JOINT[i]}", f"{key}.{i}",
                 feedthrough=key == "qdd")
@@ -134,14 +133,14 @@ def _build():
     for k, what in enumerate(("roll (about x_F)", "pitch (about y_F)", "yaw (about z_F)")):
         add(f"rpy[{k+1}]", "output", "rad", f"Tool orientation, {what}; R = Rz(yaw) Ry(pitch) Rx(roll)",
             f"rpy.{k}")
-    for i in range(5):
+    for i in range(N_JOINTS):
         add(f"G[{i+1}]", "output", "N.m",
             f"Gravity torque G(q) of {_JOINT[i]} at the current q (for gravity compensation)",
             f"G.{i}")
-    for i in range(5):
+    for i in range(N_JOINTS):
         add(f"q0[{i+1}]", "parameter", "rad", f"Initial angle of {_JOINT[i]}", f"q0.{i}",
             ("q0", i))
-    for i in range(5):
+    for i in range(N_JOINTS):
         add(f"qd0[{i+1}]", "parameter", "rad/s", f"Initial velocity of {_JOINT[i]}", f"qd0.{i}",
             ("qd0", i))
     add("a23", "parameter", "m", "Upper arm length a23 (Table I)", "geometry.a23", ("a23",))
@@ -167,10 +166,10 @@ def _build():
                 [("links", i, "inertia", (r, c)), ("links", i, "inertia", (c, r))]))
     add("m_payload", "parameter", "kg", "Payload point mass at the tool point", "payload.mass",
         ("payload",))
-    for i in range(5):
+    for i in range(N_JOINTS):
         add(f"fv[{i+1}]", "parameter", "N.m.s/rad", f"Viscous friction of {_JOINT[i]}",
             f"friction.viscous.{i}", ("viscous", i))
-    for i in range(5):
+    for i in range(N_JOINTS):
         add(f"fc[{i+1}]", "parameter", "N.m",
             f"Coulomb friction of {_JOINT[i]}, smoothed as fc tanh(qd / v_coulomb)",
             f"friction.coulomb.{i}", ("coulomb", i))

@@ -50,7 +50,16 @@ PROVENANCES = ("paper", "manual", "reconstructed", "assumed", "user", "identifie
 SHIPPED_SETS = ("cad", "solid")
 _GEOMETRY_KEYS = ("a23", "a34", "S5", "p_z")
 _INERTIA_KEYS = ("xx", "yy", "zz", "xy", "xz", "yz")
-N_JOINTS = 5
+#: Joints by index (1..5): the symbol of docs/model.md's frames and the joint's role. Every
+#: joint count and joint label in rvm1 comes from here.
+JOINTS = (("phi1", "waist"), ("theta2", "shoulder"), ("theta3", "elbow"),
+          ("theta4", "wrist pitch"), ("theta5", "wrist roll"))
+N_JOINTS = len(JOINTS)
+#: Labels for messages and files (ASCII): "phi1 (waist)" ...
+JOINT_NAMES = tuple(f"{symbol} ({role})" for symbol, role in JOINTS)
+#: Labels for figures and pages: "φ1 waist" ...
+JOINT_LABELS = tuple(f"{symbol.replace('phi', 'φ').replace('theta', 'θ')} {role}"
+                     for symbol, role in JOINTS)
 
 
 class ParameterError(ValueError):

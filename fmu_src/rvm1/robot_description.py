@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from .kinematics import ALPHA
-from .parameters import LINK_NAMES, Robot, load
+from .parameters import LINK_NAMES, N_JOINTS, Robot, load
 
 __all__ = ["FORMATS", "VISUAL_RADIUS", "WAIST_COLUMN", "joint_placements", "to_urdf", "to_mjcf", "export",
            "register"]
@@ -50,7 +50,7 @@ def joint_placements(robot: Robot):
     a = (0.0, 0.0, robot.a23, robot.a34, 0.0)
     S = (0.0, 0.0, 0.0, 0.0, robot.S5)
     out = []
-    for j in range(5):
+    for j in range(N_JOINTS):
         ca, sa = math.cos(ALPHA[j]), math.sin(ALPHA[j])
         out.append((ALPHA[j], np.array([a[j], -sa * S[j], ca * S[j]])))
     return out
@@ -239,7 +239,7 @@ def to_mjcf(robot: Robot, timestep: float = 1e-4, integrator: str = "RK4") -> st
     lines += ["  </worldbody>",
               "  <actuator>"]
     lines += [f'    <motor name="tau{j + 1}" joint="joint{j + 1}" gear="1" ctrllimited="false"/>'
-              for j in range(5)]
+              for j in range(N_JOINTS)]
     lines += ["  </actuator>", "</mujoco>"]
     return "\n".join(lines) + "\n"
 
