@@ -35,6 +35,8 @@ bench: fmu pyc
 	$(PY) benchmarks/bench_model.py
 	$(PY) benchmarks/bench_fmu.py
 	$(PY) benchmarks/bench_native.py
+	$(PY) benchmarks/bench_native_loop.py
+	$(PY) benchmarks/bench_plant_from_elsewhere.py
 	$(PY) benchmarks/bench_scenarios.py
 	$(PY) benchmarks/bench_sweep.py
 	$(PY) benchmarks/bench_peers.py

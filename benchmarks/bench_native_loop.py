@@ -2,13 +2,14 @@
 
 Same scenario in both (RunSpec defaults: the paper's PD + G move, 1.5 s at h = 0.1 ms,
 one RK4 substep), one run of each per case, over the native FMU: ``loop = "native"``
-(plant, controller and reference stepped in C) and ``loop = "python"`` (the python-control
+(controller and reference in C, the FMU stepped through its own FMI functions) and
+``loop = "python"`` (the python-control
 controller evaluated in Python each step, the FMU's set/doStep/getReal in one ctypes call
 of the native library; docs/scenario.md, the Python loop). Cases: both parameter sets, a cross
 case (the controller's G from the other set, native model terms in the Python loop),
 pid_gravity and computed_torque. CPU (process) time of the loop only, setup and metrics
 excluded, so that other load on the machine does not count.
-Targets (issue 12): native <= 5 us per step; the Python-controller path <= 10 us per step,
+Targets: native <= 3 us per step; the Python-controller path <= 10 us per step,
 judged on every case. pid_gravity forced onto the Python path does not meet it: its
 continuous state takes one RK4 step a sample, four calls of its updfcn and a dozen numpy
 operations on top of the output's (the runner takes its native twin unless told not to).
@@ -28,7 +29,7 @@ from rvm1.scenarios.plants import fmu_path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import describe  # noqa: E402
 
-NATIVE_TARGET, PYTHON_TARGET = 5.0, 10.0     # us per step
+NATIVE_TARGET, PYTHON_TARGET = 3.0, 10.0     # us per step
 
 CASES = {
     "pd_gravity cad": {},
