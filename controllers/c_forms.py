@@ -18,7 +18,7 @@ from importlib import resources
 import control as ct
 import numpy as np
 
-from .library import ControllerError
+from .errors import ControllerError
 from .signals import INPUTS, SIGNALS, N
 
 __all__ = ["CLaw", "CForm", "C_LAWS", "C_FORMS", "c_form", "gain_vector", "c_header",

@@ -24,6 +24,7 @@ from rvm1 import dynamics
 from rvm1.native import model_terms
 from rvm1.parameters import Robot
 
+from .errors import ControllerError
 from .plant import PLANT_SYSTEM_OUTPUTS, plant_system
 from .signals import (N, REQUIRED_INPUTS, SIGNALS, TAU, Layout, controller_inputs,
                       signal_names)
@@ -50,10 +51,6 @@ PAPER_KP = (18.0, 56.0, 20.0, 40.0, 6.0)    # N·m/rad
 PAPER_KD = (2.0, 8.0, 5.0, 2.0, 1.0)        # N·m·s/rad
 
 _GRAVITY_MODES = ("model", "input", "none")
-
-
-class ControllerError(ValueError):
-    """A controller cannot be built or does not fit the interface; the message says why."""
 
 
 def _vector(value, name, unit, n=N, positive=False):

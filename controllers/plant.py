@@ -9,6 +9,7 @@ from rvm1 import dynamics
 from rvm1.fmu_interface import outputs as fmu_outputs, vrs
 from rvm1.parameters import Robot
 
+from .errors import ControllerError
 from .signals import N, SIGNALS, TAU, signal_names
 
 __all__ = ["PLANT_SYSTEM_OUTPUTS", "plant_system"]
@@ -37,7 +38,6 @@ def plant_system(robot: Robot, name: str = "rvm1_plant",
         Output groups, in order (default all of :data:`PLANT_SYSTEM_OUTPUTS`); fewer
         groups make each evaluation cheaper.
     """
-    from .library import ControllerError   # library builds on this module
     if not isinstance(robot, Robot):
         raise ControllerError(f"robot: expected an rvm1 Robot (parameter set), got "
                               f"{type(robot).__name__}")

@@ -18,7 +18,7 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from .library import ControllerError
+from .errors import ControllerError
 from .signals import INPUTS, LAYOUT, SIGNALS, TAU
 
 __all__ = ["LAYOUT", "Sampled", "velocity_gain"]

@@ -8,77 +8,99 @@ import textwrap
 
 import pytest
 
-from rvm1.scenarios.config import load_scenario
-from rvm1.scenarios.export import export_run
-
-from test_export import PAPER
+from rvm1.component_build import build_component_fmu
+from rvm1.scenarios import RunSpec
+from rvm1.scenarios.export_components import closed_loop_component, controller_law
+from rvm1.scenarios.loop import _prepare
 
 
 @pytest.fixture(scope="module")
 def closed_loop(tmp_path_factory):
-    spec = next(r for r in load_scenario(PAPER).runs if r.name == "cad").replace(duration=0.02)
-    return export_run(spec, tmp_path_factory.mktemp("faults"))["closed_loop"]
+    """The closed-loop FMUs (FMI 2.0 and 3.0) of a 20 ms paper-like run."""
+    spec = RunSpec(duration=0.02, move_time=0.015)
+    plant_robot, _, _, sampled, _, ref, q0 = _prepare(spec)
+    law, out = controller_law(sampled), tmp_path_factory.mktemp("faults")
+    return {v: build_component_fmu(closed_loop_component(f"RVM1LoopFaults_fmi{v}", law, ref,
+                                                         plant_robot, q0, spec.h_max, spec.step,
+                                                         spec.duration), out, v)
+            for v in (2, 3)}
 
 
-def _in_subprocess(code: str):
-    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
-                          text=True, timeout=300)
+_OPEN = """
+import numpy as np
+from fmpy import extract, instantiate_fmu, read_model_description
+from fmpy.fmi1 import FMICallException
+path = {path!r}
+md = read_model_description(path)
+fmu = instantiate_fmu(extract(path), md, fmi_type="CoSimulation")
+if md.fmiVersion.startswith("2"):
+    fmu.setupExperiment(startTime=0.0)
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+"""
+
+
+def _in_subprocess(path, code: str):
+    """Run ``code`` on an initialised instance ``fmu`` of ``path`` (fmpy only) in a fresh process."""
+    script = _OPEN.format(path=str(path)) + textwrap.dedent(code)
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300)
+
+
+def _read(out):
+    """The verdict words the script printed, and the FMU's error messages (fmpy prints its
+    log as "[ERROR] ..."); the process must have exited cleanly."""
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    verdicts = [line.split()[0].rstrip(":") for line in lines
+                if line.startswith(("refused", "accepted", "then"))]
+    return verdicts, [line for line in lines if line.startswith("[ERROR]")]
 
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_a_serialized_state_with_a_negative_sample_counter_is_refused(closed_loop, version):
-    out = _in_subprocess(f"""
-        import numpy as np
-        from rvm1.scenarios.host import FMUError, FMUHost
-        with FMUHost({str(closed_loop[version])!r}, "loop") as host:
-            host.initialize({{}}, 0.0)
-            fmu = host.fmu
-            get = fmu.serializeFMUState if {version} == 3 else fmu.serializeFMUstate
-            put = fmu.deserializeFMUState if {version} == 3 else fmu.deSerializeFMUstate
-            states = []
-            for k in range(3):
-                state = host.get_state()
-                states.append(np.frombuffer(bytes(get(state)), dtype=np.uint8).copy())
-                host.free_state(state)
-                host.do_step(k * 1e-4, 1e-4)
-            words = [s[: len(s) // 8 * 8].view(np.int64) for s in states]
-            counter = np.flatnonzero((words[0] == 0) & (words[1] == 1) & (words[2] == 2))
-            assert counter.size >= 1, "no sample counter found in the serialized state"
-            for value in (-1, -10**9):
-                bad = words[2].copy()
-                bad[counter] = value
-                try:
-                    state = put(bad.view(np.uint8).tobytes())
-                    host.set_state(state)
-                    host.do_step(2e-4, 1e-4)
-                except FMUError as exc:
-                    print("refused:", exc)
-                else:
-                    print("accepted", value)
+    out = _in_subprocess(closed_loop[version], """
+        v3 = md.fmiVersion.startswith("3")
+        get = fmu.serializeFMUState if v3 else fmu.serializeFMUstate
+        put = fmu.deserializeFMUState if v3 else fmu.deSerializeFMUstate
+        state_of = fmu.getFMUState if v3 else fmu.getFMUstate
+        set_state = fmu.setFMUState if v3 else fmu.setFMUstate
+        states = []
+        for k in range(3):
+            states.append(np.frombuffer(bytes(get(state_of())), dtype=np.uint8).copy())
+            fmu.doStep(k * 1e-4, 1e-4)
+        words = [s[: len(s) // 8 * 8].view(np.int64) for s in states]
+        counter = np.flatnonzero((words[0] == 0) & (words[1] == 1) & (words[2] == 2))
+        assert counter.size >= 1, "no sample counter found in the serialized state"
+        for value in (-1, -10**9):
+            bad = words[2].copy()
+            bad[counter] = value
+            set_state(put(bad.view(np.uint8).tobytes()))
+            try:
+                fmu.doStep(2e-4, 1e-4)
+            except FMICallException as exc:
+                print("refused:", exc)
+            else:
+                print("accepted", value)
     """)
-    assert out.returncode == 0, out.stderr[-2000:]
-    lines = out.stdout.splitlines()
-    assert len(lines) == 2 and all(line.startswith("refused:") for line in lines), out.stdout
-    assert all("sample counter" in line and "negative" in line for line in lines), out.stdout
+    verdicts, log = _read(out)
+    assert verdicts == ["refused", "refused"], out.stdout
+    assert sum("sample counter" in m and "negative" in m for m in log) == 2, out.stdout
 
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_a_do_step_over_a_billion_samples_is_refused_at_once(closed_loop, version):
-    out = _in_subprocess(f"""
-        from rvm1.scenarios.host import FMUError, FMUHost
-        with FMUHost({str(closed_loop[version])!r}, "loop") as host:
-            host.initialize({{}}, 0.0)
-            for h in (1e5, 1e20):
-                try:
-                    host.do_step(0.0, h)
-                except FMUError as exc:
-                    print("refused:", exc)
-                else:
-                    print("accepted", h)
-            host.do_step(0.0, 1e-3)          # the instance is still usable
-            print("then stepped")
+    out = _in_subprocess(closed_loop[version], """
+        for h in (1e5, 1e20):
+            try:
+                fmu.doStep(0.0, h)
+            except FMICallException as exc:
+                print("refused:", exc)
+            else:
+                print("accepted", h)
+        fmu.doStep(0.0, 1e-3)          # the instance is still usable
+        print("then stepped")
     """)
-    assert out.returncode == 0, out.stderr[-2000:]
-    lines = out.stdout.splitlines()
-    assert lines[-1] == "then stepped" and len(lines) == 3, out.stdout
-    assert all(line.startswith("refused:") and "limit" in line for line in lines[:2]), out.stdout
+    verdicts, log = _read(out)
+    assert verdicts == ["refused", "refused", "then"], out.stdout
+    assert sum("limit 1000000" in m for m in log) == 2, out.stdout

@@ -28,9 +28,8 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 
-from rvm1.fmu_build import build_python_fmu
 from rvm1.fmu_interface import BY_NAME, vrs
-from rvm1.native_build import build_native_fmu, fmi_header_dir
+from rvm1.native_build import fmi_header_dir
 from rvm1.scenarios.host import FMUError, FMUHost
 
 HERE = Path(__file__).resolve().parent
@@ -99,13 +98,10 @@ DRIVER = textwrap.dedent(r'''
 
 
 @pytest.fixture(scope="session")
-def folders(tmp_path_factory):
+def folders(tmp_path_factory, plant_fmus):
     """Unpacked FMUs: pythonfmu FMI 2, native FMI 2 and 3 (cad), native FMI 2 (solid)."""
-    out = tmp_path_factory.mktemp("faults_fmu")
-    fmus = {"python": build_python_fmu("cad", out),
-            "native": build_native_fmu("cad", out, fmi_version=2),
-            "native3": build_native_fmu("cad", out, fmi_version=3),
-            "native_solid": build_native_fmu("solid", out, fmi_version=2)}
+    fmus = {"python": plant_fmus("python"), "native": plant_fmus("native"),
+            "native3": plant_fmus("native", "cad", 3), "native_solid": plant_fmus("native", "solid")}
     return {k: Path(extract(str(p), str(tmp_path_factory.mktemp(f"unzip_{k}"))))
             for k, p in fmus.items()}
 

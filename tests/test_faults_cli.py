@@ -15,8 +15,6 @@ from pathlib import Path
 
 import pytest
 
-from rvm1.fmu_build import build_python_fmu
-from rvm1.native_build import build_native_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,9 +38,8 @@ def rvm1(*args, timeout=300, cwd=None) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="session")
-def native_fmu_file(tmp_path_factory):
-    out = tmp_path_factory.mktemp("cli_fmu")
-    return build_native_fmu("cad", out, fmi_version=2)
+def native_fmu_file(plant_fmus):
+    return plant_fmus("native")
 
 
 @pytest.mark.slow
@@ -139,11 +136,9 @@ def test_interrupted_run_keeps_finished_runs_and_says_so(native_fmu_file, tmp_pa
 
 
 @pytest.fixture(scope="session")
-def fmu_files(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run_fmus")
-    return {"python": build_python_fmu("cad", out),
-            "native": build_native_fmu("cad", out, fmi_version=2),
-            "native3": build_native_fmu("cad", out, fmi_version=3)}
+def fmu_files(plant_fmus):
+    return {"python": plant_fmus("python"), "native": plant_fmus("native"),
+            "native3": plant_fmus("native", "cad", 3)}
 
 
 @pytest.mark.parametrize("kind", ["python", "native", "native3"])

@@ -37,11 +37,9 @@ N = len(VARIABLES)
 # ----------------------------------------------------------------------------- fixtures
 
 @pytest.fixture(scope="session")
-def native_fmus(tmp_path_factory):
+def native_fmus(plant_fmus):
     """{(set, version): path} of every native FMU, built once."""
-    out = tmp_path_factory.mktemp("native")
-    return {(s, v): build_native_fmu(params=s, out_dir=out, fmi_version=v)
-            for s in SETS for v in VERSIONS}
+    return {(s, v): plant_fmus("native", s, v) for s in SETS for v in VERSIONS}
 
 
 @pytest.fixture(scope="session")

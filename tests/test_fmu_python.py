@@ -44,9 +44,8 @@ TAU, Q, QD, QDD, P, RPY, G = (vrs(k) for k in ("tau", "q", "qd", "qdd", "p", "rp
 
 
 @pytest.fixture(scope="session")
-def fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fmu")
-    return {name: build_python_fmu(params=name, out_dir=out) for name in SETS}
+def fmus(plant_fmus):
+    return {name: plant_fmus("python", name) for name in SETS}
 
 
 @pytest.fixture(scope="session")

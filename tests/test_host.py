@@ -11,7 +11,6 @@ import pytest
 
 from rvm1 import dynamics, load
 from rvm1.fmu_interface import vrs
-from rvm1.native_build import build_native_fmu
 from rvm1.scenarios import FMUError, FMUHost, FMUPlant, RunSpec, run
 from rvm1.scenarios.host import ERROR
 
@@ -19,9 +18,8 @@ Q0 = np.array([0.4, 0.7, -1.1, 0.5, 0.3])
 
 
 @pytest.fixture(scope="module")
-def native(tmp_path_factory):
-    out = tmp_path_factory.mktemp("host_fmus")
-    return {v: build_native_fmu(params="cad", out_dir=out, fmi_version=v) for v in (2, 3)}
+def native(plant_fmus):
+    return {v: plant_fmus("native", "cad", v) for v in (2, 3)}
 
 
 @pytest.mark.parametrize("version", (2, 3))

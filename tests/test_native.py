@@ -12,7 +12,6 @@ import rvm1
 from rvm1 import dynamics, native
 from rvm1.controllers import PAPER_KD, PAPER_KP
 from rvm1.fmu_interface import BY_NAME, start_values, vrs
-from rvm1.native_build import build_native_fmu
 from rvm1.scenarios import RunSpec, ScenarioError, run
 from rvm1.scenarios.config import loads_scenario
 from rvm1.scenarios.host import FMUHost
@@ -276,9 +275,9 @@ def test_the_fast_loop_steps_any_plant_fmu_with_the_interface_here_the_pythonfmu
 
 # ------------------------------------------------------------ lazy qdd in the FMU
 
-def test_fmu_qdd_is_computed_when_read_and_follows_the_torque(tmp_path):
+def test_fmu_qdd_is_computed_when_read_and_follows_the_torque(plant_fmus):
     robot = rvm1.load("solid")
-    fmu = build_native_fmu("solid", out_dir=tmp_path)
+    fmu = plant_fmus("native", "solid")
     q0 = np.array([0.3, 0.5, -0.9, 0.4, 0.2])
     with FMUHost(fmu, "lazy") as host:
         host.initialize({**start_values(robot, q0=q0)})

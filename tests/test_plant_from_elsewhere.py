@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from rvm1.fmu_interface import start_values, vrs
-from rvm1.native_build import build_native_fmu
 from rvm1.parameters import load
 from rvm1.scenarios import RunSpec, run
 from rvm1.scenarios.host import FMUHost
@@ -60,8 +59,8 @@ def test_a_plant_fmu_from_elsewhere_changes_the_results_of_the_default_loop(wrap
     assert np.abs(_q(python) - _q(theirs)).max() <= 1e-12
 
 
-def test_fmi3_plant_fmus_get_the_fast_loop_with_the_fmi2_results(tmp_path):
-    fmi3 = build_native_fmu("cad", out_dir=tmp_path, fmi_version=3)
+def test_fmi3_plant_fmus_get_the_fast_loop_with_the_fmi2_results(plant_fmus):
+    fmi3 = plant_fmus("native", "cad", 3)
     spec = RunSpec(duration=0.2, move_time=0.15)
     fast3, slow3 = run(spec.replace(fmu=str(fmi3))), run(spec.replace(fmu=str(fmi3), loop="python"))
     fast2 = run(spec)

@@ -19,7 +19,6 @@ from rvm1 import dynamics, load
 from rvm1.controllers import INPUTS, LAYOUT, Sampled, pid_gravity
 from rvm1.controllers.signals import TAU
 from rvm1.fmu_interface import vrs
-from rvm1.native_build import build_native_fmu
 from rvm1.scenarios import FMUError, FMUHost, RunSpec, run
 
 H = 1e-3
@@ -217,9 +216,8 @@ def test_the_python_loop_splits_its_time_into_fmu_controller_and_runner():
 # ------------------------------------------------------------------ FMU rows
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bind_fmus")
-    return {v: build_native_fmu(params="cad", out_dir=out, fmi_version=v) for v in (2, 3)}
+def fmus(plant_fmus):
+    return {v: plant_fmus("native", "cad", v) for v in (2, 3)}
 
 
 @pytest.mark.parametrize("version", (2, 3))

@@ -23,9 +23,8 @@ PAPER = "scenarios/paper.toml"
 
 
 @pytest.fixture(scope="session")
-def fmu_file(tmp_path_factory):
-    from rvm1.fmu_build import build_python_fmu
-    return build_python_fmu(out_dir=tmp_path_factory.mktemp("fmu"))
+def fmu_file(plant_fmus):
+    return plant_fmus("python")
 
 
 @pytest.fixture(scope="module")

@@ -558,15 +558,9 @@ PAPER = Path(sw.__file__).resolve().parent / "paper.toml"
 
 
 @pytest.fixture(scope="session")
-def plant_fmu(tmp_path_factory):
-    """The native plant FMU (fast) if it can be built here, else the pythonfmu one."""
-    folder = tmp_path_factory.mktemp("fmu")
-    try:
-        from rvm1.native_build import build_native_fmu
-        return build_native_fmu(params="cad", out_dir=folder, fmi_version=2)
-    except Exception:  # the native builder or a C compiler missing: the tests still run
-        from rvm1.fmu_build import build_python_fmu
-        return build_python_fmu(params="cad", out_dir=folder)
+def plant_fmu(plant_fmus):
+    """The native plant FMU."""
+    return plant_fmus("native")
 
 
 def fmu_sweep(folder: Path, fmu: Path, extra: str = "") -> Path:
