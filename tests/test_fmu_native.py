@@ -142,10 +142,11 @@ def test_model_description_is_the_variable_table(native_fmus, params, version):
     cs = md.coSimulation
     assert not cs.needsExecutionTool and cs.canHandleVariableCommunicationStepSize
     assert (cs.canGetAndSetFMUstate, cs.canSerializeFMUstate) == (True, True)
-    # direct feedthrough: qdd depends on the torques and nothing else does
+    # direct feedthrough: qdd depends on the torques and nothing else does (the
+    # dependencies on the states are model exchange's: tests/test_model_exchange.py)
     tau = {BY_NAME[f"tau[{i}]"].vr for i in range(1, 6)}
     for out in md.outputs:
-        deps = {d.valueReference for d in out.dependencies}
+        deps = {d.valueReference for d in out.dependencies} & {v.vr for v in VARIABLES if v.causality == "input"}
         assert deps == (tau if out.variable.name.startswith("qdd[") else set())
     assert [u.variable.name for u in md.initialUnknowns] == \
         [v.name for v in VARIABLES if v.causality == "output"]
@@ -183,7 +184,7 @@ def test_sources_in_the_fmu_compile_to_an_equivalent_binary(unzipped, version, b
     if builder == "cc":
         if version == 2:
             files = [f.get("name") for f in
-                     ET.parse(folder / "modelDescription.xml").getroot().iter("File")]
+                     ET.parse(folder / "modelDescription.xml").getroot().find("CoSimulation").iter("File")]
         else:
             files = [f.get("name") for f in
                      ET.parse(folder / "sources" / "buildDescription.xml").getroot().iter("SourceFile")]

@@ -1,4 +1,5 @@
-/* FMI 2.0 co-simulation entry points over the shared core (fmu_core.c). */
+/* FMI 2.0 entry points over the shared core (fmu_core.c): co-simulation, and for the plant
+ * model exchange and directional derivatives too (FMU_HAS_MODEL_EXCHANGE). */
 #include <stdlib.h>
 #include <string.h>
 
@@ -43,12 +44,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (functions == NULL) return NULL;
     inst = fmu_instantiate(instanceName, fmuGUID, emit2, functions->componentEnvironment,
                            (void (*)(void))functions->logger, loggingOn, "fmi2Instantiate");
-    if (inst != NULL && fmuType != fmi2CoSimulation) {
-        fmu_log(inst, FMU_ERROR, LOG_ERROR,
-                "fmi2Instantiate: this FMU supports co-simulation only (fmuType fmi2CoSimulation)");
+    if (inst != NULL && fmuType != fmi2CoSimulation && !(FMU_HAS_MODEL_EXCHANGE && fmuType == fmi2ModelExchange)) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, FMU_HAS_MODEL_EXCHANGE
+                ? "fmi2Instantiate: fmuType %d is neither fmi2ModelExchange nor fmi2CoSimulation"
+                : "fmi2Instantiate: fmuType %d: this FMU supports co-simulation only (fmi2CoSimulation)",
+                (int)fmuType);
         fmu_free(inst);
         return NULL;
     }
+    if (inst != NULL) inst->model_exchange = fmuType == fmi2ModelExchange;
     return inst;
 }
 
@@ -164,65 +168,71 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         size_t nUnknown, const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 {
-    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
-    return STATUS(fmu_unsupported(INST, "fmi2GetDirectionalDerivative"));
+    return STATUS(fmu_get_derivative(INST, "fmi2GetDirectionalDerivative", vUnknown_ref, nUnknown, vKnown_ref,
+                                     nKnown, dvKnown, nKnown, dvUnknown, nUnknown, 0));
 }
 
-/* Model exchange: not provided (fmuType is checked at instantiation). */
-fmi2Status fmi2EnterEventMode(fmi2Component c) { return STATUS(fmu_unsupported(INST, "fmi2EnterEventMode")); }
+/* Model exchange: no events, no event indicators (numberOfEventIndicators = 0). */
+fmi2Status fmi2EnterEventMode(fmi2Component c)
+{
+    return STATUS(fmu_me_call(INST, "fmi2EnterEventMode", CALL_ENTER_EVENT));
+}
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo)
 {
-    (void)eventInfo;
-    return STATUS(fmu_unsupported(INST, "fmi2NewDiscreteStates"));
+    FmuStatus status = fmu_me_call(INST, "fmi2NewDiscreteStates", CALL_NEW_DISCRETE_STATES);
+    if (status == FMU_OK && eventInfo != NULL) {
+        eventInfo->newDiscreteStatesNeeded = fmi2False;
+        eventInfo->terminateSimulation = fmi2False;
+        eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
+        eventInfo->valuesOfContinuousStatesChanged = fmi2False;
+        eventInfo->nextEventTimeDefined = fmi2False;
+        eventInfo->nextEventTime = 0.0;
+    }
+    return STATUS(status);
 }
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
 {
-    return STATUS(fmu_unsupported(INST, "fmi2EnterContinuousTimeMode"));
+    return STATUS(fmu_me_call(INST, "fmi2EnterContinuousTimeMode", CALL_ENTER_CONTINUOUS));
 }
 
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation)
 {
-    (void)noSetFMUStatePriorToCurrentPoint, (void)enterEventMode, (void)terminateSimulation;
-    return STATUS(fmu_unsupported(INST, "fmi2CompletedIntegratorStep"));
+    FmuStatus status = fmu_me_call(INST, "fmi2CompletedIntegratorStep", CALL_COMPLETED_STEP);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (status == FMU_OK && enterEventMode != NULL) *enterEventMode = fmi2False;
+    if (status == FMU_OK && terminateSimulation != NULL) *terminateSimulation = fmi2False;
+    return STATUS(status);
 }
 
-fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
-{
-    (void)time;
-    return STATUS(fmu_unsupported(INST, "fmi2SetTime"));
-}
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) { return STATUS(fmu_set_time(INST, "fmi2SetTime", time)); }
 
 fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx)
 {
-    (void)x, (void)nx;
-    return STATUS(fmu_unsupported(INST, "fmi2SetContinuousStates"));
+    return STATUS(fmu_set_states(INST, "fmi2SetContinuousStates", x, nx));
 }
 
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx)
 {
-    (void)derivatives, (void)nx;
-    return STATUS(fmu_unsupported(INST, "fmi2GetDerivatives"));
+    return STATUS(fmu_get_state_derivatives(INST, "fmi2GetDerivatives", derivatives, nx));
 }
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni)
 {
-    (void)eventIndicators, (void)ni;
-    return STATUS(fmu_unsupported(INST, "fmi2GetEventIndicators"));
+    (void)eventIndicators;
+    return STATUS(fmu_get_event_indicators(INST, "fmi2GetEventIndicators", ni));
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)
 {
-    (void)x, (void)nx;
-    return STATUS(fmu_unsupported(INST, "fmi2GetContinuousStates"));
+    return STATUS(fmu_get_states(INST, "fmi2GetContinuousStates", x, nx));
 }
 
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx)
 {
-    (void)x_nominal, (void)nx;
-    return STATUS(fmu_unsupported(INST, "fmi2GetNominalsOfContinuousStates"));
+    return STATUS(fmu_get_nominals(INST, "fmi2GetNominalsOfContinuousStates", x_nominal, nx));
 }
 
 /* Co-simulation */

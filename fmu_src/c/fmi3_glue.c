@@ -1,4 +1,5 @@
-/* FMI 3.0 co-simulation entry points over the shared core (fmu_core.c).
+/* FMI 3.0 entry points over the shared core (fmu_core.c): co-simulation, and for the plant
+ * model exchange and directional and adjoint derivatives too (FMU_HAS_MODEL_EXCHANGE).
  *
  * Just over 400 lines: FMI 3.0 has one entry point per variable type and per mode, each
  * a few lines mapping onto the core; they are listed in the order of fmi3Functions.h. */
@@ -43,12 +44,18 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage)
 {
-    (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
-    if (logMessage)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
-    (void)instanceName;
-    return NULL;
+    FmuInstance *inst;
+    (void)resourcePath, (void)visible;
+    if (!FMU_HAS_MODEL_EXCHANGE) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
+        return NULL;
+    }
+    inst = fmu_instantiate(instanceName, instantiationToken, emit3, instanceEnvironment,
+                           (void (*)(void))logMessage, loggingOn, "fmi3InstantiateModelExchange");
+    if (inst != NULL) inst->model_exchange = 1;
+    return inst;
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
@@ -109,7 +116,9 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance)
 {
-    return STATUS(fmu_unsupported(INST, "fmi3EnterEventMode"));
+    /* model exchange only: the co-simulation FMU has hasEventMode = false */
+    if (INST && !INST->model_exchange) return STATUS(fmu_unsupported(INST, "fmi3EnterEventMode"));
+    return STATUS(fmu_me_call(INST, "fmi3EnterEventMode", CALL_ENTER_EVENT));
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) { return STATUS(fmu_terminate(INST, "fmi3Terminate")); }
@@ -240,18 +249,17 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
     return STATUS(fmu_deserialize(INST, "fmi3DeserializeFMUState", serializedState, size, FMUState));
 }
 
-#define DERIVATIVE(fn)                                                                                 \
+#define DERIVATIVE(fn, adjoint)                                                                        \
     fmi3Status fn(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,        \
                   const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, \
                   fmi3Float64 sensitivity[], size_t nSensitivity)                                      \
     {                                                                                                  \
-        (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed;         \
-        (void)sensitivity, (void)nSensitivity;                                                         \
-        return STATUS(fmu_unsupported(INST, #fn));                                                     \
+        return STATUS(fmu_get_derivative(INST, #fn, unknowns, nUnknowns, knowns, nKnowns, seed, nSeed,  \
+                                         sensitivity, nSensitivity, adjoint));                         \
     }
 
-DERIVATIVE(fmi3GetDirectionalDerivative)
-DERIVATIVE(fmi3GetAdjointDerivative)
+DERIVATIVE(fmi3GetDirectionalDerivative, 0)
+DERIVATIVE(fmi3GetAdjointDerivative, 1)
 
 /* Functions without arguments beyond the instance that this FMU does not provide. */
 #define UNSUPPORTED(fn) \
@@ -260,7 +268,11 @@ DERIVATIVE(fmi3GetAdjointDerivative)
 UNSUPPORTED(fmi3EnterConfigurationMode)
 UNSUPPORTED(fmi3ExitConfigurationMode)
 UNSUPPORTED(fmi3EvaluateDiscreteStates)
-UNSUPPORTED(fmi3EnterContinuousTimeMode)
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
+{
+    return STATUS(fmu_me_call(INST, "fmi3EnterContinuousTimeMode", CALL_ENTER_CONTINUOUS));
+}
 
 fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                                   size_t nValueReferences, fmi3Float64 intervals[],
@@ -322,54 +334,81 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
     return STATUS(fmu_unsupported(INST, "fmi3SetShiftFraction"));
 }
 
+/* Model exchange: no events, no event indicators, no discrete states. */
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
                                     fmi3Boolean *terminateSimulation,
                                     fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged,
                                     fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime)
 {
-    (void)discreteStatesNeedUpdate, (void)terminateSimulation, (void)nominalsOfContinuousStatesChanged;
-    (void)valuesOfContinuousStatesChanged, (void)nextEventTimeDefined, (void)nextEventTime;
-    return STATUS(fmu_unsupported(INST, "fmi3UpdateDiscreteStates"));
+    FmuStatus status = fmu_me_call(INST, "fmi3UpdateDiscreteStates", CALL_NEW_DISCRETE_STATES);
+    if (status != FMU_OK) return STATUS(status);
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;
+    if (nextEventTime) *nextEventTime = 0.0;
+    return fmi3OK;
 }
 
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
 {
-    (void)noSetFMUStatePriorToCurrentPoint, (void)enterEventMode, (void)terminateSimulation;
-    return STATUS(fmu_unsupported(INST, "fmi3CompletedIntegratorStep"));
+    FmuStatus status = fmu_me_call(INST, "fmi3CompletedIntegratorStep", CALL_COMPLETED_STEP);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (status == FMU_OK && enterEventMode) *enterEventMode = fmi3False;
+    if (status == FMU_OK && terminateSimulation) *terminateSimulation = fmi3False;
+    return STATUS(status);
 }
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
 {
-    (void)time;
-    return STATUS(fmu_unsupported(INST, "fmi3SetTime"));
+    return STATUS(fmu_set_time(INST, "fmi3SetTime", time));
 }
 
-/* Model-exchange state access: a co-simulation FMU exposes no continuous states. */
-#define STATE_ARRAY(fn, qual)                                                                          \
-    fmi3Status fn(fmi3Instance instance, qual fmi3Float64 x[], size_t n)                               \
-    {                                                                                                  \
-        (void)x, (void)n;                                                                              \
-        return STATUS(fmu_unsupported(INST, #fn));                                                     \
-    }
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t n)
+{
+    return STATUS(fmu_set_states(INST, "fmi3SetContinuousStates", x, n));
+}
 
-STATE_ARRAY(fmi3SetContinuousStates, const)
-STATE_ARRAY(fmi3GetContinuousStateDerivatives, )
-STATE_ARRAY(fmi3GetEventIndicators, )
-STATE_ARRAY(fmi3GetContinuousStates, )
-STATE_ARRAY(fmi3GetNominalsOfContinuousStates, )
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[], size_t n)
+{
+    return STATUS(fmu_get_state_derivatives(INST, "fmi3GetContinuousStateDerivatives", derivatives, n));
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t n)
+{
+    (void)eventIndicators;
+    return STATUS(fmu_get_event_indicators(INST, "fmi3GetEventIndicators", n));
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t n)
+{
+    return STATUS(fmu_get_states(INST, "fmi3GetContinuousStates", x, n));
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t n)
+{
+    return STATUS(fmu_get_nominals(INST, "fmi3GetNominalsOfContinuousStates", nominals, n));
+}
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)
 {
-    (void)nEventIndicators;
-    return STATUS(fmu_unsupported(INST, "fmi3GetNumberOfEventIndicators"));
+    if (!FMU_HAS_MODEL_EXCHANGE) return STATUS(fmu_unsupported(INST, "fmi3GetNumberOfEventIndicators"));
+    if (fmu_check(INST, "fmi3GetNumberOfEventIndicators", CALL_GET_NOMINALS)) return fmi3Error;
+    if (nEventIndicators == NULL) return fmi3Error;
+    *nEventIndicators = 0;
+    return fmi3OK;
 }
 
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates)
 {
-    (void)nContinuousStates;
-    return STATUS(fmu_unsupported(INST, "fmi3GetNumberOfContinuousStates"));
+    if (!FMU_HAS_MODEL_EXCHANGE) return STATUS(fmu_unsupported(INST, "fmi3GetNumberOfContinuousStates"));
+    if (fmu_check(INST, "fmi3GetNumberOfContinuousStates", CALL_GET_NOMINALS)) return fmi3Error;
+    if (nContinuousStates == NULL) return fmi3Error;
+    *nContinuousStates = RVM1_NX;
+    return fmi3OK;
 }
 
 fmi3Status fmi3EnterStepMode(fmi3Instance instance)

@@ -30,14 +30,24 @@ static const int ALLOWED[N_CALLS] = {
     [CALL_SETUP_EXPERIMENT] = ST_INSTANTIATED,
     [CALL_ENTER_INIT] = ST_INSTANTIATED,
     [CALL_EXIT_INIT] = ST_INIT,
-    [CALL_TERMINATE] = ST_STEP | ST_ERROR,
+    [CALL_TERMINATE] = ST_STEP | ST_EVENT | ST_CONT | ST_ERROR,
     [CALL_RESET] = ST_ANY,
-    [CALL_GET_REAL] = ST_INIT | ST_STEP | ST_TERMINATED | ST_ERROR,
-    [CALL_SET_REAL] = ST_INSTANTIATED | ST_INIT | ST_STEP,
+    [CALL_GET_REAL] = ST_INIT | ST_STEP | ST_EVENT | ST_CONT | ST_TERMINATED | ST_ERROR,
+    [CALL_SET_REAL] = ST_INSTANTIATED | ST_INIT | ST_STEP | ST_EVENT | ST_CONT,
     [CALL_OTHER_TYPE] = ST_ANY,
     [CALL_DO_STEP] = ST_STEP,
     [CALL_FMU_STATE] = ST_ANY,
     [CALL_GET_STATUS] = ST_ANY,
+    /* model exchange (FMI 2.0 section 3.2.3, FMI 3.0 section 3.2) */
+    [CALL_NEW_DISCRETE_STATES] = ST_EVENT,
+    [CALL_ENTER_CONTINUOUS] = ST_EVENT,
+    [CALL_ENTER_EVENT] = ST_EVENT | ST_CONT,
+    [CALL_COMPLETED_STEP] = ST_CONT,
+    [CALL_SET_TIME] = ST_EVENT | ST_CONT,
+    [CALL_SET_STATES] = ST_EVENT | ST_CONT,
+    [CALL_GET_STATES] = ST_INIT | ST_EVENT | ST_CONT | ST_TERMINATED | ST_ERROR,
+    [CALL_GET_NOMINALS] = ST_ANY,
+    [CALL_DERIVATIVE] = ST_INIT | ST_STEP | ST_EVENT | ST_CONT | ST_TERMINATED | ST_ERROR,
 };
 
 static const char *mode_name(int mode)
@@ -48,6 +58,8 @@ static const char *mode_name(int mode)
     case ST_STEP: return "Step Mode";
     case ST_TERMINATED: return "Terminated";
     case ST_ERROR: return "Error";
+    case ST_EVENT: return "Event Mode";
+    case ST_CONT: return "Continuous-Time Mode";
     default: return "unknown";
     }
 }
@@ -174,7 +186,7 @@ FmuStatus fmu_check(FmuInstance *inst, const char *fn, FmuCall call)
 FmuStatus fmu_unsupported(FmuInstance *inst, const char *fn)
 {
     if (inst == NULL) return FMU_ERROR;
-    return fail(inst, fn, "not supported by this co-simulation FMU");
+    return fail(inst, fn, "not supported by this FMU");
 }
 
 FmuStatus fmu_set_debug_logging(FmuInstance *inst, const char *fn, int on, size_t n,
@@ -227,7 +239,8 @@ FmuStatus fmu_exit_init(FmuInstance *inst, const char *fn)
         fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: invalid parameter: %s", fn, msg);
         return FMU_ERROR;
     }
-    inst->d.mode = ST_STEP;
+    /* model exchange leaves initialization into Event Mode, co-simulation into Step Mode */
+    inst->d.mode = inst->model_exchange ? ST_EVENT : ST_STEP;
     inst->d.outputs_valid = 0;
     return FMU_OK;
 }
@@ -346,7 +359,7 @@ FmuStatus fmu_set_real(FmuInstance *inst, const char *fn, const unsigned int vr[
                     fn, RVM1_NAMES[vr[i]], vr[i]);
             return FMU_ERROR;
         }
-        if (causality == RVM1_PARAMETER && inst->d.mode == ST_STEP) {
+        if (causality == RVM1_PARAMETER && (inst->d.mode & (ST_STEP | ST_EVENT | ST_CONT))) {
             fmu_log(inst, FMU_ERROR, LOG_ERROR,
                     "%s: %s (value reference %u) is a fixed parameter and cannot be set after "
                     "initialization", fn, RVM1_NAMES[vr[i]], vr[i]);
@@ -409,7 +422,8 @@ static int valid_data(const FmuData *d)
     return d->magic == STATE_MAGIC && d->n_variables == RVM1_N_VARIABLES
            && memchr(d->token, '\0', sizeof d->token) != NULL && strcmp(d->token, RVM1_TOKEN) == 0
            && (d->mode == ST_INSTANTIATED || d->mode == ST_INIT || d->mode == ST_STEP
-               || d->mode == ST_TERMINATED || d->mode == ST_ERROR);
+               || d->mode == ST_TERMINATED || d->mode == ST_ERROR || d->mode == ST_EVENT
+               || d->mode == ST_CONT);
 }
 
 FmuStatus fmu_get_state(FmuInstance *inst, const char *fn, void **state)
@@ -490,3 +504,241 @@ FmuStatus fmu_deserialize(FmuInstance *inst, const char *fn, const unsigned char
     memcpy(*state, &data, sizeof data);
     return FMU_OK;
 }
+
+/* --------------------------------------------------- model exchange and derivatives */
+
+#ifdef RVM1_MODEL_EXCHANGE
+
+FmuStatus fmu_me_call(FmuInstance *inst, const char *fn, FmuCall call)
+{
+    if (fmu_check(inst, fn, call)) return FMU_ERROR;
+    if (call == CALL_ENTER_CONTINUOUS) inst->d.mode = ST_CONT;
+    if (call == CALL_ENTER_EVENT) inst->d.mode = ST_EVENT;
+    return FMU_OK;
+}
+
+FmuStatus fmu_set_time(FmuInstance *inst, const char *fn, double t)
+{
+    if (fmu_check(inst, fn, CALL_SET_TIME)) return FMU_ERROR;
+    if (!isfinite(t)) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: time must be finite, got %.17g s", fn, t);
+        return FMU_ERROR;
+    }
+    inst->d.time = t; /* the dynamics are autonomous: outputs stay valid */
+    return FMU_OK;
+}
+
+static FmuStatus check_states(FmuInstance *inst, const char *fn, const void *x, size_t nx)
+{
+    if (nx != RVM1_NX) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: nx = %lu, but the FMU has %d continuous states "
+                "(q[1..%d], qd[1..%d])", fn, (unsigned long)nx, RVM1_NX, RVM1_NJ, RVM1_NJ);
+        return FMU_ERROR;
+    }
+    if (x == NULL) return fail(inst, fn, "the state array is NULL");
+    return FMU_OK;
+}
+
+FmuStatus fmu_set_states(FmuInstance *inst, const char *fn, const double x[], size_t nx)
+{
+    int i;
+    if (fmu_check(inst, fn, CALL_SET_STATES) || check_states(inst, fn, x, nx)) return FMU_ERROR;
+    for (i = 0; i < RVM1_NX; i++)
+        if (!isfinite(x[i])) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: x[%d] (%s) = %.17g is not finite; the states "
+                    "were left unchanged", fn, i, RVM1_NAMES[i < RVM1_NJ ? VR_q[i] : VR_qd[i - RVM1_NJ]],
+                    x[i]);
+            return FMU_ERROR;
+        }
+    for (i = 0; i < RVM1_NJ; i++) {
+        inst->d.model.q[i] = x[i];
+        inst->d.model.qd[i] = x[RVM1_NJ + i];
+    }
+    inst->d.outputs_valid = 0;
+    return FMU_OK;
+}
+
+/* The state vector is the outputs q, qd, and its derivative the outputs qd, qdd. */
+static FmuStatus read_pairs(FmuInstance *inst, const char *fn, double out[], size_t nx,
+                            const unsigned int *first, const unsigned int *second, int want_qdd)
+{
+    int i;
+    if (fmu_check(inst, fn, CALL_GET_STATES) || check_states(inst, fn, out, nx)) return FMU_ERROR;
+    if (update_outputs(inst, fn, want_qdd)) return FMU_ERROR;
+    for (i = 0; i < RVM1_NJ; i++) {
+        out[i] = inst->d.values[first[i]];
+        out[RVM1_NJ + i] = inst->d.values[second[i]];
+    }
+    return FMU_OK;
+}
+
+FmuStatus fmu_get_states(FmuInstance *inst, const char *fn, double x[], size_t nx)
+{
+    return read_pairs(inst, fn, x, nx, VR_q, VR_qd, 0);
+}
+
+FmuStatus fmu_get_state_derivatives(FmuInstance *inst, const char *fn, double dx[], size_t nx)
+{
+    return read_pairs(inst, fn, dx, nx, VR_qd, VR_qdd, 1);
+}
+
+FmuStatus fmu_get_nominals(FmuInstance *inst, const char *fn, double x[], size_t nx)
+{
+    int i;
+    if (fmu_check(inst, fn, CALL_GET_NOMINALS) || check_states(inst, fn, x, nx)) return FMU_ERROR;
+    for (i = 0; i < RVM1_NX; i++) x[i] = 1.0; /* 1 rad, 1 rad/s: joint motions are of that order */
+    return FMU_OK;
+}
+
+FmuStatus fmu_get_event_indicators(FmuInstance *inst, const char *fn, size_t n)
+{
+    if (fmu_check(inst, fn, CALL_GET_STATES)) return FMU_ERROR;
+    if (n != 0) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: %lu event indicators asked for; the FMU has none", fn,
+                (unsigned long)n);
+        return FMU_ERROR;
+    }
+    return FMU_OK;
+}
+
+/* Seed slot of a known: 0..4 q, 5..9 qd, 10..14 tau; -1 if it is none of them. */
+static int known_slot(unsigned int vr)
+{
+    int i;
+    for (i = 0; i < RVM1_NJ; i++) {
+        if (vr == VR_q[i]) return i;
+        if (vr == VR_qd[i]) return RVM1_NJ + i;
+        if (vr == VR_tau[i]) return 2 * RVM1_NJ + i;
+    }
+    return -1;
+}
+
+/* dvalues = d(every output)/d(q, qd, tau) . seed (seed by known_slot). */
+static FmuStatus directional(FmuInstance *inst, const char *fn, const double seed[3 * RVM1_NJ],
+                             double dvalues[RVM1_N_VARIABLES])
+{
+    char msg[MESSAGE_SIZE];
+    if (model_directional(&inst->d.model, inst->d.values, seed, seed + RVM1_NJ, seed + 2 * RVM1_NJ,
+                          dvalues, msg, sizeof msg) != MODEL_OK) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: %s", fn, msg);
+        return FMU_ERROR;
+    }
+    return FMU_OK;
+}
+
+static FmuStatus undefined_derivative(FmuInstance *inst, const char *fn, unsigned int vr)
+{
+    fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: the derivative of %s is not defined at this state "
+            "(roll and yaw at pitch = +-90 deg)", fn, RVM1_NAMES[vr]);
+    return FMU_ERROR;
+}
+
+FmuStatus fmu_get_derivative(FmuInstance *inst, const char *fn, const unsigned int unknowns[],
+                             size_t nunknowns, const unsigned int knowns[], size_t nknowns,
+                             const double seed[], size_t nseed, double sens[], size_t nsens, int adjoint)
+{
+    double dvalues[RVM1_N_VARIABLES], s[3 * RVM1_NJ];
+    size_t i, k;
+    if (fmu_check(inst, fn, CALL_DERIVATIVE)) return FMU_ERROR;
+    if (nseed != (adjoint ? nunknowns : nknowns) || nsens != (adjoint ? nknowns : nunknowns)) {
+        fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: %lu seeds and %lu sensitivities for %lu unknowns "
+                "and %lu knowns (all variables are scalars)", fn, (unsigned long)nseed,
+                (unsigned long)nsens, (unsigned long)nunknowns, (unsigned long)nknowns);
+        return FMU_ERROR;
+    }
+    if ((nunknowns > 0 && unknowns == NULL) || (nknowns > 0 && knowns == NULL)
+        || (nseed > 0 && seed == NULL) || (nsens > 0 && sens == NULL))
+        return fail(inst, fn, "unknowns, knowns, seed or sensitivity is NULL");
+    for (i = 0; i < nunknowns; i++)
+        if (unknowns[i] >= RVM1_N_VARIABLES || RVM1_CAUSALITY[unknowns[i]] != RVM1_OUTPUT) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: unknown value reference %u is not an output "
+                    "(the derivatives q, qd, qdd are outputs)", fn, unknowns[i]);
+            return FMU_ERROR;
+        }
+    for (k = 0; k < nknowns; k++)
+        if (known_slot(knowns[k]) < 0) {
+            fmu_log(inst, FMU_ERROR, LOG_ERROR, "%s: known value reference %u is not a state "
+                    "(q[i], qd[i]) or an input (tau[i])", fn, knowns[k]);
+            return FMU_ERROR;
+        }
+    /* the model data follow q0, qd0 during initialization */
+    if (update_outputs(inst, fn, 0)) return FMU_ERROR;
+    if (!adjoint) {
+        memset(s, 0, sizeof s);
+        for (k = 0; k < nknowns; k++) s[known_slot(knowns[k])] += seed[k];
+        if (directional(inst, fn, s, dvalues)) return FMU_ERROR;
+        for (i = 0; i < nunknowns; i++) {
+            if (!isfinite(dvalues[unknowns[i]])) return undefined_derivative(inst, fn, unknowns[i]);
+            sens[i] = dvalues[unknowns[i]];
+        }
+        return FMU_OK;
+    }
+    /* adjoint: one forward pass per known, sens_k = sum_i seed_i dunknown_i/dknown_k */
+    for (k = 0; k < nknowns; k++) {
+        double acc = 0.0;
+        memset(s, 0, sizeof s);
+        s[known_slot(knowns[k])] = 1.0;
+        if (directional(inst, fn, s, dvalues)) return FMU_ERROR;
+        for (i = 0; i < nunknowns; i++) {
+            if (!isfinite(dvalues[unknowns[i]])) return undefined_derivative(inst, fn, unknowns[i]);
+            acc += seed[i] * dvalues[unknowns[i]];
+        }
+        sens[k] = acc;
+    }
+    return FMU_OK;
+}
+
+#else /* a component FMU: co-simulation only */
+
+FmuStatus fmu_me_call(FmuInstance *inst, const char *fn, FmuCall call)
+{
+    (void)call;
+    return fmu_unsupported(inst, fn);
+}
+
+FmuStatus fmu_set_time(FmuInstance *inst, const char *fn, double t)
+{
+    (void)t;
+    return fmu_unsupported(inst, fn);
+}
+
+FmuStatus fmu_set_states(FmuInstance *inst, const char *fn, const double x[], size_t nx)
+{
+    (void)x, (void)nx;
+    return fmu_unsupported(inst, fn);
+}
+
+FmuStatus fmu_get_states(FmuInstance *inst, const char *fn, double x[], size_t nx)
+{
+    (void)x, (void)nx;
+    return fmu_unsupported(inst, fn);
+}
+
+FmuStatus fmu_get_state_derivatives(FmuInstance *inst, const char *fn, double dx[], size_t nx)
+{
+    (void)dx, (void)nx;
+    return fmu_unsupported(inst, fn);
+}
+
+FmuStatus fmu_get_nominals(FmuInstance *inst, const char *fn, double x[], size_t nx)
+{
+    (void)x, (void)nx;
+    return fmu_unsupported(inst, fn);
+}
+
+FmuStatus fmu_get_event_indicators(FmuInstance *inst, const char *fn, size_t n)
+{
+    (void)n;
+    return fmu_unsupported(inst, fn);
+}
+
+FmuStatus fmu_get_derivative(FmuInstance *inst, const char *fn, const unsigned int unknowns[],
+                             size_t nunknowns, const unsigned int knowns[], size_t nknowns,
+                             const double seed[], size_t nseed, double sens[], size_t nsens, int adjoint)
+{
+    (void)unknowns, (void)nunknowns, (void)knowns, (void)nknowns, (void)seed, (void)nseed;
+    (void)sens, (void)nsens, (void)adjoint;
+    return fmu_unsupported(inst, fn);
+}
+
+#endif

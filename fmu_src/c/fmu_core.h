@@ -24,8 +24,19 @@ enum {
     ST_STEP = 1 << 2,
     ST_TERMINATED = 1 << 3,
     ST_ERROR = 1 << 4,
-    ST_ANY = (1 << 5) - 1
+    ST_EVENT = 1 << 5, /* model exchange: Event Mode */
+    ST_CONT = 1 << 6,  /* model exchange: Continuous-Time Mode */
+    ST_ANY = (1 << 7) - 1
 };
+
+/* The plant (fmu_variables.h defines RVM1_MODEL_EXCHANGE) also offers model exchange with
+ * the states x = (q, qd) and exact directional derivatives; for the other FMUs the ME
+ * and derivative functions below refuse as unsupported. */
+#ifdef RVM1_MODEL_EXCHANGE
+#define FMU_HAS_MODEL_EXCHANGE 1
+#else
+#define FMU_HAS_MODEL_EXCHANGE 0
+#endif
 
 /* The core's FMI calls, each with one entry in the call-sequence table of fmu_core.c
  * (the states it is allowed in, in the manner of the Reference FMUs' state masks). */
@@ -42,6 +53,15 @@ typedef enum {
     CALL_DO_STEP,
     CALL_FMU_STATE,  /* get, set, free, serialize, deserialize an FMU state */
     CALL_GET_STATUS,
+    CALL_NEW_DISCRETE_STATES, /* model exchange from here on */
+    CALL_ENTER_CONTINUOUS,
+    CALL_ENTER_EVENT,
+    CALL_COMPLETED_STEP,
+    CALL_SET_TIME,
+    CALL_SET_STATES,
+    CALL_GET_STATES,     /* continuous states and their derivatives */
+    CALL_GET_NOMINALS,
+    CALL_DERIVATIVE,     /* directional and adjoint derivatives (ME and CS) */
     N_CALLS
 } FmuCall;
 
@@ -70,6 +90,14 @@ enum { LOG_ERROR = 1 << 0, LOG_WARNING = 1 << 1, LOG_CALLS = 1 << 2, LOG_ALL = (
 #define fmu_setup_experiment RVM1_NAME(fmu_setup_experiment)
 #define fmu_terminate RVM1_NAME(fmu_terminate)
 #define fmu_unsupported RVM1_NAME(fmu_unsupported)
+#define fmu_me_call RVM1_NAME(fmu_me_call)
+#define fmu_set_time RVM1_NAME(fmu_set_time)
+#define fmu_set_states RVM1_NAME(fmu_set_states)
+#define fmu_get_states RVM1_NAME(fmu_get_states)
+#define fmu_get_state_derivatives RVM1_NAME(fmu_get_state_derivatives)
+#define fmu_get_nominals RVM1_NAME(fmu_get_nominals)
+#define fmu_get_event_indicators RVM1_NAME(fmu_get_event_indicators)
+#define fmu_get_derivative RVM1_NAME(fmu_get_derivative)
 
 struct FmuInstance;
 /* Hands a formatted message to the importer's logger (written per FMI version). */
@@ -99,6 +127,7 @@ typedef struct FmuInstance {
     void *host_env;
     void (*host_fn)(void);
     int log_mask;
+    int model_exchange;  /* instantiated for model exchange (else co-simulation) */
     FmuStateLink states; /* circular list head of the live FMU states */
     FmuData d;
 } FmuInstance;
@@ -133,6 +162,29 @@ RVM1_INTERNAL FmuStatus fmu_set_real(FmuInstance *inst, const char *fn, const un
 RVM1_INTERNAL FmuStatus fmu_no_such_type(FmuInstance *inst, const char *fn, const unsigned int vr[], size_t nvr);
 
 RVM1_INTERNAL FmuStatus fmu_do_step(FmuInstance *inst, const char *fn, double t, double h);
+
+/* Model exchange (FMI 2.0 section 3, FMI 3.0 section 3). The FMU has no events: new
+ * discrete states report nothing to do, a completed integrator step never asks for event
+ * mode; the calls only move through the modes. call is one of CALL_NEW_DISCRETE_STATES,
+ * CALL_ENTER_CONTINUOUS, CALL_ENTER_EVENT, CALL_COMPLETED_STEP. */
+RVM1_INTERNAL FmuStatus fmu_me_call(FmuInstance *inst, const char *fn, FmuCall call);
+RVM1_INTERNAL FmuStatus fmu_set_time(FmuInstance *inst, const char *fn, double t);
+/* x = (q[1..5] [rad], qd[1..5] [rad/s]); nx must be the number of states. */
+RVM1_INTERNAL FmuStatus fmu_set_states(FmuInstance *inst, const char *fn, const double x[], size_t nx);
+RVM1_INTERNAL FmuStatus fmu_get_states(FmuInstance *inst, const char *fn, double x[], size_t nx);
+/* dx = (qd [rad/s], qdd [rad/s2]) at the current state and inputs. */
+RVM1_INTERNAL FmuStatus fmu_get_state_derivatives(FmuInstance *inst, const char *fn, double dx[], size_t nx);
+RVM1_INTERNAL FmuStatus fmu_get_nominals(FmuInstance *inst, const char *fn, double x[], size_t nx);
+/* The FMU has no event indicators: only n = 0 is accepted. */
+RVM1_INTERNAL FmuStatus fmu_get_event_indicators(FmuInstance *inst, const char *fn, size_t n);
+/* Directional (adjoint = 0: sens = J seed, nseed = nknowns, nsens = nunknowns) or adjoint
+ * (adjoint = 1: sens = J^T seed, nseed = nunknowns, nsens = nknowns) derivative of the
+ * outputs `unknowns` with respect to the states and inputs `knowns` (value references;
+ * a known q[i] or qd[i] is the state, tau[i] the input). Exact (model_directional). */
+RVM1_INTERNAL FmuStatus fmu_get_derivative(FmuInstance *inst, const char *fn, const unsigned int unknowns[],
+                                           size_t nunknowns, const unsigned int knowns[], size_t nknowns,
+                                           const double seed[], size_t nseed, double sens[], size_t nsens,
+                                           int adjoint);
 
 RVM1_INTERNAL FmuStatus fmu_get_state(FmuInstance *inst, const char *fn, void **state);
 RVM1_INTERNAL FmuStatus fmu_set_state(FmuInstance *inst, const char *fn, const void *state);

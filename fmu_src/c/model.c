@@ -32,9 +32,6 @@
 #define RVM1_MAX_SUBSTEPS 1000000.0
 
 static const char *const LINK_NAMES[RVM1_NJ] = {"waist", "upper_arm", "forearm", "wrist", "hand"};
-/* Link twist alpha_ij of Table I (0, 90, 0, 0, 90 deg), as exact cosines and sines. */
-static const double CA[RVM1_NJ] = {1.0, 0.0, 1.0, 1.0, 0.0};
-static const double SA[RVM1_NJ] = {0.0, 1.0, 0.0, 0.0, 1.0};
 
 typedef struct {
     double R[RVM1_NJ][3][3]; /* link rotations in F */
@@ -123,7 +120,7 @@ static void frames(const Rvm1Params *p, const double q[RVM1_NJ], Frames *f)
     int j, r, k;
     for (j = 0; j < RVM1_NJ; j++) {
         double c = cos(q[j]), s = sin(q[j]);
-        double ca = CA[j], sa = SA[j];
+        double ca = RVM1_CA[j], sa = RVM1_SA[j];
         /* R_x(alpha) R_z(theta) written out (paper eq. 2); S_j lies along the new z */
         const double local[3][3] = {{c, -s, 0.0}, {s * ca, c * ca, -sa}, {s * sa, c * sa, ca}};
         const double offset[3] = {a[j], -sa * S[j], ca * S[j]};
@@ -258,20 +255,11 @@ static void gravity_of_frames(const Rvm1Params *p, const Frames *f, double G[RVM
     }
 }
 
-/* qdd from M qdd = tau - h by Cholesky; returns 0, or -1 if M is not positive definite. */
-static int forward_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],
-                            const double tau[RVM1_NJ], double qdd[RVM1_NJ], double G_out[RVM1_NJ])
+/* x = M^-1 b by Cholesky (b is overwritten); returns 0, or -1 if M is not positive definite. */
+static int cholesky_solve(const double M[RVM1_NJ][RVM1_NJ], double b[RVM1_NJ], double x[RVM1_NJ])
 {
-    Frames f;
-    double M[RVM1_NJ][RVM1_NJ], L[RVM1_NJ][RVM1_NJ], Cqd[RVM1_NJ], G[RVM1_NJ], b[RVM1_NJ];
+    double L[RVM1_NJ][RVM1_NJ];
     int i, j, k;
-    frames(p, q, &f);
-    terms(p, &f, qd, M, Cqd, G);
-    for (i = 0; i < RVM1_NJ; i++) {
-        double h = Cqd[i] + G[i];
-        if (p->has_friction) h += p->fv[i] * qd[i] + p->fc[i] * tanh(qd[i] / p->v_coulomb);
-        b[i] = tau[i] - h;
-    }
     for (j = 0; j < RVM1_NJ; j++) {
         double d = M[j][j];
         for (k = 0; k < j; k++) d -= L[j][k] * L[j][k];
@@ -290,9 +278,27 @@ static int forward_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const 
     }
     for (i = RVM1_NJ - 1; i >= 0; i--) { /* L^T x = y */
         double s = b[i];
-        for (k = i + 1; k < RVM1_NJ; k++) s -= L[k][i] * qdd[k];
-        qdd[i] = s / L[i][i];
+        for (k = i + 1; k < RVM1_NJ; k++) s -= L[k][i] * x[k];
+        x[i] = s / L[i][i];
     }
+    return 0;
+}
+
+/* qdd from M qdd = tau - h by Cholesky; returns 0, or -1 if M is not positive definite. */
+static int forward_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],
+                            const double tau[RVM1_NJ], double qdd[RVM1_NJ], double G_out[RVM1_NJ])
+{
+    Frames f;
+    double M[RVM1_NJ][RVM1_NJ], Cqd[RVM1_NJ], G[RVM1_NJ], b[RVM1_NJ];
+    int i;
+    frames(p, q, &f);
+    terms(p, &f, qd, M, Cqd, G);
+    for (i = 0; i < RVM1_NJ; i++) {
+        double h = Cqd[i] + G[i];
+        if (p->has_friction) h += p->fv[i] * qd[i] + p->fc[i] * tanh(qd[i] / p->v_coulomb);
+        b[i] = tau[i] - h;
+    }
+    if (cholesky_solve((const double(*)[RVM1_NJ])M, b, qdd)) return -1;
     if (G_out) memcpy(G_out, G, sizeof G);
     return 0;
 }
@@ -593,6 +599,18 @@ void model_mass_matrix(const Rvm1Params *p, const double q[RVM1_NJ], double M[RV
     frames(p, q, &f);
     terms(p, &f, zero, Mm, Cqd, G);
     memcpy(M, Mm, sizeof Mm);
+}
+
+int model_solve_mass(const Rvm1Params *p, const double q[RVM1_NJ], const double b[RVM1_NJ],
+                     double x[RVM1_NJ])
+{
+    const double zero[RVM1_NJ] = {0.0, 0.0, 0.0, 0.0, 0.0};
+    double M[RVM1_NJ][RVM1_NJ], Cqd[RVM1_NJ], G[RVM1_NJ], rhs[RVM1_NJ];
+    Frames f;
+    frames(p, q, &f);
+    terms(p, &f, zero, M, Cqd, G);
+    memcpy(rhs, b, sizeof rhs);
+    return cholesky_solve((const double(*)[RVM1_NJ])M, rhs, x) ? MODEL_BAD_INPUT : MODEL_OK;
 }
 
 void model_inverse_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],

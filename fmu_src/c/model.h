@@ -41,8 +41,17 @@
 #define model_gravity RVM1_NAME(model_gravity)
 #define model_mass_matrix RVM1_NAME(model_mass_matrix)
 #define model_inverse_dynamics RVM1_NAME(model_inverse_dynamics)
+#define model_solve_mass RVM1_NAME(model_solve_mass)
+#define model_directional RVM1_NAME(model_directional)
 
 #define RVM1_NJ 5
+/* Continuous states of model exchange: x = (q, qd). */
+#define RVM1_NX (2 * RVM1_NJ)
+
+/* Link twist alpha_ij of Table I (0, 90, 0, 0, 90 deg) as exact cosines and sines, for the
+ * kinematics of model.c and the dual-number kinematics of model_deriv.c. */
+static const double RVM1_CA[RVM1_NJ] = {1.0, 0.0, 1.0, 1.0, 0.0};
+static const double RVM1_SA[RVM1_NJ] = {0.0, 1.0, 0.0, 0.0, 1.0};
 
 /* Parameters as the dynamics use them: payload already merged into link 5. */
 typedef struct {
@@ -92,5 +101,19 @@ RVM1_INTERNAL void model_mass_matrix(const Rvm1Params *p, const double q[RVM1_NJ
 /* tau = M(q) qdd + C(q, qd) qd + G(q) + friction(qd) [N.m]. */
 RVM1_INTERNAL void model_inverse_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],
                             const double qdd[RVM1_NJ], double tau[RVM1_NJ]);
+/* x = M(q)^-1 b [rad/s2 for b in N.m] by the Cholesky factor of the forward dynamics;
+ * MODEL_BAD_INPUT if M(q) is not positive definite. */
+RVM1_INTERNAL int model_solve_mass(const Rvm1Params *p, const double q[RVM1_NJ], const double b[RVM1_NJ],
+                                   double x[RVM1_NJ]);
+
+/* Directional derivative of every output at the state of m and the inputs in values
+ * (model_deriv.c): dvalues[vr] = sum_k d(output vr)/d(known k) seed_k for the seed
+ * (dq, dqd, dtau), for every output vr (other entries untouched). Exact to rounding:
+ * forward-mode dual numbers through the kinematics and a Newton-Euler inverse dynamics
+ * ID, and dqdd = M^-1 (dtau - dID) with qdd held at the forward dynamics' value. Returns
+ * MODEL_OK, or MODEL_BAD_INPUT with msg (non-finite input or seed, M not positive definite). */
+RVM1_INTERNAL int model_directional(const ModelData *m, const double *values, const double dq[RVM1_NJ],
+                                    const double dqd[RVM1_NJ], const double dtau[RVM1_NJ],
+                                    double *dvalues, char *msg, size_t len);
 
 #endif
