@@ -151,8 +151,7 @@ def _pinocchio_jacobian(robot, x, tau):
     out = []
     for xi, ti in zip(x, tau):
         pin.computeABADerivatives(model, data, xi[:5], xi[5:], ti)
-        minv = np.triu(data.Minv) + np.triu(data.Minv, 1).T   # Pinocchio fills the upper triangle
-        out.append(np.hstack([data.ddq_dq, data.ddq_dv, minv]))
+        out.append(np.hstack([data.ddq_dq, data.ddq_dv, data.Minv]))   # dqdd/dtau = M^-1
     return np.array(out)
 
 
@@ -281,3 +280,23 @@ def test_lqr_example_stabilises_the_pose_from_the_fmu_alone(fmus, tmp_path):
     assert np.max(res["open"].real) > 1.0          # the pose is unstable without control
     assert np.max(res["closed"].real) < -1.0       # and stable with the LQR
     assert res["K"].shape == (5, 10)
+
+
+def test_linearize_refuses_what_it_cannot_use(fmus, tmp_path):
+    from rvm1.fmu_linearize import LinearizeError, ModelExchange, linearize
+    with pytest.raises(LinearizeError, match="outputs: expected some of q, qd, p, rpy, G"):
+        linearize(fmus["cad", 2], np.zeros(10), outputs=("qdd",))
+    with pytest.raises(LinearizeError, match="'m_hand' is not a variable"):
+        ModelExchange(fmus["cad", 2], {"m_hand": 1.0})
+    # the same FMU without its ModelExchange element: a co-simulation-only FMU
+    cs_only = tmp_path / "cs_only.fmu"
+    with zipfile.ZipFile(fmus["cad", 2]) as src, zipfile.ZipFile(cs_only, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                root = ET.fromstring(data)
+                root.remove(root.find("ModelExchange"))
+                data = ET.tostring(root)
+            dst.writestr(item, data)
+    with pytest.raises(LinearizeError, match="does not offer model exchange"):
+        ModelExchange(cs_only)

@@ -85,6 +85,9 @@ class ModelExchange:
         missing = [n for n in _names("q") + _names("qd") + _names("tau") if n not in self.vr]
         if missing:
             raise LinearizeError(f"{path}: not an RV-M1 plant FMU (no variable {missing[0]})")
+        unknown = [n for n in (start_values or {}) if n not in self.vr]
+        if unknown:
+            raise LinearizeError(f"start_values: {unknown[0]!r} is not a variable of {path}")
         self.nx = md.numberOfContinuousStates
         if self.nx != 10:
             raise LinearizeError(f"{path}: expected 10 continuous states (q, qd), the FMU has {self.nx}")
@@ -92,30 +95,31 @@ class ModelExchange:
         self._unzip = extract(str(path))
         cls = FMU3Model if self.fmi3 else FMU2Model
         guid = md.instantiationToken if self.fmi3 else md.guid
-        self.fmu = cls(guid=guid, unzipDirectory=self._unzip,
-                       modelIdentifier=md.modelExchange.modelIdentifier, instanceName="rvm1_linearize")
-        self.fmu.instantiate()
-        self._set_real, self._get_real = ((self.fmu.setFloat64, self.fmu.getFloat64) if self.fmi3
-                                          else (self.fmu.setReal, self.fmu.getReal))
-        start = dict(start_values or {})
-        unknown = [n for n in start if n not in self.vr]
-        if unknown:
+        self.fmu = None
+        try:
+            self.fmu = cls(guid=guid, unzipDirectory=self._unzip,
+                           modelIdentifier=md.modelExchange.modelIdentifier, instanceName="rvm1_linearize")
+            self.fmu.instantiate()
+            self._set_real, self._get_real = ((self.fmu.setFloat64, self.fmu.getFloat64) if self.fmi3
+                                              else (self.fmu.setReal, self.fmu.getReal))
+            start = dict(start_values or {})
+            if self.fmi3:
+                self.fmu.enterInitializationMode(startTime=0.0)
+            else:
+                self.fmu.setupExperiment(startTime=0.0)
+            if start:
+                self._set_real([self.vr[n] for n in start], [float(v) for v in start.values()])
+            if not self.fmi3:
+                self.fmu.enterInitializationMode()
+            self.fmu.exitInitializationMode()
+            if self.fmi3:
+                self.fmu.updateDiscreteStates()
+            else:
+                self.fmu.newDiscreteStates()
+            self.fmu.enterContinuousTimeMode()
+        except BaseException:
             self.close()
-            raise LinearizeError(f"start_values: {unknown[0]!r} is not a variable of {path}")
-        if self.fmi3:
-            self.fmu.enterInitializationMode(startTime=0.0)
-        else:
-            self.fmu.setupExperiment(startTime=0.0)
-        if start:
-            self._set_real([self.vr[n] for n in start], [float(v) for v in start.values()])
-        if not self.fmi3:
-            self.fmu.enterInitializationMode()
-        self.fmu.exitInitializationMode()
-        if self.fmi3:
-            self.fmu.updateDiscreteStates()
-        else:
-            self.fmu.newDiscreteStates()
-        self.fmu.enterContinuousTimeMode()
+            raise
 
     def __enter__(self):
         return self
@@ -126,12 +130,13 @@ class ModelExchange:
     def close(self):
         """Terminate and free the instance, remove the extracted FMU."""
         import shutil
-        if getattr(self, "fmu", None) is not None:
+        fmu, self.fmu = getattr(self, "fmu", None), None
+        if fmu is not None:
             try:
-                self.fmu.terminate()
-            finally:
-                self.fmu.freeInstance()
-                self.fmu = None
+                fmu.terminate()
+            except Exception:   # not initialized, or refused: the instance is freed all the same
+                pass
+            fmu.freeInstance()
         shutil.rmtree(self._unzip, ignore_errors=True)
 
     def set_point(self, x, tau):
