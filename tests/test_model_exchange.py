@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import subprocess
 import sys
 import uuid
@@ -300,3 +301,46 @@ def test_linearize_refuses_what_it_cannot_use(fmus, tmp_path):
             dst.writestr(item, data)
     with pytest.raises(LinearizeError, match="does not offer model exchange"):
         ModelExchange(cs_only)
+
+
+# ------------------------------------------------------------ plain C importer, valgrind
+
+ME_HOST = Path(__file__).resolve().parent / "c_host" / "fmi2_me_host.c"
+HOST_TAU = (0.5, 2.0, 1.0, 0.3, 0.1)     # the torque tests/c_host/fmi2_me_host.c applies [N.m]
+
+
+def test_c_host_model_exchange_is_clean_and_matches_co_simulation(fmus, tmp_path):
+    """A plain C importer integrates RK4 on the ME interface (setTime, setContinuousStates,
+    getDerivatives), reads the Jacobian, makes refused calls and restores an FMU state,
+    under valgrind where installed: no memory error, nothing leaked, and the same state as
+    the CS FMU's RK4 with one substep per step."""
+    from rvm1.fmu_interface import BY_NAME
+    from rvm1.native_build import fmi_header_dir
+    exe = tmp_path / "fmi2_me_host"
+    subprocess.run(["cc", "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
+                    f"-I{fmi_header_dir()}", str(ME_HOST), "-o", str(exe), "-ldl", "-lm"],
+                   check=True, capture_output=True, text=True)
+    folder = tmp_path / "fmu"
+    with zipfile.ZipFile(fmus["cad", 2]) as z:
+        z.extractall(folder)
+    binary = next((folder / "binaries" / "linux64").glob("*.so"))
+    guid = read_model_description(str(folder)).guid
+    steps, h = 100, 1e-4
+    cmd = [str(exe), str(binary), guid, str(steps), repr(h), str(BY_NAME["qdd[1]"].vr), str(BY_NAME["m[5]"].vr)]
+    if shutil.which("valgrind"):
+        cmd = ["valgrind", "--tool=memcheck", "--error-exitcode=99", "--leak-check=full",
+               "--show-leak-kinds=all", "--errors-for-leak-kinds=all", "--track-origins=yes", *cmd]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    if shutil.which("valgrind"):
+        assert "ERROR SUMMARY: 0 errors" in proc.stderr and "All heap blocks were freed" in proc.stderr
+    assert proc.stderr.count("LOG 3 logStatusError") == 5      # the five refused calls, each logged
+    lines = {line.split()[0]: np.array(line.split()[1:], dtype=float) for line in proc.stdout.splitlines()}
+    x, J = lines["x"], lines["J"].reshape(10, 15)
+    sv = {f"tau[{i}]": t for i, t in zip(JOINTS, HOST_TAU)}
+    cs = run(tmp_path, task="simulate", fmu=fmus["cad", 2], start_values=sv,
+             kwargs={"stop_time": steps * h, "step_size": h, "output_interval": h, "output": Q + QD})
+    np.testing.assert_allclose(x, [cs[n][-1] for n in Q + QD], rtol=0, atol=1e-12)
+    ref = _pinocchio_jacobian(rvm1.load("cad"), x[None, :], np.array([HOST_TAU]))[0]
+    np.testing.assert_array_equal(J[:5], np.hstack([np.zeros((5, 5)), np.eye(5), np.zeros((5, 5))]))
+    assert _relative_error(J[5:], ref) < 1e-9
