@@ -38,9 +38,10 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from rvm1._toml import tomllib
+from rvm1._toml import parse_toml, read_toml
 
-from rvm1.parameters import SHIPPED_SETS
+from rvm1.parameters import SHIPPED_SETS, ParameterError
+from rvm1.parameters import load as load_parameters
 from rvm1.suggest import did_you_mean
 
 from .references import Pose
@@ -70,19 +71,17 @@ class Scenario:
 def load_scenario(path) -> Scenario:
     """Read a scenario file; raises :class:`ScenarioError` naming file, run and key."""
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"{path}: no such scenario file")
-    return loads_scenario(path.read_text(encoding="utf-8"), source=str(path),
-                          base_dir=path.resolve().parent)
+    return _scenario(read_toml(path, ScenarioError, "scenario file"), str(path),
+                     path.resolve().parent)
 
 
 def loads_scenario(text: str, source: str = "<string>", base_dir=None) -> Scenario:
     """Parse scenario TOML text (``source`` names it in messages)."""
-    base_dir = Path.cwd() if base_dir is None else Path(base_dir)
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    return _scenario(parse_toml(text, source, ScenarioError), source,
+                     Path.cwd() if base_dir is None else Path(base_dir))
+
+
+def _scenario(doc: dict, source: str, base_dir: Path) -> Scenario:
     title = doc.pop("title", Path(source).stem)
     if not isinstance(title, str):
         raise ScenarioError(f"{source}: title: expected a string, got {title!r}")
@@ -138,6 +137,18 @@ def _path_like(value, where, key, names, base_dir):
     return str(candidate)
 
 
+def _parameter_file(value, where, key, base_dir, extra=()):
+    """A shipped set's name, or a parameter file read now: its errors (not UTF-8, not
+    TOML, a non-physical set) are the scenario's, found before any run starts."""
+    value = _path_like(value, where, key, SHIPPED_SETS + extra, base_dir)
+    if value not in SHIPPED_SETS + extra:
+        try:
+            load_parameters(value)
+        except ParameterError as exc:
+            raise ScenarioError(f"{where}: {key}: {exc}") from None
+    return value
+
+
 def _number(value, where, key):
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ScenarioError(f"{where}: {key}: expected a finite number, got {value!r}")
@@ -170,13 +181,13 @@ def _spec(d, where, base_dir) -> RunSpec:
                 raise ScenarioError(f"{where}: {key}: expected a string, got {d[key]!r}")
             kwargs[key] = d[key]
     if "plant_params" in kwargs:
-        kwargs["plant_params"] = _path_like(kwargs["plant_params"], where, "plant_params",
-                                            SHIPPED_SETS, base_dir)
+        kwargs["plant_params"] = _parameter_file(kwargs["plant_params"], where, "plant_params",
+                                                 base_dir)
     if "controller_model" in kwargs:
         model = kwargs["controller_model"]
         kwargs["controller_model"] = (None if model == "plant" else
-                                      _path_like(model, where, "controller_model",
-                                                 SHIPPED_SETS + ("plant",), base_dir))
+                                      _parameter_file(model, where, "controller_model",
+                                                      base_dir, ("plant",)))
     if "fmu" in kwargs:
         kwargs["fmu"] = _path_like(kwargs["fmu"], where, "fmu", FMU_KINDS, base_dir)
     for key in _NUM:

@@ -69,7 +69,7 @@ import numpy as np
 from rvm1.fmu_interface import BY_NAME, VARIABLES
 from rvm1.parameters import LINK_NAMES
 
-from rvm1._toml import tomllib
+from rvm1._toml import parse_toml, read_toml
 from rvm1.suggest import did_you_mean
 
 __all__ = [
@@ -293,19 +293,17 @@ def load_sweep(path: str | Path) -> Sweep:
         Naming the file, the key and what was expected.
     """
     path = Path(path)
-    if not path.is_file():
-        raise SweepError(f"{path}: no such sweep file")
-    return loads_sweep(path.read_text(encoding="utf-8"), path)
+    return _sweep(read_toml(path, SweepError, "sweep file"), path)
 
 
 def loads_sweep(text: str, path: str | Path) -> Sweep:
     """Parse sweep TOML ``text``; ``path`` names it and anchors relative paths."""
     path = Path(path)
+    return _sweep(parse_toml(text, str(path), SweepError), path)
+
+
+def _sweep(doc: dict, path: Path) -> Sweep:
     r = _Reader(str(path))
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: not valid TOML: {exc}") from None
     r.table(doc, "top level", ("sweep", "grid", "perturb"), required=("sweep",))
     top = r.table(doc["sweep"], "sweep", _SWEEP_KEYS, required=("scenario",))
 

@@ -26,7 +26,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ._toml import tomllib
+from ._toml import parse_toml, read_toml
 from .suggest import did_you_mean
 
 __all__ = [
@@ -214,22 +214,16 @@ def load(name_or_path: str | Path) -> Robot:
     text_name = str(name_or_path)
     if text_name in SHIPPED_SETS:
         ref = _shipped_path(text_name)
-        return loads(ref.read_text(encoding="utf-8"), source=f"{text_name} ({ref})")
+        source = f"{text_name} ({ref})"
+        return _from_document(read_toml(ref, ParameterError, source=source), source)
     path = Path(name_or_path)
-    if not path.is_file():
-        raise ParameterError(
-            f"{path}: no such parameter file (shipped sets: {', '.join(SHIPPED_SETS)})"
-        )
-    return loads(path.read_text(encoding="utf-8"), source=str(path))
+    return _from_document(read_toml(path, ParameterError, "parameter file (shipped sets: "
+                                    f"{', '.join(SHIPPED_SETS)})"), str(path))
 
 
 def loads(text: str, source: str = "<string>") -> Robot:
     """Parse a parameter set from TOML text; ``source`` names it in error messages."""
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{source}: not valid TOML: {exc}") from None
-    return _from_document(doc, source)
+    return _from_document(parse_toml(text, source, ParameterError), source)
 
 
 class _Reader:
