@@ -7,6 +7,8 @@ from pathlib import Path
 
 from rvm1.cli import EXIT_FAILED, EXIT_OK, UsageError, add_verb, heavy_imports
 
+from .durable import releasing
+
 __all__ = ["register", "main_run", "is_paper_scenario", "PAPER_SCENARIO"]
 
 
@@ -196,4 +198,5 @@ def register(sub):
     p.add_argument("--record-every", type=_whole_number, metavar="N",
                    help="keep every N-th sample in the CSVs (default: the file's record_every, "
                         "else samples 1 ms apart); the .npz files keep every sample")
-    p.set_defaults(func=main_run)
+    # the results folder main_run locks (prepare_results_dir) is free again when it returns
+    p.set_defaults(func=releasing(main_run))

@@ -29,7 +29,7 @@ import numpy as np
 from .durable import atomic_write
 from .metrics import METRIC_NAMES, RunResult
 
-__all__ = ["FIGURE_NAMES", "write_results", "write_run_files", "write_csv", "write_summaries",
+__all__ = ["FIGURE_NAMES", "plain_label", "write_results", "write_run_files", "write_csv", "write_summaries",
            "write_figures", "read_csv", "write_npz", "read_npz", "csv_name", "npz_name",
            "signal_unit", "default_record_every", "summary_rows", "summary_document"]
 
@@ -206,6 +206,16 @@ FIGURE_NAMES = ("fig10_joint_angles.png", "fig12_joint_errors_all.png",
                 "fig12_joint_errors_234.png", "fig13_tool_error.png")
 
 
+def plain_label(text: str) -> str:
+    """``text`` shown as written in a matplotlib label or title.
+
+    matplotlib reads a pair of ``$`` as mathtext: a run named ``$x$`` would be typeset,
+    and one named ``$\\frac{$`` stops the figure with a parse error. An escaped ``\\$``
+    is drawn as a dollar sign, and a string without an unescaped pair is not mathtext.
+    """
+    return text.replace("$", r"\$")
+
+
 def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list[Path]:
     """The figures of every run with samples, overlaid; returns the files written.
 
@@ -259,7 +269,8 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
                 ax.plot(done[0].time, done[0].signals[f"{reference}[{i + 1}]"] * scale, "k--",
                         lw=1, label="reference")
             for r in done:
-                ax.plot(r.time, r.signals[f"{key}[{i + 1}]"] * scale, lw=1.2, label=r.name)
+                ax.plot(r.time, r.signals[f"{key}[{i + 1}]"] * scale, lw=1.2,
+                        label=plain_label(r.name))
             ax.relim()
             ax.autoscale_view()
             ax.set_ylabel(ylabel(i))

@@ -97,6 +97,7 @@ def _rvm1(*args, cwd=None):
                           text=True, timeout=300, cwd=cwd)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv, named", [
     (lambda p: ["run", p["scenario"], "--out", p["dir"] / "out"], "scenario"),
     (lambda p: ["sweep", p["sweep"], "--out", p["dir"] / "out", "--workers", "0"], "sweep"),
