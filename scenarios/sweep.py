@@ -15,7 +15,6 @@ recorded failure, and the sweep goes on.
 
 from __future__ import annotations
 
-import os
 import sys
 import tempfile
 import time
@@ -26,7 +25,10 @@ from rvm1.cli import EXIT_FAILED, EXIT_OK, UsageError, add_verb
 
 from .sweep_backend import Prepared, RunnerBackend, plant_values, point_inputs
 from .sweep_design import Sweep, SweepError, expand, load_sweep, with_samples
-from .sweep_exec import LOST, execute
+from .durable import lock_folder, remove_leftovers, unlock_folder
+from .sweep_exec import LOST, REFUSED, SchedulerError, check_scheduler, execute
+from .sweep_inputs import (RECORD, FileDigests, changed_runs, describe_changes, read_record,
+                           run_digests, write_record)
 from .sweep_report import write_summary
 from .sweep_table import (INDEX, TABLE_NAME, TAIL_COLUMNS, TableWriter, format_value, read_rows,
                           write_table)
@@ -49,8 +51,12 @@ class SweepResult:
     ran : int
         Runs executed by this call (the others were already in the table).
     failed : int
-        Runs of the table whose status is not ``ok``.
+        Runs of the table that failed: status ``error`` or ``diverged`` (not ``ok``,
+        not ``refused``).
     wall_time_s : float
+    refused : int
+        Runs of the table refused before they ran, by design: a perturbed plant that is
+        not physical, a step too long for the run's gains (:data:`REFUSED`).
     """
 
     table: Path
@@ -59,11 +65,22 @@ class SweepResult:
     ran: int
     failed: int
     wall_time_s: float
+    refused: int = 0
+
+    @property
+    def exit_status(self) -> int:
+        """``rvm1 sweep``'s exit status: 1 if a run failed or none is ``ok``, else 0."""
+        ok = len(self.rows) - self.failed - self.refused
+        return EXIT_FAILED if self.failed or not ok else EXIT_OK
 
 
 class Progress:
     """Sweep progress on stderr: a tqdm bar (runs done, failed, rate, ETA) on a terminal
     only, and one estimate line once the first runs are done (terminal or log file).
+
+    The estimate's rate counts from :meth:`started` (the runs' start, after a cluster's
+    start-up): the start-up is paid once, and counting it made "about 2 min more" of a
+    sweep with 5 s left (issue 22).
 
     Parameters
     ----------
@@ -82,10 +99,19 @@ class Progress:
         self.stream = stream or sys.stderr
         self.enabled, self.estimate_after, self.estimated = enabled, estimate_after, False
         self.label = label
-        self.start = time.perf_counter()
+        self.start, self.base = time.perf_counter(), 0
         # disable=None: tqdm draws only when the stream is a terminal (no \r frames in logs)
         self.bar = tqdm(total=total, initial=already, desc=label, unit="run", file=self.stream,
                         disable=None if enabled else True, dynamic_ncols=True)
+
+    def started(self) -> None:
+        """Runs start now: the estimate's rate counts from here."""
+        self.start, self.base, self.estimated = time.perf_counter(), self.done, False
+
+    def note(self, text: str) -> None:
+        """One line about the sweep (how its runs are executed)."""
+        if self.enabled:
+            self.bar.write(f"{self.label}: {text}", file=self.stream)
 
     def update(self, done: int, failed: int) -> None:
         self.done += done
@@ -93,17 +119,18 @@ class Progress:
         self.bar.set_postfix(failed=self.failed, refresh=False)
         self.bar.update(done)
         left = self.total - self.already - self.done
-        if self.enabled and not self.estimated and self.done >= self.estimate_after and left:
+        if (self.enabled and not self.estimated and left
+                and self.done - self.base >= self.estimate_after):
             self.estimated = True
             self.bar.write(self.estimate(), file=self.stream)
 
     def estimate(self) -> str:
-        """The remaining time at the rate of the runs done so far, as one line."""
+        """The remaining time at the rate of the runs done since :meth:`started`, as one line."""
         elapsed = time.perf_counter() - self.start
+        ran = max(self.done - self.base, 1)
         left = self.total - self.already - self.done
-        eta = elapsed / max(self.done, 1) * left
-        return (f"{self.label}: {self.done} runs in {elapsed:.1f} s (cluster start-up "
-                f"included); about {_duration(eta)} more for the {left} left")
+        return (f"{self.label}: {ran} runs in {elapsed:.1f} s; about "
+                f"{_duration(elapsed / ran * left)} more for the {left} left")
 
     def close(self) -> None:
         self.bar.close()
@@ -120,12 +147,15 @@ def _duration(seconds: float) -> str:
 
 def _check_resume(table: Path, columns: tuple, prepared: list, resume: bool) -> list:
     """Rows already in ``table`` (validated against this sweep), or [] for a fresh table."""
-    if not table.exists() or table.stat().st_size == 0:
+    if not table.exists():
+        return []
+    found, rows = read_rows(table)
+    if not rows:
+        table.unlink()          # a header at most (a sweep stopped before its first run)
         return []
     if not resume:
         raise SweepError(f"{table}: already exists; pass --resume to add only the missing runs, "
                          "or choose another --out")
-    found, rows = read_rows(table)
     if found != columns:
         raise SweepError(f"{table}: its columns differ from this sweep's ({len(found)} vs "
                          f"{len(columns)}): it belongs to another sweep; choose another --out")
@@ -146,7 +176,25 @@ def _check_resume(table: Path, columns: tuple, prepared: list, resume: bool) -> 
     return [row for row in kept.values() if not row["message"].startswith(LOST)]
 
 
-def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
+def _check_inputs(table: Path, kept: list, runs: dict, files: dict, labels: dict) -> None:
+    """Refuse to resume a table whose runs were computed from other inputs than now."""
+    if not kept:
+        return
+    record = read_record(table.parent)
+    if record is None:
+        raise SweepError(f"{table}: --resume: there is no record ({RECORD}) of the inputs its "
+                         "runs were computed from, so runs computed now could not be told from "
+                         "them; run the sweep into another --out")
+    changed = changed_runs(record, runs, [int(r[INDEX]) for r in kept])
+    if changed:
+        raise SweepError(
+            f"{table}: --resume: {len(changed)} of the {len(kept)} runs in it were computed from "
+            f"other inputs than this sweep gives now ({describe_changes(record, files, labels)}); "
+            "keeping them would mix old and new results. Run the sweep into another --out, or "
+            f"delete {table.parent} to start it again")
+
+
+def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int | None = None,
               scheduler: str | None = None, resume: bool = False, backend=None,
               progress: bool = True, batch_size: int | None = None, client_hook=None,
               summary: bool = True, samples: int | None = None) -> SweepResult:
@@ -158,8 +206,10 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
         A parsed sweep or a sweep file.
     out : path
         Output folder (created).
-    workers : int
-        Local Dask workers (processes, one thread each); 0 runs serially in-process.
+    workers : int or None
+        Local Dask workers (processes, one thread each); 0 runs serially in-process;
+        None (default) serially while that is quicker than starting a local cluster
+        (:data:`~rvm1.scenarios.sweep_exec.AUTO_SERIAL_S`), else one worker per core.
     scheduler : str, optional
         ``tcp://HOST:PORT`` of an existing Dask scheduler (then ``workers`` is unused).
     resume : bool
@@ -185,6 +235,11 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
     t0 = time.perf_counter()
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
+    if scheduler is not None:
+        try:
+            check_scheduler(scheduler)      # in seconds, before anything is written
+        except SchedulerError as exc:
+            raise SweepError(str(exc)) from None
     if samples is not None:
         sweep = with_samples(sweep, samples)
     backend = backend or RunnerBackend()
@@ -196,18 +251,45 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
         out.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=out):
             pass                            # writable, checked before any run
+        took = lock_folder(out)             # one writer: a second sweep is refused here
     except OSError as exc:
         raise SweepError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
+    try:
+        return _run_locked(sweep, out, prepared, columns, metrics, backend, t0, resume=resume,
+                           summary=summary, progress=progress,
+                           options=dict(workers=workers, scheduler=scheduler,
+                                        batch_size=batch_size, client_hook=client_hook))
+    finally:
+        if took:
+            unlock_folder(out)
+
+
+def _run_locked(sweep, out, prepared, columns, metrics, backend, t0, *, resume, summary,
+                progress, options) -> SweepResult:
+    """:func:`run_sweep` once it holds ``out``."""
+    remove_leftovers(out)                   # a killed sweep's temporary files
     table = out / TABLE_NAME
+    runs, files = run_digests(prepared)
+    # recorded for the message only: what they change in a run is in its job
+    labels = {str(Path(sweep.path).resolve()): "sweep file",
+              str(Path(sweep.scenario).resolve()): "scenario file"}
+    digest = FileDigests()
+    files.update({path: digest(path) for path in labels if Path(path).is_file()})
     existing = _check_resume(table, columns, prepared, resume)
+    _check_inputs(table, existing, runs, files, labels)
+    write_record(out, runs, files)
     done = {int(r[INDEX]) for r in existing}
     todo = [p for p in prepared if p.point.index not in done]
     recorder = _Recorder(table, columns, metrics, prepared,
                          Progress(len(prepared), len(done), enabled=progress,
                                   label=f"sweep {sweep.name}"))
     try:
-        _execute(backend, todo, recorder, workers=workers, scheduler=scheduler,
-                 batch_size=batch_size, client_hook=client_hook)
+        _execute(backend, todo, recorder, on_start=recorder.bar.started,
+                 note=recorder.bar.note, **options)
+    except SchedulerError as exc:           # it went away after the check
+        raise SweepError(str(exc)) from None
     finally:
         recorder.close()
     rows = sorted(existing + recorder.rows, key=lambda r: int(r[INDEX]))
@@ -216,8 +298,10 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int = 2,
     summary_path = out / "summary.md"
     if summary:
         write_summary(summary_path, sweep, rows, metrics, wall_time=wall)
+    refused = sum(r["status"] == REFUSED for r in rows)
     return SweepResult(table=table, summary=summary_path, rows=rows, ran=len(recorder.rows),
-                       failed=sum(r["status"] != "ok" for r in rows), wall_time_s=wall)
+                       failed=sum(r["status"] != "ok" for r in rows) - refused,
+                       wall_time_s=wall, refused=refused)
 
 
 def _metric_columns(sweep: Sweep, backend) -> tuple:
@@ -249,7 +333,7 @@ class _Recorder:
                          "wall_time_s": r["wall_time_s"], "worker": r["worker"]})
         self.writer.write(full)
         self.rows.extend({c: format_value(row.get(c)) for c in self.columns} for row in full)
-        self.bar.update(len(full), sum(r["status"] != "ok" for r in full))
+        self.bar.update(len(full), sum(r["status"] not in ("ok", REFUSED) for r in full))
 
     def close(self) -> None:
         self.writer.close()
@@ -257,10 +341,10 @@ class _Recorder:
 
 
 def _execute(backend, todo: list, record, **options) -> None:
-    """Record the runs that cannot start as errors, execute the others."""
+    """Record the runs that cannot start as refused, execute the others."""
     invalid = [p for p in todo if p.error is not None]
     if invalid:
-        record([dict(run=p.point.index, status="error", message=p.error, metrics={},
+        record([dict(run=p.point.index, status=REFUSED, message=p.error, metrics={},
                      wall_time_s=0.0, worker="") for p in invalid])
     jobs = [(p.point.index, p.fmu, p.job) for p in todo if p.error is None]
     if jobs:
@@ -277,6 +361,18 @@ def _print_dashboard(client) -> None:
               file=sys.stderr)
 
 
+def _kept(out) -> str:
+    """What a stopped sweep kept: its journaled runs, and how to go on."""
+    try:
+        _, rows = read_rows(Path(out) / TABLE_NAME)
+    except OSError:
+        rows = []
+    if not rows:
+        return ""
+    return (f"; the {len(rows)} finished runs are kept in {Path(out) / TABLE_NAME} "
+            "(--resume runs the rest)")
+
+
 def _cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 0:
         raise UsageError(f"--workers must be >= 0, got {args.workers}")
@@ -285,29 +381,45 @@ def _cmd_sweep(args) -> int:
         raise UsageError(f"--batch-size must be >= 1, got {args.batch_size}")
     out = args.out or str(Path("sweeps") / Path(args.file).stem)
     try:
-        workers = (os.cpu_count() or 1) if args.workers is None else args.workers
-        result = run_sweep(args.file, out, workers=workers,
+        result = run_sweep(args.file, out, workers=args.workers,
                            scheduler=args.scheduler, resume=args.resume,
                            progress=not args.quiet, batch_size=args.batch_size,
                            client_hook=_print_dashboard, samples=args.samples)
     except SweepError as exc:
         raise UsageError(str(exc)) from None
-    print(f"{len(result.rows)} runs ({result.ran} run now, {result.failed} failed) in "
+    except KeyboardInterrupt:
+        print(f"rvm1 sweep: interrupted{_kept(out)}", file=sys.stderr)
+        return 130
+    except OSError as exc:                  # disk full, a folder made read-only meanwhile
+        print(f"rvm1 sweep: stopped: {exc}{_kept(out)}", file=sys.stderr)
+        return EXIT_FAILED
+    refused = f", {result.refused} refused" if result.refused else ""
+    print(f"{len(result.rows)} runs ({result.ran} run now{refused}, {result.failed} failed) in "
           f"{result.wall_time_s:.1f} s")
     print(f"table: {result.table}")
     print(f"summary: {result.summary}")
-    return EXIT_FAILED if result.failed else EXIT_OK
+    return result.exit_status
+
+
+#: ``rvm1 sweep``'s exit status (its ``--help`` and the README say it).
+EXIT_RULE = ("Exit status: 0 when every run is ok or refused by design (status 'refused': a "
+             "perturbed plant that is not physical, a step too long for the run's gains) and "
+             "at least one is ok; 1 when a run failed (status 'error' or 'diverged') or none "
+             "is ok; 2 for an input error found before any run (the sweep file, --out, "
+             "--scheduler, a --resume that would mix results).")
 
 
 def register(sub) -> None:
     """The ``sweep`` command."""
-    p = add_verb(sub, "sweep")
+    p = add_verb(sub, "sweep", epilog=EXIT_RULE)
     p.add_argument("file", help="sweep file (TOML), e.g. scenarios/gains.toml")
     p.add_argument("--out", help="output folder (default: sweeps/<file stem>)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None,
-                       help="local Dask workers (default: one per CPU core); 0 = serial, in this "
-                       "process, no Dask")
+                       help="local Dask workers; 0 = serial, in this process, no Dask (default: "
+                       "serial while the runs take under a minute in this process, where a "
+                       "local cluster's start-up costs more than it saves; else one worker per "
+                       "CPU core)")
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                        help="send the runs to an existing Dask scheduler")
     p.add_argument("--samples", type=int, default=None, metavar="N",

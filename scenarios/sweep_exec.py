@@ -25,12 +25,15 @@ import warnings
 from pathlib import Path
 from typing import Callable, Iterable, Protocol
 
-__all__ = ["Backend", "LOST", "CLUSTER_CONFIG", "local_cluster", "run_batch", "make_batches",
+__all__ = ["Backend", "LOST", "REFUSED", "SchedulerError", "check_scheduler", "CLUSTER_CONFIG", "local_cluster", "run_batch", "make_batches",
            "execute", "MAX_BATCH", "guided_batch_sizes", "dashboard_available",
-           "retain_freed_memory", "dask_setup"]
+           "retain_freed_memory", "dask_setup", "AUTO_SERIAL_S"]
 
 #: Message prefix of runs whose task was lost with its workers (``--resume`` re-runs them).
 LOST = "task lost"
+#: Status of a run refused before it ran, by design (its plant is not physical, its step
+#: too long for its gains): recorded, and not a failure of the sweep.
+REFUSED = "refused"
 
 
 class Backend(Protocol):
@@ -118,7 +121,8 @@ def _error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}".strip()
 
 
-def run_batch(backend: Backend, fmu, batch: list, on_row: Callable[[dict], None] | None = None) -> list:
+def run_batch(backend: Backend, fmu, batch: list, on_row: Callable[[dict], None] | None = None,
+              stop: Callable[[], bool] | None = None) -> list:
     """Run one batch on one FMU instance; never raises for a run's own failure.
 
     Parameters
@@ -130,6 +134,9 @@ def run_batch(backend: Backend, fmu, batch: list, on_row: Callable[[dict], None]
         Run indices and the backend's job descriptions.
     on_row : callable, optional
         Called with each run's row as soon as the run ends (the serial path journals it).
+    stop : callable, optional
+        Asked before each run after the first; true ends the batch there (the rows say
+        which runs it ran).
 
     Returns
     -------
@@ -147,6 +154,8 @@ def run_batch(backend: Backend, fmu, batch: list, on_row: Callable[[dict], None]
         return [dict(run=i, status="error", message=f"cannot store the FMU here: {_error(exc)}",
                      metrics={}, wall_time_s=0.0, worker=worker) for i, _ in batch]
     for index, job in batch:
+        if rows and stop is not None and stop():
+            break
         start = time.perf_counter()
         try:
             if plant is None:
@@ -255,6 +264,54 @@ def local_cluster(workers: int, timeout: float = 60.0):
                             silence_logs=logging.ERROR, timeout=timeout)
 
 
+class SchedulerError(RuntimeError):
+    """No Dask scheduler answers at the address given (``--scheduler``)."""
+
+
+#: Seconds to wait for a scheduler's port to accept a connection (a refused port answers
+#: at once; a dropped packet would otherwise keep distributed waiting its full timeout).
+PROBE_TIMEOUT = 5.0
+
+
+#: Seconds a scheduler has to complete distributed's handshake (something that accepts
+#: connections and says nothing would otherwise hold the sweep for the full timeout).
+SCHEDULER_TIMEOUT = 15.0
+
+
+def check_scheduler(address: str, timeout: float = PROBE_TIMEOUT) -> None:
+    """Refuse an address where no scheduler listens, before anything is written.
+
+    ``tcp://HOST:PORT`` and ``tls://HOST:PORT`` are probed with one TCP connection; other
+    protocols of distributed (``inproc://``, ``ucx://``) are left to it.
+
+    Raises
+    ------
+    SchedulerError
+        The address is malformed or nothing accepts connections there.
+    """
+    from urllib.parse import urlsplit
+
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        raise SchedulerError(f"--scheduler {address}: expected tcp://HOST:PORT")
+    if scheme not in ("tcp", "tls"):
+        return
+    try:
+        parts = urlsplit(f"//{rest}")
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host = port = None
+    if not host or port is None:
+        raise SchedulerError(f"--scheduler {address}: expected {scheme}://HOST:PORT")
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        why = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise SchedulerError(f"--scheduler {address}: no Dask scheduler there ({why}); start one "
+                             "with `dask scheduler` or leave --scheduler out to use a local "
+                             "cluster") from None
+
+
 def make_batches(jobs: Iterable, batch_size: int | None, workers: int = 1) -> list:
     """Group ``(index, fmu_path, job)`` into ``(fmu_path, [(index, job), ...])`` batches.
 
@@ -276,9 +333,63 @@ def make_batches(jobs: Iterable, batch_size: int | None, workers: int = 1) -> li
     return batches
 
 
+#: A sweep whose runs would take less than this in one process [s] runs serially when the
+#: number of workers is left to rvm1: starting a local cluster (worker processes importing
+#: python-control and scipy, the FMU sent to each) took 10-40 s on a loaded 2-core machine,
+#: and two workers save at most half of the serial time (issue 22: 20 Monte Carlo runs,
+#: 7.6 s serial, 28 s on 2 workers).
+AUTO_SERIAL_S = 60.0
+#: Serial runs [s of wall time] the projection of :data:`AUTO_SERIAL_S` rests on (the
+#: first run, which also loads the runner, is left out of the rate).
+PROBE_S = 2.0
+
+
+def _serial_probe(backend, jobs: list, on_rows, note) -> list:
+    """Run ``jobs`` serially while they project under :data:`AUTO_SERIAL_S`; the rest.
+
+    Returns the jobs not run (empty: all ran here), after calling ``note`` with the choice.
+    """
+    t0 = time.perf_counter()
+    done = []                       # (index, end time)
+
+    def projected():
+        left = len(jobs) - len(done)
+        if len(done) < 2:
+            return (done[0][1] - t0) * left if done else math.inf
+        return (done[-1][1] - done[0][1]) / (len(done) - 1) * left
+
+    stopped = []
+
+    def stop():
+        if time.perf_counter() - t0 >= PROBE_S and projected() > AUTO_SERIAL_S:
+            stopped.append(True)
+        return bool(stopped)
+
+    def row(r):
+        done.append((r["run"], time.perf_counter()))
+        on_rows([r])
+
+    for fmu, batch in make_batches(jobs, max(1, len(jobs))):
+        run_batch(backend, fmu, batch, on_row=row, stop=stop)
+        if stopped:
+            break
+    ran = {i for i, _ in done}
+    rest = [job for job in jobs if job[0] not in ran]
+    if rest:
+        note(f"{len(rest)} runs left, about {projected():.0f} s in this process: "
+             "handing them to a local Dask cluster")
+    elif len(jobs) > 1:
+        note(f"ran serially in this process ({time.perf_counter() - t0:.1f} s; a local Dask "
+             f"cluster pays off from about {AUTO_SERIAL_S:.0f} s of runs; --workers N asks "
+             "for one)")
+    return rest
+
+
 def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
-            workers: int = 2, scheduler: str | None = None, batch_size: int | None = None,
-            timeout: float = 60.0, client_hook: Callable | None = None) -> None:
+            workers: int | None = 2, scheduler: str | None = None,
+            batch_size: int | None = None, timeout: float = 60.0,
+            client_hook: Callable | None = None, on_start: Callable[[], None] | None = None,
+            note: Callable[[str], None] | None = None) -> None:
     """Run every job and hand each finished batch's rows to ``on_rows``.
 
     Parameters
@@ -288,8 +399,10 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
         Run index, FMU path on this machine, and the backend's job.
     on_rows : callable
         Called in this thread with each finished batch's rows (see :func:`run_batch`).
-    workers : int
-        Size of the local cluster; 0 runs serially in this process without Dask.
+    workers : int or None
+        Size of the local cluster; 0 runs serially in this process without Dask. None:
+        serially while the runs project under :data:`AUTO_SERIAL_S` (always with one
+        CPU core), else on one worker per core.
     scheduler : str, optional
         Address of an existing Dask scheduler (``tcp://HOST:PORT``); overrides ``workers``.
     batch_size : int, optional
@@ -298,10 +411,27 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
         Seconds to wait for the cluster to start or the scheduler to answer.
     client_hook : callable, optional
         Called with the Dask client once it is connected (tests use it to find workers).
+    on_start : callable, optional
+        Called when runs start (again after a serial start, once the cluster is up): the
+        time before is no run's, and a remaining-time estimate leaves it out.
+    note : callable, optional
+        Called with a line saying how the runs are executed when rvm1 chose it.
     """
-    if workers < 0:
+    note = note or (lambda text: None)
+    on_start = on_start or (lambda: None)
+    if workers is not None and workers < 0:
         raise ValueError(f"workers must be >= 0, got {workers}")
+    if scheduler is None and workers is None:
+        on_start()
+        if (os.cpu_count() or 1) < 2:
+            workers = 0             # one core: a cluster only adds its start-up
+        else:
+            jobs = _serial_probe(backend, jobs, on_rows, note)
+            if not jobs:
+                return
+            workers = os.cpu_count() or 1
     if scheduler is None and workers == 0:
+        on_start()
         # one FMU instance for all runs on it (instantiating costs ~25 ms a run), and each
         # finished run reaches the journal at once
         for fmu, batch in make_batches(jobs, batch_size or max(1, len(jobs))):
@@ -317,7 +447,14 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
         cluster = local_cluster(workers, timeout)
         client = Client(cluster, timeout=timeout)
     else:
-        client = Client(scheduler, timeout=timeout)
+        check_scheduler(scheduler)
+        try:
+            client = Client(scheduler, timeout=min(timeout, SCHEDULER_TIMEOUT))
+        except Exception as exc:  # noqa: BLE001 - whatever listens there is no scheduler:
+            # distributed raises OSError, TimeoutError, or MemoryError reading another
+            # protocol's bytes as a message length
+            raise SchedulerError(f"--scheduler {scheduler}: no Dask scheduler answered "
+                                 f"({_error(exc)[:200]})") from None
     try:
         if client_hook is not None:
             client_hook(client)
@@ -329,6 +466,7 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
         for fmu in {fmu for fmu, _ in batches}:
             data = Path(fmu).read_bytes()
             blobs[fmu] = client.scatter(data, broadcast=True, hash=True)
+        on_start()
         futures = {client.submit(run_batch, backend, blobs[fmu], batch, pure=False): batch
                    for fmu, batch in batches}
         for future in as_completed(futures):

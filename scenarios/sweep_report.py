@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rvm1.atomic import atomic_write
+from rvm1.atomic import atomic_write, write_text_atomic
 
+from .report import plain_label
 from .sweep_table import INDEX, numeric_column
 
 #: Metrics (the first kept ones) drawn in the gain heat map.
@@ -205,7 +206,8 @@ def _heatmap(plt, ok, sweep, axes_xy, cols, folder):
             ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys], fontsize=7)
             ax.set_xlabel(ax_x, fontsize=8)
             ax.set_ylabel(ax_y, fontsize=8)
-            ax.set_title(m + ("" if axis is None else f" ({axis} {value})"), fontsize=8)
+            ax.set_title(m + ("" if axis is None else f" ({axis} {plain_label(value)})"),
+                         fontsize=8)
             fig.colorbar(im, ax=ax)
     fig.suptitle("mean over samples and other axes; blank: no ok run or the metric is undefined (NaN,"
                  " e.g. not settled)", fontsize=8)
@@ -243,7 +245,8 @@ def write_summary(path: Path, sweep, rows: list, metrics: tuple, wall_time: floa
              + (("; draws that make the plant impossible are "
                  + ("redrawn (physical = \"resample\": the distributions are truncated to "
                     "physical plants)" if sweep.physical == "resample" else
-                    "refused (physical = \"refuse\": such runs are errors naming the value)"))
+                    "refused (physical = \"refuse\": such runs are recorded as refused, naming the "
+                    "value)"))
                 if sweep.perturbations else ""),
              f"- runs: {len(rows)} of {sweep.n_runs}; "
              + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())),
@@ -280,7 +283,7 @@ def write_summary(path: Path, sweep, rows: list, metrics: tuple, wall_time: floa
         if len(s["ranking"]) > 10:
             lines.append(f"| … | {len(s['ranking']) - 10} more | | |")
         lines.append("")
-    lines += ["## Failed runs", ""]
+    lines += ["## Runs not ok (refused before they ran, or failed)", ""]
     if not failed:
         lines.append("None.")
     else:
@@ -291,13 +294,13 @@ def write_summary(path: Path, sweep, rows: list, metrics: tuple, wall_time: floa
             message = r.get("message", "").replace("|", "\\|").replace("\n", " ")
             lines.append(f"| {r[INDEX]} | {r.get('status')} | {shown} | {message[:300]} |")
         if len(failed) > 50:
-            lines.append(f"\n{len(failed) - 50} more failed runs: see the table.")
-        lines.append("\nEvery input of a failed run (including each perturbed value) is in "
+            lines.append(f"\n{len(failed) - 50} more: see the table.")
+        lines.append("\nEvery input of such a run (including each perturbed value) is in "
                      "its table row.")
     if figures:
         made = _figures(rows, sweep, metrics, sens, path.parent / "figures")
         if made:
             lines += ["", "## Figures", ""]
             lines += [f"![{title}]({rel})" for title, rel in made]
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_text_atomic(path, "\n".join(lines) + "\n")
     return path

@@ -397,15 +397,16 @@ def test_a_failing_or_diverging_run_is_recorded_and_the_sweep_goes_on(tmp_path, 
         assert row["status"] == "error"
         assert row["message"] == "RuntimeError: toy failure at kd_scale=5.0"
     summary = result.summary.read_text()
-    assert "## Failed runs" in summary and "toy failure at kd_scale=5.0" in summary
+    assert "## Runs not ok" in summary and "toy failure at kd_scale=5.0" in summary
 
 
-def test_invalid_perturbation_is_that_runs_recorded_error(tmp_path):
+def test_invalid_perturbation_is_that_runs_recorded_refusal(tmp_path):
     path = write_sweep(tmp_path, 'seed = 5\nsamples = 20\n[[perturb]]\ntarget = "inertia"\n'
                        'links = [3]\nrelative = 0.1\n')
     result = sw.run_sweep(path, tmp_path / "out", workers=0, backend=Toy(), progress=False)
-    failed = [r for r in result.rows if r["status"] == "error"]
+    failed = [r for r in result.rows if r["status"] == "refused"]
     assert len(result.rows) == 20 and 0 < len(failed) < 20
+    assert result.refused == len(failed) and result.failed == 0 and result.exit_status == 0
     for row in failed:
         assert "triangle inequality" in row["message"] and row["Ixx[3]"] != ""
 
@@ -644,14 +645,14 @@ def test_fmu_sweep_records_refused_steps_with_their_inputs_and_runs_the_rest(fmu
     _, result = fmu_serial
     for row in result.rows:
         if float(row["step"]) == 1e-3:
-            assert row["status"] == "error"
+            assert row["status"] == "refused"
             assert "communication step 1 ms is too long" in row["message"]
             assert row["m[3]"] != "" and row["Ixx[3]"] != ""
         else:
             assert row["status"] == "ok", row["message"]
             assert 0 < float(row["rms_joint_error"]) < 0.01
             assert float(row["diverged"]) == 0.0
-    assert result.failed == 10
+    assert result.refused == 10 and result.failed == 0
 
 
 @pytest.mark.slow     # the fmu_serial fixture builds an FMU and runs a sweep (~14 s)
@@ -689,10 +690,11 @@ def test_rvm1_sweep_command_runs_serially_and_rejects_a_bad_file(tmp_path, plant
     path = fmu_sweep(tmp_path, plant_fmu)
     text = path.read_text().replace("samples = 5", "samples = 1")
     path.write_text(text)
-    # exit status 1: some runs failed (2 of 4); no progress frames: stderr is not a terminal
-    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0"]) == 1
+    # exit status 0: 2 of 4 runs refused by design (their step is too long for the gains),
+    # none failed; no progress frames: stderr is not a terminal
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0"]) == 0
     out, err = capsys.readouterr()
-    assert "4 runs (4 run now, 2 failed)" in out and "\r" not in err
+    assert "4 runs (4 run now, 2 refused, 0 failed)" in out and "\r" not in err
     assert (tmp_path / "out" / TABLE_NAME).is_file() and (tmp_path / "out" / "summary.md").is_file()
     path.write_text(text.replace("kp_scale", "kp"))
     assert main(["sweep", str(path), "--out", str(tmp_path / "bad"), "--workers", "0"]) == 2
