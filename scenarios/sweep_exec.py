@@ -259,9 +259,12 @@ def local_cluster(workers: int, timeout: float = 60.0):
         # The scheduler's HTTP endpoint moves to a free port if 8787 is taken (another
         # cluster on this machine): harmless, `rvm1 sweep` prints the address it got.
         warnings.filterwarnings("ignore", message="Port .* is already in use")
+        # CRITICAL: a worker's heartbeat racing the scheduler's shutdown logs an ERROR with
+        # a traceback after every run is in; a run's own failure is its row, a lost worker
+        # its task's (KilledWorker)
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                             dashboard_address=":8787" if dashboard_available() else None,
-                            silence_logs=logging.ERROR, timeout=timeout)
+                            silence_logs=logging.CRITICAL, timeout=timeout)
 
 
 class SchedulerError(RuntimeError):
