@@ -158,12 +158,27 @@ def _line(result) -> str:
     return line + f"  {result.message}"
 
 
+#: Longest results file name [bytes]: file systems allow 255, and the temporary name an
+#: atomic write uses (``.NAME.XXXXXXXX.tmp``) is 14 longer.
+MAX_FILE_NAME = 200
+
+
 def _check_file_names(names, file_name) -> None:
-    """Refuse run names that would share a results file (``a b`` and ``a_b``)."""
+    """Refuse run names that would share a results file (``a b`` and ``a_b``), make a
+    hidden file (only characters that are replaced: ``.csv``) or one too long to write,
+    before any run."""
     from .spec import ScenarioError
 
     seen = {}
     for name in names:
+        if file_name(name).startswith("."):
+            raise ScenarioError(f"run {name!r}: its results file would be the hidden file "
+                                f"{file_name(name)!r} (only letters A-Z, a-z, digits, '_', '.', "
+                                "'-' are kept); add some to the name")
+        if len(file_name(name).encode()) > MAX_FILE_NAME:
+            raise ScenarioError(f"run {name[:40]!r}...: its results file name would be "
+                                f"{len(file_name(name).encode())} bytes long; shorten the name "
+                                f"(at most {MAX_FILE_NAME} bytes)")
         other = seen.setdefault(file_name(name), name)
         if other != name:
             raise ScenarioError(f"runs {other!r} and {name!r} would both write "

@@ -166,3 +166,17 @@ def test_temporary_files_a_killed_writer_left_are_removed(tmp_path):
         assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, LOCK])
     finally:
         unlock_folder(out)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, says", [
+    ("\u00e4\u00f6\u00fc", "the hidden file '.csv'"),
+    (".hidden", "the hidden file '.hidden.csv'"),
+    ("x" * 300, "304 bytes long"),
+], ids=["non-ascii", "dot", "300 characters"])
+def test_run_names_making_hidden_or_unwritable_files_are_refused_before_any_run(name, says,
+                                                                              tmp_path):
+    path = scenario(tmp_path, f'[[run]]\nname = "ok"\n[[run]]\nname = "{name}"\n')
+    proc = rvm1("run", path, "--out", tmp_path / "out", "--quiet")
+    assert proc.returncode == 2 and says in proc.stderr and "Traceback" not in proc.stderr
+    assert "ok: ok" not in proc.stdout and not (tmp_path / "out").exists()
