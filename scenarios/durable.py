@@ -117,9 +117,10 @@ def releasing(fn):
 def remove_leftovers(out) -> list:
     """Delete the temporary files a killed writer left in ``out`` and its sub-folders.
 
-    Only while holding the folder (:func:`lock_folder`): another writer's temporary
-    files are files it is about to rename into place. Returns the paths removed,
-    relative to ``out``.
+    Only while holding the folder (:func:`lock_folder`), and only in a folder rvm1
+    writes (one with its marker or a sweep's record): another writer's temporary files are
+    files it is about to rename into place, and another program's are its own. Returns
+    the paths removed, relative to ``out``.
     """
     out = Path(out)
     removed = []
@@ -132,9 +133,11 @@ def remove_leftovers(out) -> list:
 
 
 def _results_in(out: Path) -> list:
-    """The entries of ``out`` other than its marker, its lock and leftover temporary files."""
-    return [p for p in out.iterdir()
-            if p.name not in (MARKER, LOCK) and not (p.is_file() and _is_leftover(p.name))]
+    """The entries of ``out`` other than its marker, its lock and (in an rvm1 results
+    folder: elsewhere they may be anyone's) leftover temporary files."""
+    ours = (out / MARKER).is_file()
+    return [p for p in out.iterdir() if p.name not in (MARKER, LOCK)
+            and not (ours and p.is_file() and _is_leftover(p.name))]
 
 
 def prepare_results_dir(out, overwrite: bool = False, what: str = "--out") -> Path:

@@ -269,7 +269,8 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int | None
 def _run_locked(sweep, out, prepared, columns, metrics, backend, t0, *, resume, summary,
                 progress, options) -> SweepResult:
     """:func:`run_sweep` once it holds ``out``."""
-    remove_leftovers(out)                   # a killed sweep's temporary files
+    if (out / RECORD).is_file():            # a sweep's folder: a killed sweep's temporary files
+        remove_leftovers(out)
     table = out / TABLE_NAME
     runs, files = run_digests(prepared)
     # recorded for the message only: what they change in a run is in its job

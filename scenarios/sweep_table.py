@@ -108,7 +108,10 @@ def write_table(path: Path, columns: tuple, rows: list) -> list:
         values = [row.get(c, "") for row in rows]
         numbers = _floats(values)
         data[c] = numbers if numbers is not None else values
-    pq.write_table(pa.table(data), path.with_suffix(".parquet"))
+    parquet = path.with_suffix(".parquet")
+    partial = parquet.with_suffix(".parquet.part")      # renamed whole, as the CSV
+    pq.write_table(pa.table(data), partial)
+    partial.replace(parquet)
     written.append(path.with_suffix(".parquet"))
     return written
 

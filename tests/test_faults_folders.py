@@ -166,6 +166,13 @@ def test_temporary_files_a_killed_writer_left_are_removed(tmp_path):
         assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, LOCK])
     finally:
         unlock_folder(out)
+    # in a folder that is not rvm1's, such a file is another program's: refused, kept
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / ".notes.txt.tmp").write_text("mine")
+    with pytest.raises(ValueError, match="holds no rvm1 results"):
+        prepare_results_dir(foreign, overwrite=True)
+    assert sorted(p.name for p in foreign.iterdir()) == [".notes.txt.tmp"]
 
 
 @pytest.mark.slow
