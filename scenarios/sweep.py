@@ -8,9 +8,10 @@ varied inputs, metrics, status, message, wall time), ``DIR/summary.md`` and
 ``DIR/figures/`` (:mod:`rvm1.scenarios.sweep_report`).
 
 Everything that can be wrong with the file is reported before the first run starts;
-what can only be wrong for one run (a perturbation that makes an inertia tensor
-physically impossible, a step too long for the gains, a divergence) is that run's
-recorded failure, and the sweep goes on.
+what can only be wrong for one run is recorded in its row and the sweep goes on: status
+``refused`` for a run refused by design before it starts (a perturbation that makes an
+inertia tensor physically impossible, a step too long for the gains), ``error`` or
+``diverged`` for a run that failed. :data:`EXIT_RULE` says how they set the exit status.
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ A sweep file (TOML) names a base run of a scenario file and says what varies:
 A perturbed value is ``nominal * (1 + d)`` (relative) or ``nominal + d`` (absolute).
 ``sweep.physical`` says what happens to a draw that makes the plant impossible (a mass
 or principal moment <= 0, an inertia tensor breaking the triangle inequality):
-``"refuse"`` (default) records the run as an error naming the value; ``"resample"``
+``"refuse"`` (default) records the run as refused, naming the value; ``"resample"``
 redraws that sample (draw attempt ``a`` uses ``default_rng([seed, s, a])``, at most
 100 attempts), so every run is physical and the distribution is truncated to the
 physical region.
