@@ -273,7 +273,7 @@ def _run_locked(sweep, out, prepared, columns, metrics, backend, t0, *, resume, 
     if (out / RECORD).is_file():            # a sweep's folder: a killed sweep's temporary files
         remove_leftovers(out)
     table = out / TABLE_NAME
-    runs, files = run_digests(prepared)
+    runs, files = run_digests(prepared, getattr(backend, "depends_on", None))
     # recorded for the message only: what they change in a run is in its job
     labels = {str(Path(sweep.path).resolve()): "sweep file",
               str(Path(sweep.scenario).resolve()): "scenario file"}

@@ -206,6 +206,16 @@ class RunnerBackend:
             out.append(Prepared(point, point_inputs(point, values), fmu, job, error))
         return out
 
+    def depends_on(self, job) -> list:
+        """Files a job's result depends on that it does not name: the module file of a
+        user's controller (``module:factory`` next to the scenario file)."""
+        from rvm1.controllers.user_modules import module_file
+        spec = job[0]
+        if ":" not in spec.controller:
+            return []
+        path = module_file(spec.controller.partition(":")[0], spec.controller_dir)
+        return [] if path is None else [path]
+
     # ------------------------------------------------------------------- worker side
     def open_plant(self, fmu_path: str):
         # FMUs opened by the batch's runs on the Python loop (run(..., fmus=)): the native

@@ -2,8 +2,9 @@
 
 A run's result is determined by its job (for the scenario runner: the ``RunSpec`` with this
 run's gains, poses, duration and step, and the perturbed plant values), the contents of
-every file the job names (the FMU, parameter files), the shipped parameter sets it names
-and the rvm1 version. :func:`run_digests` reduces that to one SHA-256 per run; the sweep
+every file the job names (the FMU, parameter files) or the backend says it depends on (a
+user's controller module; not the modules that one imports), the shipped parameter sets
+it names and the rvm1 version. :func:`run_digests` reduces that to one SHA-256 per run; the sweep
 keeps them in ``DIR/.rvm1-sweep.json`` (:func:`write_record`) before its first run, and
 ``--resume`` refuses a table whose runs were computed from other inputs than the sweep
 gives now (:func:`changed_runs`, :func:`describe_changes`), naming the files that changed.
@@ -102,8 +103,11 @@ def canonical(obj, files: FileDigests, named: dict):
     return ["repr", repr(obj)]
 
 
-def run_digests(prepared: list) -> tuple:
+def run_digests(prepared: list, depends_on=None) -> tuple:
     """Digest of each prepared run and the files they name.
+
+    ``depends_on(job)``, the backend's if it has one, gives further files a job's result
+    depends on without naming them (a user's controller module).
 
     Returns
     -------
@@ -115,8 +119,9 @@ def run_digests(prepared: list) -> tuple:
     """
     files, named, runs = FileDigests(), {}, {}
     for p in prepared:
+        depends = [str(path) for path in depends_on(p.job)] if depends_on else []
         data = canonical({"rvm1": __version__, "job": p.job, "fmu": p.fmu, "inputs": p.inputs,
-                          "error": p.error}, files, named)
+                          "error": p.error, "depends": depends}, files, named)
         runs[str(p.point.index)] = hashlib.sha256(
             json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
     return runs, named

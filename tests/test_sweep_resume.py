@@ -112,3 +112,23 @@ def test_resume_removes_what_a_killed_sweep_left_half_written(sweep):
     proc = _resume(folder, out)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert not any(p.exists() for p in left)
+
+
+@pytest.mark.slow
+def test_resume_after_the_users_controller_module_changed_is_refused(tmp_path):
+    from rvm1.cli import main
+    (tmp_path / "plant.toml").write_text(CAD.read_text(encoding="utf-8"), encoding="utf-8")
+    (tmp_path / "myctl.py").write_text(
+        "from rvm1.controllers import resolve_factory\n\n"
+        "def factory(model, Kp=(18, 56, 20, 40, 6), Kd=(2, 8, 5, 2, 1)):\n"
+        "    return resolve_factory('pd_gravity')(model=model, Kp=list(Kp), Kd=list(Kd))\n")
+    (tmp_path / "s.toml").write_text(SCENARIO.replace('controller = "pd_gravity"',
+                                                      'controller = "myctl:factory"'))
+    (tmp_path / "sw.toml").write_text('[sweep]\nscenario = "s.toml"\n[grid]\nkp_scale = [1.0, 2.0]\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(tmp_path / "sw.toml"), "--out", str(out), "--workers", "0",
+                 "--quiet"]) == 0
+    _edit(tmp_path / "myctl.py", "Kd=(2, 8, 5, 2, 1)", "Kd=(2, 8, 5, 2, 0.5)")
+    proc = _resume(tmp_path, out)
+    assert proc.returncode == 2, proc.stdout + proc.stderr[-2000:]
+    assert f"changed: {tmp_path / 'myctl.py'}" in proc.stderr
