@@ -7,6 +7,8 @@ from pathlib import Path
 
 from rvm1.cli import EXIT_FAILED, EXIT_OK, UsageError, add_verb, heavy_imports
 
+from .durable import releasing
+
 __all__ = ["register", "main_run", "is_paper_scenario", "PAPER_SCENARIO"]
 
 
@@ -156,12 +158,27 @@ def _line(result) -> str:
     return line + f"  {result.message}"
 
 
+#: Longest results file name [bytes]: file systems allow 255, and the temporary name an
+#: atomic write uses (``.NAME.XXXXXXXX.tmp``) is 14 longer.
+MAX_FILE_NAME = 200
+
+
 def _check_file_names(names, file_name) -> None:
-    """Refuse run names that would share a results file (``a b`` and ``a_b``)."""
+    """Refuse run names that would share a results file (``a b`` and ``a_b``), make a
+    hidden file (only characters that are replaced: ``.csv``) or one too long to write,
+    before any run."""
     from .spec import ScenarioError
 
     seen = {}
     for name in names:
+        if file_name(name).startswith("."):
+            raise ScenarioError(f"run {name!r}: its results file would be the hidden file "
+                                f"{file_name(name)!r} (only letters A-Z, a-z, digits, '_', '.', "
+                                "'-' are kept); add some to the name")
+        if len(file_name(name).encode()) > MAX_FILE_NAME:
+            raise ScenarioError(f"run {name[:40]!r}...: its results file name would be "
+                                f"{len(file_name(name).encode())} bytes long; shorten the name "
+                                f"(at most {MAX_FILE_NAME} bytes)")
         other = seen.setdefault(file_name(name), name)
         if other != name:
             raise ScenarioError(f"runs {other!r} and {name!r} would both write "
@@ -196,4 +213,5 @@ def register(sub):
     p.add_argument("--record-every", type=_whole_number, metavar="N",
                    help="keep every N-th sample in the CSVs (default: the file's record_every, "
                         "else samples 1 ms apart); the .npz files keep every sample")
-    p.set_defaults(func=main_run)
+    # the results folder main_run locks (prepare_results_dir) is free again when it returns
+    p.set_defaults(func=releasing(main_run))
