@@ -15,10 +15,12 @@ naming it and saying what can be exported.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -26,19 +28,35 @@ import numpy as np
 from rvm1.component_build import build_component_fmu
 from rvm1.controllers.signals import SIGNALS, TAU, N
 from rvm1.fmu_interface import BY_NAME, start_values
+from rvm1.native_build import NativeBuildError, build_native_fmu
 
 from .export_components import (ExportError, closed_loop_component, controller_component,
                                 controller_law, model_component, reference_component)
-from .plants import fmu_path
 from .spec import ScenarioError
 from .ssp import write_ssp
 
 __all__ = ["ExportError", "export_run", "export_scenario", "run_stem"]
 
 
+#: Longest run stem [characters]: the FMU file names (``RVM1Controller_<stem>.fmu``) stay
+#: below the 255-byte limit of a file name with room to spare.
+STEM_MAX = 64
+
+
 def run_stem(name: str) -> str:
-    """A run name as a C identifier part (the FMUs' modelIdentifiers): non-word chars -> ``_``."""
-    return re.sub(r"\W", "_", name)
+    """A run name as a C identifier part (the FMUs' modelIdentifiers) and folder name.
+
+    Characters other than ASCII letters, digits and ``_`` become ``_``. A name that had
+    non-ASCII letters, or that would be longer than :data:`STEM_MAX`, gets a digest of the
+    whole name appended (cut to fit), so such names stay visible and distinct; two ASCII
+    names that differ only in replaced characters (``"a b"``, ``"a_b"``) give the same stem
+    and :func:`export_scenario` refuses the second.
+    """
+    stem = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    if stem and name.isascii() and len(stem) <= STEM_MAX:
+        return stem
+    digest = hashlib.sha256(name.encode("utf-8")).hexdigest()[:10]
+    return f"{stem[:STEM_MAX - len(digest) - 1]}_{digest}"
 
 
 def _prepare(spec):
@@ -124,19 +142,20 @@ def export_run(spec, out_dir, fmi_versions=(2, 3)) -> dict:
         components["model"] = build_component_fmu(
             model_component(f"RVM1Model_{run_stem(ssp_law.model.name)}", ssp_law.model, spec.step,
                             spec.duration), comp_dir, 2)
-    plant_fmu = comp_dir / "RVM1Plant_native_fmi2.fmu"
-    shutil.copyfile(fmu_path("native"), plant_fmu)
-    components["plant"] = plant_fmu
+    # The run's own plant: its defaults are this run's start values and parameter set, for
+    # tools that apply no parameter binding (fmpy's simulate_ssp); the SSP binds them too.
+    settings = {"q0": q0, "qd0": np.zeros(N), "h_max": spec.h_max}
+    components["plant"] = build_native_fmu(plant_robot, comp_dir, 2, f"RVM1Plant_{stem}", settings)
     connectors, links = _ssp_layout(ssp_law, has_model)
-    plant_values = start_values(plant_robot, q0=q0, qd0=np.zeros(N), h_max=spec.h_max)
-    parameters = {}
+    plant_values = start_values(plant_robot, **settings)
+    bound = {}
     for name, value in plant_values.items():
         if BY_NAME[name].causality == "parameter":
-            parameters[f"plant.{name}"] = value
+            bound[name] = value
             connectors["plant"][name] = ("parameter", BY_NAME[name].unit)
     ssp = write_ssp(out_dir / f"{stem}.ssp", stem,
-                    {k: (components[k], connectors[k]) for k in connectors}, links, parameters,
-                    0.0, spec.duration)
+                    {k: (components[k], connectors[k]) for k in connectors}, links,
+                    {"plant": bound}, 0.0, spec.duration)
     return {"closed_loop": closed, "ssp": ssp, "components": components, "step": spec.step,
             "duration": spec.duration}
 

@@ -1,9 +1,9 @@
 """SSP 1.0 archives of a run's loop: write, validate against the SSP 1.0 schemas, simulate.
 
 An archive holds ``SystemStructure.ssd`` (one system: the component FMUs under
-``resources/``, their connectors and connections, the default experiment) and
-``resources/parameters.ssv`` (the parameter values, bound at the system level, names
-``<component>.<variable>``). The master algorithm the SSD assumes (docs/export.md) is
+``resources/``, their connectors and connections, the default experiment) and a
+``resources/<component>.ssv`` per component with parameter values, bound on that component
+(names of its FMU's variables). The master algorithm the SSD assumes (docs/export.md) is
 :func:`simulate_ssp`'s: at every communication point ``t_k`` the connections are
 evaluated in document order - each reads its start connector (a component's output,
 computed from the inputs already set) and sets its end connector - and then every
@@ -23,9 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from rvm1.atomic import atomic_write
+
 from .host import FMUHost
 
-__all__ = ["NS", "write_ssp", "validate_ssp", "simulate_ssp", "SSPError"]
+__all__ = ["MASTERS", "NS", "write_ssp", "validate_ssp", "simulate_ssp", "ssv_member", "SSPError"]
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -46,9 +48,24 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
+def _ssv(name: str, values: dict) -> bytes:
+    ssv = ET.Element(_q("ssv", "ParameterSet"), version="1.0", name=name)
+    params = ET.SubElement(ssv, _q("ssv", "Parameters"))
+    for pname, value in values.items():
+        p = ET.SubElement(params, _q("ssv", "Parameter"), name=pname)
+        ET.SubElement(p, _q("ssv", "Real"), value=_fmt(value))
+    ET.indent(ssv)
+    return ET.tostring(ssv, encoding="UTF-8", xml_declaration=True)
+
+
+def ssv_member(component: str) -> str:
+    """The archive member holding a component's parameter values."""
+    return f"resources/{component}.ssv"
+
+
 def write_ssp(path, name: str, components: dict, connections, parameters: dict,
               start_time: float, stop_time: float) -> Path:
-    """Write an SSP archive (atomically).
+    """Write an SSP archive (atomically: a kill leaves the old archive or none, no part file).
 
     Parameters
     ----------
@@ -63,15 +80,17 @@ def write_ssp(path, name: str, components: dict, connections, parameters: dict,
         ``(start component, start connector, end component, end connector)``, in the
         order the master evaluates them.
     parameters : dict
-        ``{"<component>.<variable>": float}`` for ``resources/parameters.ssv``.
+        ``{component name: {variable: float}}``: each component's values, bound on the
+        component itself (``resources/<component>.ssv``, names of the FMU's variables), where
+        libcosim and ecos apply them (a system-level binding they ignore).
     start_time, stop_time : float
         The default experiment [s].
     """
+    unknown = sorted(set(parameters) - set(components))
+    if unknown:
+        raise SSPError(f"parameters for {', '.join(unknown)}: no such component")
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=name)
     system = ET.SubElement(root, _q("ssd", "System"), name=name)
-    bindings = ET.SubElement(system, _q("ssd", "ParameterBindings"))
-    ET.SubElement(bindings, _q("ssd", "ParameterBinding"), source="resources/parameters.ssv",
-                  type="application/x-ssp-parameter-set")
     elements = ET.SubElement(system, _q("ssd", "Elements"))
     for cname, (fmu, connectors) in components.items():
         comp = ET.SubElement(elements, _q("ssd", "Component"), name=cname,
@@ -81,6 +100,10 @@ def write_ssp(path, name: str, components: dict, connections, parameters: dict,
         for connector, (kind, unit) in connectors.items():
             c = ET.SubElement(conns, _q("ssd", "Connector"), name=connector, kind=kind)
             ET.SubElement(c, _q("ssc", "Real"), {"unit": unit} if unit else {})
+        if parameters.get(cname):
+            bindings = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
+            ET.SubElement(bindings, _q("ssd", "ParameterBinding"), source=ssv_member(cname),
+                          type="application/x-ssp-parameter-set")
     links = ET.SubElement(system, _q("ssd", "Connections"))
     for a, ca, b, cb in connections:
         ET.SubElement(links, _q("ssd", "Connection"), startElement=a, startConnector=ca,
@@ -88,21 +111,15 @@ def write_ssp(path, name: str, components: dict, connections, parameters: dict,
     ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_fmt(start_time),
                   stopTime=_fmt(stop_time))
     ET.indent(root)
-    ssv = ET.Element(_q("ssv", "ParameterSet"), version="1.0", name=f"{name} parameters")
-    params = ET.SubElement(ssv, _q("ssv", "Parameters"))
-    for pname, value in parameters.items():
-        p = ET.SubElement(params, _q("ssv", "Parameter"), name=pname)
-        ET.SubElement(p, _q("ssv", "Real"), value=_fmt(value))
-    ET.indent(ssv)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    part = path.with_name(path.name + ".part")
-    with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
+    with atomic_write(path, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", ET.tostring(root, encoding="UTF-8", xml_declaration=True))
-        z.writestr("resources/parameters.ssv", ET.tostring(ssv, encoding="UTF-8", xml_declaration=True))
+        for cname, values in parameters.items():
+            if values:
+                z.writestr(ssv_member(cname), _ssv(f"{name} {cname}", values))
         for fmu, _ in components.values():
             z.write(fmu, f"resources/{Path(fmu).name}")
-    os.replace(part, path)
     return path
 
 
@@ -128,10 +145,11 @@ def validate_ssp(path) -> list[str]:
         from lxml import etree
     except ImportError as exc:
         raise SSPError(f"validating an SSP needs lxml ({exc})") from None
-    schemas = {"SystemStructure.ssd": "SystemStructureDescription.xsd",
-               "resources/parameters.ssv": "SystemStructureParameterValues.xsd"}
     problems = []
     with zipfile.ZipFile(path) as z:
+        schemas = {"SystemStructure.ssd": "SystemStructureDescription.xsd"}
+        schemas.update({m: "SystemStructureParameterValues.xsd" for m in z.namelist()
+                        if m.endswith(".ssv")})
         for member, xsd in schemas.items():
             xsd_path = _schema_dir() / xsd
             if not xsd_path.is_file():
@@ -151,17 +169,28 @@ def _read(path):
         links = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
                  for c in system.iterfind("ssd:Connections/ssd:Connection", NS)]
         values: dict = {}
-        for binding in system.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-            ssv = ET.fromstring(z.read(binding.get("source")))
-            for p in ssv.iterfind("ssv:Parameters/ssv:Parameter", NS):
-                cname, _, var = p.get("name").partition(".")
-                values.setdefault(cname, {})[var] = float(p.find("ssv:Real", NS).get("value"))
+
+        def bind(element, owner=None):
+            # a system's names are "<component>.<variable>", a component's its own variables'
+            for binding in element.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+                ssv = ET.fromstring(z.read(binding.get("source")))
+                for p in ssv.iterfind("ssv:Parameters/ssv:Parameter", NS):
+                    cname, var = (owner, p.get("name")) if owner else p.get("name").split(".", 1)
+                    values.setdefault(cname, {})[var] = float(p.find("ssv:Real", NS).get("value"))
+
+        bind(system)
+        for c in system.iterfind("ssd:Elements/ssd:Component", NS):
+            bind(c, c.get("name"))
         experiment = root.find("ssd:DefaultExperiment", NS)
     return sources, links, values, experiment
 
 
-def simulate_ssp(path, step: float, stop_time: float | None = None, record=None) -> dict:
-    """Run an SSP archive with the master algorithm of the module docstring.
+MASTERS = ("sampled", "jacobi")
+
+
+def simulate_ssp(path, step: float, stop_time: float | None = None, record=None,
+                 master: str = "sampled", zero_start: bool = False) -> dict:
+    """Run an SSP archive with the master algorithm of the module docstring, or a Jacobi one.
 
     Parameters
     ----------
@@ -174,12 +203,23 @@ def simulate_ssp(path, step: float, stop_time: float | None = None, record=None)
     record : iterable of str, optional
         ``"<component>.<variable>"`` to record at every communication point (default every
         connection's start connector).
+    master : {"sampled", "jacobi"}
+        ``"sampled"``: the connections evaluated in document order at every communication
+        point, each source current when read (the loop of ``rvm1 run``). ``"jacobi"``: that
+        only at ``t_0``; after every step all sources are read first and then all ends set
+        (libcosim's and ecos's fixed-step master, docs/export.md): a torque reaches the
+        plant one step late.
+    zero_start : bool
+        With ``"jacobi"``: every end connector starts at 0 instead of being set at ``t_0``
+        (fmpy's ``simulate_ssp``).
 
     Returns
     -------
     dict
         ``time`` (n+1,) and each recorded signal (n+1,).
     """
+    if master not in MASTERS:
+        raise SSPError(f"master: {master!r} is not one of {', '.join(MASTERS)}")
     sources, links, values, experiment = _read(path)
     if stop_time is None:
         stop_time = float(experiment.get("stopTime")) if experiment is not None else 1.0
@@ -200,8 +240,14 @@ def simulate_ssp(path, step: float, stop_time: float | None = None, record=None)
                     for r in record]
             out = np.full((n + 1, len(record)), np.nan)
             for k in range(n + 1):
-                for src, src_vr, dst, dst_vr in wires:
-                    dst.set_real(dst_vr, src.get_real(src_vr))
+                if master == "sampled" or (k == 0 and not zero_start):
+                    for src, src_vr, dst, dst_vr in wires:
+                        dst.set_real(dst_vr, src.get_real(src_vr))
+                else:
+                    got = [np.zeros(len(src_vr)) if k == 0 else src.get_real(src_vr)
+                           for src, src_vr, _, _ in wires]
+                    for (_, _, dst, dst_vr), value in zip(wires, got):
+                        dst.set_real(dst_vr, value)
                 for j, (host, vr) in enumerate(taps):
                     out[k, j] = host.get_real(vr)[0]
                 if k == n:

@@ -147,7 +147,7 @@ def test_reference_fmu_holds_the_runners_samples_bit_for_bit(tmp_path, kind):
 
 @pytest.mark.slow
 def test_short_export_validates_and_its_fmus_pass_fmpy_validation(short_export):
-    _, files = short_export
+    spec, files = short_export
     for fmu in [*files["closed_loop"].values(), *files["components"].values()]:
         assert validate_fmu(str(fmu)) == [], fmu.name
     assert validate_ssp(files["ssp"]) == []
@@ -156,8 +156,13 @@ def test_short_export_validates_and_its_fmus_pass_fmpy_validation(short_export):
     assert {c.name for c in system.elements} == {"reference", "controller", "plant"}
     with zipfile.ZipFile(files["ssp"]) as z:
         names = set(z.namelist())
-    assert {"SystemStructure.ssd", "resources/parameters.ssv", "resources/RVM1Plant_native_fmi2.fmu",
+    assert {"SystemStructure.ssd", "resources/plant.ssv", "resources/RVM1Plant_cad.fmu",
             "resources/RVM1Reference_cad.fmu", "resources/RVM1Controller_cad.fmu"} <= names
+    # the run's own plant: its defaults are the run's start pose, for tools that bind nothing
+    from fmpy import read_model_description
+    md = read_model_description(str(files["components"]["plant"]))
+    start = {v.name: float(v.start) for v in md.modelVariables if v.start is not None}
+    assert start["q0[2]"] == pytest.approx(_prepare(spec)[-1][1], abs=1e-15)
 
 
 def test_an_invalid_ssd_is_reported(short_export, tmp_path):

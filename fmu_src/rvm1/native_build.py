@@ -35,11 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write
 from .artifacts import MODEL_NAME, build_dir, fmu_stem
 from .fmu_interface import DEFAULT_EXPERIMENT, DEFAULT_H_MAX, VARIABLES, start_values
 from .model_description import model_description
 from .integrate import advance
-from .parameters import load
+from .parameters import Robot, load
 
 __all__ = [
     "CFLAGS",
@@ -318,13 +319,14 @@ def _identifier(name: str) -> str:
     return name
 
 
-def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str | None = None) -> Path:
+def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str | None = None,
+                     start: dict | None = None) -> Path:
     """Build the native plant FMU for a parameter set.
 
     Parameters
     ----------
-    params : str or path
-        Shipped set name (``"cad"``, ``"solid"``) or a parameter TOML file.
+    params : str, path or Robot
+        Shipped set name (``"cad"``, ``"solid"``), a parameter TOML file or a loaded set.
     out_dir : str or path, optional
         Output folder (created if missing); default :func:`rvm1.artifacts.build_dir`.
     fmi_version : {2, 3}
@@ -332,6 +334,10 @@ def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str
     name : str, optional
         FMU file stem and modelIdentifier; default :func:`rvm1.artifacts.fmu_stem`
         (``RVM1Plant_native_fmi<version>``, ``_<set name>`` appended for sets but ``cad``).
+    start : dict, optional
+        Run settings as the start values (``q0``, ``qd0`` [rad, rad/s], ``h_max`` [s], the
+        keywords of :func:`rvm1.fmu_interface.start_values`): a run's own plant, whose
+        defaults are that run's, for tools that apply no parameter binding (docs/export.md).
 
     Returns
     -------
@@ -350,12 +356,12 @@ def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str
     if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
         raise NativeBuildError(f"the native FMU is built for Linux x86-64 only, not "
                                f"{platform.system()} {platform.machine()} (compile sources/ yourself)")
-    robot = load(params)
+    robot = params if isinstance(params, Robot) else load(params)
     set_name = robot.name
     if name is None:
         name = fmu_stem("native", fmi_version, set_name)
     model_identifier = _identifier(name)
-    values = start_values(robot)
+    values = start_values(robot, **(start or {}))
     token = _token(values)
     compiler = os.environ.get("CC", "cc")
     if shutil.which(compiler) is None:
@@ -391,5 +397,7 @@ def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str
                 z.write(f, f"sources/{f.name}")
             z.writestr("documentation/index.html" if fmi_version == 3 else "documentation/_main.html", doc)
             z.writestr("documentation/reference_fall.csv", _reference_csv(robot))
-        shutil.move(str(tmp_fmu), fmu_path)
+        # the temporary folder may be on another file system: copied, then renamed in place
+        with open(tmp_fmu, "rb") as src, atomic_write(fmu_path, "wb") as dst:
+            shutil.copyfileobj(src, dst)
     return fmu_path
