@@ -25,17 +25,18 @@ from pathlib import Path
 
 import numpy as np
 
+from rvm1.atomic import write_text_atomic
 from rvm1.component_build import build_component_fmu
 from rvm1.controllers.signals import SIGNALS, TAU, N
 from rvm1.fmu_interface import BY_NAME, start_values
-from rvm1.native_build import NativeBuildError, build_native_fmu
+from rvm1.native_build import build_native_fmu
 
 from .export_components import (ExportError, closed_loop_component, controller_component,
                                 controller_law, model_component, reference_component)
 from .spec import ScenarioError
 from .ssp import write_ssp
 
-__all__ = ["ExportError", "export_run", "export_scenario", "run_stem"]
+__all__ = ["ExportError", "MARKER", "STEM_MAX", "export_run", "export_scenario", "run_stem"]
 
 
 #: Longest run stem [characters]: the FMU file names (``RVM1Controller_<stem>.fmu``) stay
@@ -160,8 +161,58 @@ def export_run(spec, out_dir, fmi_versions=(2, 3)) -> dict:
             "duration": spec.duration}
 
 
+#: Marks a folder as a run's export (``rvm1 export`` replaces or removes only such folders).
+MARKER = ".rvm1-export"
+#: Suffix of the folder a run is exported into before it replaces ``<out>/<stem>``; one
+#: left by a killed export is removed by the next export into the same folder.
+_BUILDING = ".rvm1-export-building"
+
+
+def _relocated(result: dict, old: Path, new: Path) -> dict:
+    move = lambda p: new / Path(p).relative_to(old)   # noqa: E731
+    return {**result, "closed_loop": {v: move(p) for v, p in result["closed_loop"].items()},
+            "ssp": move(result["ssp"]), "components": {k: move(p) for k, p in
+                                                        result["components"].items()}}
+
+
+def _owned(folder: Path) -> bool:
+    return (folder / MARKER).is_file()
+
+
+def _replace_folder(new: Path, final: Path) -> None:
+    """``new`` in place of ``final`` (an earlier export of the run, or nothing)."""
+    if final.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=_BUILDING, dir=final.parent))
+        os.replace(final, old / final.name)
+        os.replace(new, final)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(new, final)
+
+
+def _stems(runs) -> dict:
+    """``{run name: stem or error message}``: a stem already taken by an earlier run is refused."""
+    taken, out = {}, {}
+    for spec in runs:
+        stem = run_stem(spec.name)
+        if stem in taken:
+            out[spec.name] = ExportError(
+                f"run {spec.name!r}: its file names ({stem}) are those of run {taken[stem]!r} "
+                "(characters other than ASCII letters, digits and _ become _); rename one of them")
+        else:
+            taken[stem] = spec.name
+            out[spec.name] = stem
+    return out
+
+
 def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
-    """Export every run of a scenario file into ``out_dir/<run>/``; writes ``manifest.json``.
+    """Export every run of a scenario file into ``out_dir/<stem>/``; writes ``manifest.json``.
+
+    Each run is built in a hidden folder of ``out_dir`` and then replaces that run's earlier
+    export, so a kill or a full disk leaves the earlier export or the new one, never a torn
+    file. Folders of an earlier export (marked by :data:`MARKER`) whose run is no longer in
+    the file or can no longer be exported are removed; other folders are left alone, and a
+    run whose folder exists without the marker is refused.
 
     Returns
     -------
@@ -173,21 +224,50 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
     scenario = load_scenario(path)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    for stale in out_dir.glob(f".*{_BUILDING}"):     # left by a killed export
+        shutil.rmtree(stale, ignore_errors=True)
+    for stale in out_dir.glob(".manifest.json.*.tmp"):   # rvm1.atomic's, of a killed export
+        stale.unlink(missing_ok=True)
+    stems = _stems(scenario.runs)
     done = {}
     for spec in scenario.runs:
+        stem = stems[spec.name]
+        final = out_dir / stem if isinstance(stem, str) else None
         try:
-            done[spec.name] = export_run(spec, out_dir / run_stem(spec.name), fmi_versions)
+            if not isinstance(stem, str):
+                raise stem
+            if final.exists() and not _owned(final):
+                raise ExportError(f"run {spec.name!r}: {final} exists and is not an earlier export "
+                                  f"(no {MARKER} in it); remove it or export into another --out")
+            building = Path(tempfile.mkdtemp(prefix=f".{stem}.", suffix=_BUILDING, dir=out_dir))
+            try:
+                result = export_run(spec, building, fmi_versions)
+                (building / MARKER).write_text(spec.name + "\n", encoding="utf-8")
+                _replace_folder(building, final)
+            finally:
+                shutil.rmtree(building, ignore_errors=True)
+            done[spec.name] = _relocated(result, building, final)
         except ScenarioError as exc:     # ExportError, or a run rvm1 run would refuse too
             done[spec.name] = {"error": str(exc)}
+            if final is not None and _owned(final):
+                shutil.rmtree(final)     # an earlier export of a run that no longer exports
         if progress is not None:
             progress(spec.name, done[spec.name])
-        manifest = {name: ({"error": r["error"]} if "error" in r else
-                           {"closed_loop": {f"fmi{v}": str(p.relative_to(out_dir)) for v, p in
-                                            r["closed_loop"].items()},
-                            "ssp": str(r["ssp"].relative_to(out_dir)), "step": r["step"],
-                            "duration": r["duration"]})
-                    for name, r in done.items()}
-        part = out_dir / "manifest.json.part"
-        part.write_text(json.dumps({"scenario": str(path), "runs": manifest}, indent=2))
-        os.replace(part, out_dir / "manifest.json")
+        _write_manifest(out_dir, path, done)
+    current = {out_dir / s for s in stems.values() if isinstance(s, str)}
+    for folder in out_dir.iterdir():
+        if folder.is_dir() and folder not in current and _owned(folder):
+            shutil.rmtree(folder)         # a run no longer in the scenario file
     return done
+
+
+def _write_manifest(out_dir: Path, scenario, done: dict) -> None:
+    manifest = {name: ({"error": r["error"]} if "error" in r else
+                       {"closed_loop": {f"fmi{v}": str(p.relative_to(out_dir)) for v, p in
+                                        r["closed_loop"].items()},
+                        "ssp": str(r["ssp"].relative_to(out_dir)), "step": r["step"],
+                        "duration": r["duration"]})
+                for name, r in done.items()}
+    write_text_atomic(out_dir / "manifest.json",
+                      json.dumps({"scenario": str(scenario), "runs": manifest}, indent=2,
+                                 ensure_ascii=False))

@@ -331,3 +331,81 @@ def test_exported_fmu_sources_built_without_visibility_flags_export_only_fmi_fun
         names = [line.split()[-1] for line in out.splitlines() if line.strip()]
         others = [n for n in names if not n.startswith(("fmi2", "fmi3", "rvm1_test_"))]
         assert names and not others, (fmu.name, others)
+
+
+def _tiny(tmp_path, names, file="tiny.toml"):
+    runs = "".join(f'[[run]]\nname = {json.dumps(n)}\n' for n in names)
+    scenario = tmp_path / file
+    scenario.write_text('duration = 0.003\nstep = 1e-4\ncontroller = "pd_gravity"\n' + runs,
+                        encoding="utf-8")
+    return scenario
+
+
+@pytest.mark.slow
+def test_run_names_map_to_distinct_visible_files_and_a_collision_is_refused(tmp_path):
+    from rvm1.scenarios.export import STEM_MAX, export_scenario
+    long, greek = "x" * 300, "Ωμέγα"
+    out = tmp_path / "out"
+    done = export_scenario(_tiny(tmp_path, ["a b", "a_b", greek, long, "Ωμέγα!"]), out,
+                           fmi_versions=(2,))
+    assert "error" not in done["a b"] and done["a b"]["ssp"] == out / "a_b" / "a_b.ssp"
+    assert "'a b'" in done["a_b"]["error"] and "rename" in done["a_b"]["error"]
+    folders = {}
+    for name in (greek, long, "Ωμέγα!"):      # later runs are exported too, each its own
+        assert "error" not in done[name], done[name]
+        folder = done[name]["ssp"].parent
+        assert folder.parent == out and not folder.name.startswith(".")
+        assert folder.name.isascii() and len(folder.name) <= STEM_MAX
+        assert validate_fmu(str(done[name]["closed_loop"][2])) == []
+        folders[name] = folder
+    assert len(set(folders.values())) == 3 and folders[long].name.startswith("x" * 40)
+    manifest = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+    assert set(manifest["runs"]) == {"a b", "a_b", greek, long, "Ωμέγα!"}
+    assert manifest["runs"]["a_b"] == {"error": done["a_b"]["error"]}
+    # the first run's files are its own, not overwritten by the refused one's
+    assert (out / "a_b" / ".rvm1-export").read_text(encoding="utf-8") == "a b\n"
+
+
+@pytest.mark.slow
+def test_reexport_replaces_only_its_own_folders_and_drops_runs_no_longer_exported(tmp_path):
+    from rvm1.scenarios.export import export_scenario
+    out = tmp_path / "out"
+    export_scenario(_tiny(tmp_path, ["keep", "gone", "broken"]), out, fmi_versions=(2,))
+    assert {p.name for p in out.iterdir()} == {"keep", "gone", "broken", "manifest.json"}
+    (out / "notes").mkdir()
+    (out / "notes" / "mine.txt").write_text("not the exporter's")
+    (out / ".keep.abc.rvm1-export-building").mkdir()      # as a killed export leaves it
+    (out / ".keep.abc.rvm1-export-building" / "cad.ssp.part").write_text("torn")
+    second = _tiny(tmp_path, ["keep", "broken"], "second.toml")
+    second.write_text(second.read_text().replace('name = "broken"\n',
+                                                 'name = "broken"\nstep = 5e-3\nduration = 0.01\n'))
+    done = export_scenario(second, out, fmi_versions=(2,))
+    assert "error" not in done["keep"] and "too long" in done["broken"]["error"]
+    assert {p.name for p in out.iterdir()} == {"keep", "notes", "manifest.json"}
+    assert (out / "notes" / "mine.txt").read_text() == "not the exporter's"
+    assert not [p for p in out.rglob("*") if p.name.endswith((".part", ".tmp"))]
+    (out / "keep" / ".rvm1-export").unlink()        # no longer recognisably an export: kept
+    done = export_scenario(second, out, fmi_versions=(2,))
+    assert "not an earlier export" in done["keep"]["error"] and (out / "keep" / "keep.ssp").is_file()
+
+
+@pytest.mark.slow
+def test_a_killed_export_leaves_no_part_file_and_the_next_export_cleans_up(tmp_path):
+    import os
+    import signal
+    out = tmp_path / "out"
+    scenario = _tiny(tmp_path, ["first", "second"])
+    proc = subprocess.Popen([str(ROOT / ".venv" / "bin" / "rvm1"), "export", str(scenario), "--out",
+                             str(out)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().startswith("first:")     # the first run is in place
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    proc.stdout.close()
+    assert not [p for p in out.rglob("*") if p.name.endswith((".ssp.part", ".fmu.part"))
+                and ".rvm1-export-building" not in str(p)]
+    assert (out / "first" / "first.ssp").is_file() and validate_ssp(out / "first" / "first.ssp") == []
+    assert not (out / "second").exists() or (out / "second" / ".rvm1-export").is_file()
+    from rvm1.scenarios.export import export_scenario
+    export_scenario(scenario, out, fmi_versions=(2,))
+    assert not [p for p in out.rglob("*") if p.name.endswith((".part", ".tmp"))
+                or p.name.endswith(".rvm1-export-building")]
