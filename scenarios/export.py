@@ -1,12 +1,13 @@
 """``rvm1 export``: every run of a scenario as standard FMI / SSP artifacts (docs/export.md).
 
-Per run, in ``<out>/<run name>/``:
+Per run, in ``<out>/<stem>/`` (:func:`run_stem`):
 
 * ``RVM1Loop_<run>_fmi2.fmu``, ``RVM1Loop_<run>_fmi3.fmu`` - the closed loop (reference,
   controller, plant) as one native FMU without inputs, for any single-FMU tool;
 * ``<run>.ssp`` - SSP 1.0: the reference, controller (and, for a controller compensating
-  another parameter set's G, a model FMU) and the native plant FMU, FMI 2.0, with the
-  plant's parameter values in ``resources/parameters.ssv``;
+  another parameter set's G, a model FMU) and the run's own native plant FMU (its defaults
+  the run's start values), FMI 2.0, with the plant's values also bound on the plant
+  component (``resources/plant.ssv``), so that libcosim, ecos and fmpy start it alike;
 * ``components/`` - the SSP's component FMUs, also usable one by one.
 
 A controller that cannot be exported stops that run's export with :class:`ExportError`
@@ -175,8 +176,18 @@ def _relocated(result: dict, old: Path, new: Path) -> dict:
                                                         result["components"].items()}}
 
 
-def _owned(folder: Path) -> bool:
-    return (folder / MARKER).is_file()
+def _listed(out_dir: Path) -> set:
+    """Run folders the manifest of an earlier export in ``out_dir`` lists (exports made
+    before the marker existed carry none)."""
+    try:
+        runs = json.loads((out_dir / "manifest.json").read_text(encoding="utf-8"))["runs"]
+        return {Path(r["ssp"]).parts[0] for r in runs.values() if isinstance(r, dict) and "ssp" in r}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError):
+        return set()
+
+
+def _owned(folder: Path, listed=frozenset()) -> bool:
+    return (folder / MARKER).is_file() or folder.name in listed
 
 
 def _replace_folder(new: Path, final: Path) -> None:
@@ -229,6 +240,7 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
     for stale in out_dir.glob(".manifest.json.*.tmp"):   # rvm1.atomic's, of a killed export
         stale.unlink(missing_ok=True)
     stems = _stems(scenario.runs)
+    listed = _listed(out_dir)
     done = {}
     for spec in scenario.runs:
         stem = stems[spec.name]
@@ -236,7 +248,7 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
         try:
             if not isinstance(stem, str):
                 raise stem
-            if final.exists() and not _owned(final):
+            if final.exists() and not _owned(final, listed):
                 raise ExportError(f"run {spec.name!r}: {final} exists and is not an earlier export "
                                   f"(no {MARKER} in it); remove it or export into another --out")
             building = Path(tempfile.mkdtemp(prefix=f".{stem}.", suffix=_BUILDING, dir=out_dir))
@@ -249,14 +261,14 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
             done[spec.name] = _relocated(result, building, final)
         except ScenarioError as exc:     # ExportError, or a run rvm1 run would refuse too
             done[spec.name] = {"error": str(exc)}
-            if final is not None and _owned(final):
+            if final is not None and _owned(final, listed):
                 shutil.rmtree(final)     # an earlier export of a run that no longer exports
         if progress is not None:
             progress(spec.name, done[spec.name])
         _write_manifest(out_dir, path, done)
     current = {out_dir / s for s in stems.values() if isinstance(s, str)}
     for folder in out_dir.iterdir():
-        if folder.is_dir() and folder not in current and _owned(folder):
+        if folder.is_dir() and folder not in current and _owned(folder, listed):
             shutil.rmtree(folder)         # a run no longer in the scenario file
     return done
 

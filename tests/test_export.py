@@ -385,6 +385,7 @@ def test_reexport_replaces_only_its_own_folders_and_drops_runs_no_longer_exporte
     assert (out / "notes" / "mine.txt").read_text() == "not the exporter's"
     assert not [p for p in out.rglob("*") if p.name.endswith((".part", ".tmp"))]
     (out / "keep" / ".rvm1-export").unlink()        # no longer recognisably an export: kept
+    (out / "manifest.json").unlink()
     done = export_scenario(second, out, fmi_versions=(2,))
     assert "not an earlier export" in done["keep"]["error"] and (out / "keep" / "keep.ssp").is_file()
 

@@ -169,3 +169,30 @@ def test_libcosim_applies_the_component_binding_by_itself(short, tmp_path):
     expected = _run_q(spec)
     diff = _check_ssp_in("libcosim", spec, generic, expected)
     assert diff <= JACOBI_BOUND
+
+
+@pytest.mark.slow
+def test_plant_fmus_fall_like_the_python_model_in_libcosim_and_ecos(tmp_path):
+    """The native plant FMU alone (FMI 2.0 in libcosim, 2.0 and 3.0 in ecos), built as the
+    exporter builds it (defaults: the paper cad run's start pose, at rest), tau = 0: the
+    arm falls; compared at every communication point with rvm1's Python model."""
+    from rvm1.fmu_interface import DEFAULT_H_MAX
+    from rvm1.integrate import advance
+    from rvm1.native_build import build_native_fmu
+    from rvm1.parameters import load
+    spec = next(r for r in load_scenario(PAPER).runs if r.name == "cad")
+    robot = load("cad")
+    q0 = np.array([0.3, 1.2014086842354335, -1.25, 0.6, 0.2])    # off balance: it moves
+    settings = {"q0": q0, "qd0": np.zeros(5), "h_max": DEFAULT_H_MAX}
+    step, stop = spec.step, 0.05
+    q, qd, expected = q0, np.zeros(5), [q0]
+    for _ in range(int(round(stop / step))):
+        q, qd = advance(robot, q, qd, np.zeros(5), step, DEFAULT_H_MAX)
+        expected.append(q)
+    expected = np.array(expected)
+    assert np.abs(expected[-1] - q0).max() > 1e-3
+    for tool, version in [("libcosim", 2), ("ecos", 2), ("ecos", 3)]:
+        fmu = build_native_fmu(robot, tmp_path / f"fmi{version}", version, "RVM1Plant_fall", settings)
+        time, q = run_in(tool, fmu, step, stop, [f"loop.{n}" for n in Q])
+        k = _at_points(time, step, expected)
+        assert np.abs(q - expected[k]).max() <= 1e-10, (tool, version)
