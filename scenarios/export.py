@@ -8,6 +8,8 @@ Per run, in ``<out>/<stem>/`` (:func:`run_stem`):
   another parameter set's G, a model FMU) and the run's own native plant FMU (its defaults
   the run's start values), FMI 2.0, with the plant's values also bound on the plant
   component (``resources/plant.ssv``), so that libcosim, ecos and fmpy start it alike;
+* ``<run>_loop.ssp`` - SSP 1.0 with the FMI 2.0 closed-loop FMU as its one component: no
+  connections, so any master, Jacobi ones included, reproduces ``rvm1 run``;
 * ``components/`` - the SSP's component FMUs, also usable one by one.
 
 A controller that cannot be exported stops that run's export with :class:`ExportError`
@@ -158,8 +160,15 @@ def export_run(spec, out_dir, fmi_versions=(2, 3)) -> dict:
     ssp = write_ssp(out_dir / f"{stem}.ssp", stem,
                     {k: (components[k], connectors[k]) for k in connectors}, links,
                     {"plant": bound}, 0.0, spec.duration)
-    return {"closed_loop": closed, "ssp": ssp, "components": components, "step": spec.step,
-            "duration": spec.duration}
+    result = {"closed_loop": closed, "ssp": ssp, "components": components, "step": spec.step,
+              "duration": spec.duration}
+    if 2 in closed:
+        # the exact arrangement for a Jacobi master: one component, no connections
+        outputs = {s: ("output", "rad" if s.startswith(("q", "e")) else "N.m")
+                   for g in ("q", "q_ref", "e", "tau") for s in (f"{g}[{i + 1}]" for i in range(N))}
+        result["ssp_loop"] = write_ssp(out_dir / f"{stem}_loop.ssp", f"{stem}_loop",
+                                       {"loop": (closed[2], outputs)}, [], {}, 0.0, spec.duration)
+    return result
 
 
 #: Marks a folder as a run's export (``rvm1 export`` replaces or removes only such folders).
@@ -171,9 +180,12 @@ _BUILDING = ".rvm1-export-building"
 
 def _relocated(result: dict, old: Path, new: Path) -> dict:
     move = lambda p: new / Path(p).relative_to(old)   # noqa: E731
-    return {**result, "closed_loop": {v: move(p) for v, p in result["closed_loop"].items()},
-            "ssp": move(result["ssp"]), "components": {k: move(p) for k, p in
-                                                        result["components"].items()}}
+    moved = {**result, "closed_loop": {v: move(p) for v, p in result["closed_loop"].items()},
+             "ssp": move(result["ssp"]), "components": {k: move(p) for k, p in
+                                                         result["components"].items()}}
+    if "ssp_loop" in result:
+        moved["ssp_loop"] = move(result["ssp_loop"])
+    return moved
 
 
 def _listed(out_dir: Path) -> set:
@@ -278,7 +290,9 @@ def _write_manifest(out_dir: Path, scenario, done: dict) -> None:
                        {"closed_loop": {f"fmi{v}": str(p.relative_to(out_dir)) for v, p in
                                         r["closed_loop"].items()},
                         "ssp": str(r["ssp"].relative_to(out_dir)), "step": r["step"],
-                        "duration": r["duration"]})
+                        "duration": r["duration"],
+                        **({"ssp_loop": str(r["ssp_loop"].relative_to(out_dir))}
+                           if "ssp_loop" in r else {})})
                 for name, r in done.items()}
     write_text_atomic(out_dir / "manifest.json",
                       json.dumps({"scenario": str(scenario), "runs": manifest}, indent=2,

@@ -22,6 +22,7 @@ def main_export(args) -> int:
             print(f"{name}: not exported: {result['error']}")
         else:
             files = [p.name for p in result["closed_loop"].values()] + [result["ssp"].name]
+            files += [result["ssp_loop"].name] if "ssp_loop" in result else []
             print(f"{name}: {', '.join(files)}")
 
     try:

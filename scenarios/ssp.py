@@ -104,7 +104,8 @@ def write_ssp(path, name: str, components: dict, connections, parameters: dict,
             bindings = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
             ET.SubElement(bindings, _q("ssd", "ParameterBinding"), source=ssv_member(cname),
                           type="application/x-ssp-parameter-set")
-    links = ET.SubElement(system, _q("ssd", "Connections"))
+    connections = list(connections)
+    links = ET.SubElement(system, _q("ssd", "Connections")) if connections else None
     for a, ca, b, cb in connections:
         ET.SubElement(links, _q("ssd", "Connection"), startElement=a, startConnector=ca,
                       endElement=b, endConnector=cb)

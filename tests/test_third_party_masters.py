@@ -116,6 +116,9 @@ def test_paper_ssps_run_as_exported_within_the_documented_figure(paper, tool):
         expected = _run_q(spec)
         diff = _check_ssp_in(tool, spec, ssp, expected)
         assert diff <= JACOBI_BOUND, (tool, name, diff)
+        loop = out / name / f"{name}_loop.ssp"
+        time, q = run_in(tool, loop, spec.step, spec.duration, [f"loop.{n}" for n in Q])
+        assert np.abs(q - expected[_at_points(time, spec.step, expected)]).max() <= EXACT
 
 
 @pytest.mark.slow
@@ -196,3 +199,16 @@ def test_plant_fmus_fall_like_the_python_model_in_libcosim_and_ecos(tmp_path):
         time, q = run_in(tool, fmu, step, stop, [f"loop.{n}" for n in Q])
         k = _at_points(time, step, expected)
         assert np.abs(q - expected[k]).max() <= 1e-10, (tool, version)
+
+
+@pytest.mark.parametrize("tool", ["libcosim", "ecos", "fmpy"])
+def test_loop_ssp_is_exact_in_a_jacobi_master(short, tool):
+    """``<run>_loop.ssp`` (the closed-loop FMU as the one component) reproduces rvm1 run."""
+    specs, out = short
+    for name, spec in specs.items():
+        ssp = out / name / f"{name}_loop.ssp"
+        assert validate_ssp(ssp) == []
+        expected = _run_q(spec)
+        time, q = run_in(tool, ssp, spec.step, spec.duration, [f"loop.{n}" for n in Q])
+        k = _at_points(time, spec.step, expected)
+        assert np.abs(q - expected[k]).max() <= EXACT, (tool, name)
