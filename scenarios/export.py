@@ -22,8 +22,8 @@ import hashlib
 import json
 import os
 import re
+import secrets
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -178,6 +178,18 @@ MARKER = ".rvm1-export"
 _BUILDING = ".rvm1-export-building"
 
 
+def _hidden_folder(out_dir: Path, stem: str) -> Path:
+    """A new hidden folder in ``out_dir`` (mode as a plain mkdir gives, not mkdtemp's 0700:
+    it becomes the run's folder)."""
+    while True:
+        folder = out_dir / f".{stem}.{secrets.token_hex(4)}{_BUILDING}"
+        try:
+            folder.mkdir()
+            return folder
+        except FileExistsError:
+            continue
+
+
 def _relocated(result: dict, old: Path, new: Path) -> dict:
     move = lambda p: new / Path(p).relative_to(old)   # noqa: E731
     moved = {**result, "closed_loop": {v: move(p) for v, p in result["closed_loop"].items()},
@@ -205,7 +217,7 @@ def _owned(folder: Path, listed=frozenset()) -> bool:
 def _replace_folder(new: Path, final: Path) -> None:
     """``new`` in place of ``final`` (an earlier export of the run, or nothing)."""
     if final.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=_BUILDING, dir=final.parent))
+        old = _hidden_folder(final.parent, final.name)
         os.replace(final, old / final.name)
         os.replace(new, final)
         shutil.rmtree(old, ignore_errors=True)
@@ -263,7 +275,7 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
             if final.exists() and not _owned(final, listed):
                 raise ExportError(f"run {spec.name!r}: {final} exists and is not an earlier export "
                                   f"(no {MARKER} in it); remove it or export into another --out")
-            building = Path(tempfile.mkdtemp(prefix=f".{stem}.", suffix=_BUILDING, dir=out_dir))
+            building = _hidden_folder(out_dir, stem)
             try:
                 result = export_run(spec, building, fmi_versions)
                 (building / MARKER).write_text(spec.name + "\n", encoding="utf-8")
