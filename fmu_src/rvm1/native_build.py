@@ -302,8 +302,8 @@ return an error (logged, state unchanged); a step whose state would turn non-fin
 keeps the state at the start of the step and puts the instance in the Error state (recover with
 set FMU state or reset). Invalid parameters make exitInitializationMode fail with a message naming
 the variable.</p>
-<p><code>reference_fall.csv</code>: tau = 0 from q0 = qd0 = 0 (set q0[i] = 0: the default start
-values are the home pose, upright, where the arm stays at rest), step {step} s, h_max {h_max} s, over
+<p><code>reference_fall.csv</code>: tau = 0 from q0 = qd0 = 0 (set q0[i] = 0 and qd0[i] = 0: the
+default start values are {start}), step {step} s, h_max {h_max} s, over
 {duration} s, computed with the Python model (<code>rvm1.integrate.advance</code>); columns time [s],
 q[1..5] [rad], qd[1..5] [rad/s], every 10 steps.</p>
 <p>Building from <code>sources/</code>: compile {sources} as C99 with the FMI {version} headers on the
@@ -386,7 +386,9 @@ def build_native_fmu(params="cad", out_dir=None, fmi_version: int = 2, name: str
         doc = _DOC_HTML.format(name=html.escape(name), version=f"{fmi_version}.0",
                                set=html.escape(set_name), h_max=DEFAULT_H_MAX,
                                step=DEFAULT_EXPERIMENT["stepSize"], duration=REFERENCE_DURATION,
-                               sources=", ".join(C_SOURCES[fmi_version]))
+                               sources=", ".join(C_SOURCES[fmi_version]),
+                               start="a run's (rvm1 export)" if start else
+                               "the home pose, upright, where the arm stays at rest")
         tmp_fmu = tmp / fmu_path.name
         with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml",
