@@ -26,12 +26,16 @@ def main_run(args) -> int:
     are written (atomically) as the run finishes, so Ctrl-C or a crash keeps finished runs.
     They are written by a second thread while the next run steps in C (which releases the
     GIL); after the last run the forked half of the drawing starts before its files are
-    written (:class:`~rvm1.scenarios.outputs.Drawing`).
+    written (:class:`~rvm1.scenarios.outputs.Drawing`). Once a run has finished, Ctrl-C
+    waits until its files and the summaries are written
+    (:func:`~rvm1.scenarios.interrupts.deferred_interrupt`), and the page is written only
+    once the summaries it shows are.
     """
     with heavy_imports():
         from .config import load_scenario
         from .durable import prepare_results_dir
         from .loop import run
+        from .interrupts import deferred_interrupt
         from .outputs import Drawing
         from .report import csv_name, summary_document, write_run_files, write_summaries
         from .spec import ScenarioError
@@ -61,41 +65,47 @@ def main_run(args) -> int:
         try:
             for k, spec in enumerate(runs):
                 result = run(spec, progress=not args.quiet, fmus=plants)
-                writer.wait()
-                results.append(result)
-                print(_line(result), flush=True)
-                if k < len(runs) - 1:
-                    writer.start(save, result, list(results))
-                    continue
-                drawing = Drawing(results, out, paper=is_paper_scenario(args.scenario),
-                                  animation=not args.no_animation,
-                                  summary=summary_document(results, scenario.title, source))
-                save(result, results)
+                # from here the run is finished: Ctrl-C waits until its files are written
+                with deferred_interrupt():
+                    writer.wait()
+                    results.append(result)
+                    print(_line(result), flush=True)
+                    if k < len(runs) - 1:
+                        writer.start(save, result, list(results))
+                        continue
+                    drawing = Drawing(results, out, paper=is_paper_scenario(args.scenario),
+                                      animation=not args.no_animation,
+                                      summary=summary_document(results, scenario.title, source))
+                    save(result, results)
+                    drawing.release()
         except BaseException:
+            writer.join()
             if drawing is not None:
-                drawing.close()
+                if len(saved) == len(runs):
+                    drawing.close()         # the worker's page lists what the summaries do
+                else:
+                    drawing.cancel()        # it would list a run the summaries do not
             raise
         finally:
             writer.join()
             for plant in plants.values():
                 plant.close()
+        views = drawing.finish()
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     except KeyboardInterrupt:
-        print(f"rvm1 run: interrupted; {len(results)} of {len(runs)} runs finished"
-              f"{_kept(saved, out)}", file=sys.stderr)
+        if runs and len(saved) == len(runs):
+            print(f"rvm1 run: interrupted while drawing the figures; every run finished and "
+                  f"its files and the summaries are in {out} (`rvm1 animate {out} --html` "
+                  "draws the views)", file=sys.stderr)
+        else:
+            print(f"rvm1 run: interrupted; {len(results)} of {len(runs)} runs finished"
+                  f"{_kept(saved, out)}", file=sys.stderr)
         return 130
     except OSError as exc:
         print(f"rvm1 run: writing the results in {out} failed: {exc}{_kept(saved, out)}",
               file=sys.stderr)
         return EXIT_FAILED
-    try:
-        views = drawing.finish()
-    except KeyboardInterrupt:
-        print(f"rvm1 run: interrupted while drawing the figures; every run finished and its "
-              f"files and the summaries are in {out} (`rvm1 animate {out} --html` draws the "
-              "views)", file=sys.stderr)
-        return 130
     n_csv = sum(1 for r in results if r.time.size)
     print(f"wrote {out}: {n_csv} CSV, {n_csv} full-rate .npz, {len(views['figures'])} figures, "
           "summary.md, summary.json")

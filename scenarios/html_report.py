@@ -292,11 +292,14 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
 
 
 def write_views(results_dir, fps: float = 25.0, animation: bool = True,
-                tracks: list[Track] | None = None, summary: dict | None = None) -> dict:
+                tracks: list[Track] | None = None, summary: dict | None = None,
+                before_page=None) -> dict:
     """The 3D replay GIF (unless ``animation`` is false) and the browser report of a results
     folder, each if it can be made; ``tracks`` are the folder's runs and ``summary`` its
     summary if already at hand (:func:`~rvm1.scenarios.replay.tracks_from_results`,
     :func:`~rvm1.scenarios.report.summary_document`), else they are read from it.
+    ``before_page``, if given, is called before the page is written; if it returns false
+    the page is left out (the summary it would show is not written).
 
     Returns ``{"animation": path or None, "page": path or None, "notes": [str]}``; a note
     says why a view was not written (no run with samples, plotly not installed).
@@ -313,6 +316,9 @@ def write_views(results_dir, fps: float = 25.0, animation: bool = True,
         return views
     if animation:
         views["animation"] = write_animation(tracks, folder / ANIMATION_NAME, fps=fps)
+    if before_page is not None and not before_page():
+        views["notes"].append(f"no {PAGE_NAME}: the summaries it would show were not written")
+        return views
     try:
         views["page"] = write_html_report(folder, fps=fps, tracks=tracks, summary=summary)
     except ReportError as exc:

@@ -6,6 +6,7 @@ FMU-level faults are in ``tests/test_faults.py``. Each test names the defect it 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -298,23 +299,99 @@ def test_sweep_killed_mid_run_resumes_without_redoing_finished_runs(tmp_path):
     assert sorted(int(r["run_index"]) for r in after) == list(range(8))
 
 
+# `rvm1 run` with one of its steps patched (before the CLI imports it): the patch brings the
+# signal at an exact moment, so the tests wait on that event, never on a sleep.
+DRIVER = """
+import os, signal, sys
+from rvm1.scenarios import outputs, report
+parent = os.getpid()
+def interrupting(fn, when):
+    def patched(*args, **kwargs):
+        if os.getpid() == parent and when(*args):   # not in the forked drawing worker
+            os.kill(parent, signal.SIGINT)
+        return fn(*args, **kwargs)
+    return patched
+%s
+from rvm1.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+# the moments right after the last run ("b") finished, where SIGINT once lost its files
+INTERRUPT_AT = {
+    "last run's files": "report.write_run_files = interrupting(report.write_run_files, "
+                        "lambda result, *a: result.name == 'b')",
+    "summaries": "report.write_summaries = interrupting(report.write_summaries, "
+                 "lambda done, *a: len(done) == 2)",
+    "drawing": "outputs.write_figures = interrupting(outputs.write_figures, lambda *a: True)",
+}
+
+
+def _page_runs(page: Path) -> list[str]:
+    """Run names in the summary table of a report page."""
+    import html
+    import re
+    table = page.read_text(encoding="utf-8").split("<table>", 1)[1].split("</table>", 1)[0]
+    return [html.unescape(n) for n in re.findall(r"<tr><td>(.*?)</td>", table)]
+
+
 @pytest.mark.slow
-def test_interrupt_while_drawing_keeps_every_run_file_and_exits_130(native_fmu_file, tmp_path):
-    import signal
-    import time
-    path = scenario(tmp_path, '[[run]]\nname = "a"\n[[run]]\nname = "b"\n', duration=1.5)
+@pytest.mark.parametrize("moment", list(INTERRUPT_AT))
+def test_interrupt_after_the_last_run_keeps_every_run_file_and_exits_130(
+        native_fmu_file, tmp_path, moment):
+    """Ctrl-C just after "b: ok" once lost b's files while index.html showed b."""
+    path = scenario(tmp_path, '[[run]]\nname = "a"\n[[run]]\nname = "b"\n', duration=0.2)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-c", CLI, "run", str(path), "--out", str(out),
-                             "--fmu", str(native_fmu_file), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines = [proc.stdout.readline() for _ in range(2)]        # both runs finished
-    assert [line.split(":")[0] for line in lines] == ["a", "b"], lines + [proc.stderr.read()]
-    time.sleep(0.15)                          # past the runs' own interrupt handling
-    proc.send_signal(signal.SIGINT)                            # the figures take ~0.5 s
-    rest, err = proc.communicate(timeout=120)
-    if proc.returncode == 0:
-        pytest.skip("the figures were drawn before the interrupt arrived")
-    assert proc.returncode == 130, err
-    assert "interrupted while drawing" in err and "Traceback" not in err
-    assert {"a.csv", "a.npz", "b.csv", "b.npz", "summary.json"} <= {p.name for p in out.iterdir()}
-    assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
+    proc = subprocess.run([sys.executable, "-c", DRIVER % INTERRUPT_AT[moment], "run", str(path),
+                           "--out", str(out), "--fmu", str(native_fmu_file), "--quiet"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 130, proc.stdout + proc.stderr
+    assert "every run finished" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    names = {p.name for p in out.iterdir()}
+    assert {"a.csv", "a.npz", "b.csv", "b.npz", "summary.json", "summary.md"} <= names
+    assert not [n for n in names if n.endswith(".tmp")]
+    summary = json.loads((out / "summary.json").read_text())
+    assert [r["name"] for r in summary["runs"]] == ["a", "b"]
+    if (out / "index.html").exists():          # the page, if written, shows what the summary does
+        assert _page_runs(out / "index.html") == ["a", "b"]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hasattr(os, "pidfd_open"), reason="needs Linux pidfd_open")
+def test_sigkill_of_run_takes_its_drawing_worker_with_it(native_fmu_file, tmp_path):
+    """After a SIGKILL of `rvm1 run` its forked worker lived on and wrote the page and figures."""
+    import select
+    import signal
+    held = ("drawn, go = outputs._worker_part, int(sys.argv.pop())\n"
+            "def held(*args):\n"
+            "    print('worker', os.getpid(), flush=True)\n"
+            "    os.read(go, 1)                            # the test's go\n"
+            "    return drawn(*args)\n"
+            "outputs._worker_part = held\n")
+    path = scenario(tmp_path, '[[run]]\nname = "a"\n', duration=0.2)
+    out = tmp_path / "out"
+    go_read, go_write = os.pipe()
+    proc = subprocess.Popen([sys.executable, "-c", DRIVER % held, "run", str(path), "--out",
+                             str(out), "--fmu", str(native_fmu_file), "--quiet", str(go_read)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            pass_fds=(go_read,))
+    os.close(go_read)
+    try:
+        lines = []
+        while not lines or not lines[-1].startswith("worker"):
+            line = proc.stdout.readline()
+            assert line, "".join(lines) + proc.stderr.read()
+            lines.append(line)
+        worker = os.pidfd_open(int(lines[-1].split()[1]))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+        before = sorted(p.name for p in out.iterdir())
+        with contextlib.suppress(BrokenPipeError):
+            os.write(go_write, b"x")               # a worker still alive would now draw
+        assert select.select([worker], [], [], 60)[0], "the worker outlived its parent"
+        os.close(worker)
+    finally:
+        os.close(go_write)
+        proc.kill()
+        proc.communicate()
+    assert sorted(p.name for p in out.iterdir()) == before
+    assert "index.html" not in before and "replay.gif" not in before
