@@ -3,35 +3,43 @@
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
+# `make run` installs what running needs (runtime + the report page's plotly); `make test`
+# adds the test extras (Pinocchio, MuJoCo, selenium, Dask: about 1 GB more).
+RUN_STAMP := $(VENV)/.installed-run
 STAMP := $(VENV)/.installed
+PIP := $(PY) -m pip --quiet --disable-pip-version-check
 
 .PHONY: venv test fmu pyc run bench clean
 
-venv: $(STAMP)
+venv: $(RUN_STAMP)
 
-$(STAMP): pyproject.toml
+$(RUN_STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[test,sweep,report]"
+	$(PIP) install --upgrade pip
+	$(PIP) install -e ".[report]"
+	touch $(RUN_STAMP)
+
+$(STAMP): $(RUN_STAMP)
+	$(PIP) install -e ".[test,sweep,report]"
 	touch $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-fmu: $(STAMP)
+fmu: $(RUN_STAMP)
 	$(PY) build/build_fmus.py
 
 # The editable install imports the sources: compile them as pip compiles an installed
 # package's. Where PYTHONDONTWRITEBYTECODE is set (CI images, this repo's sandbox) every
 # start would otherwise compile each rvm1 module again, ~0.06 s of `rvm1 run`.
-pyc: $(STAMP)
+pyc: $(RUN_STAMP)
 	$(PY) -m compileall -q fmu_src controllers scenarios
 
 run: fmu pyc
 	$(VENV)/bin/rvm1 run scenarios/paper.toml --out results/paper --overwrite
 
 bench: fmu pyc
-	$(PY) -m pip install --quiet -e ".[bench]"
+	$(PIP) install -e ".[bench]"
 	$(PY) benchmarks/bench_model.py
 	$(PY) benchmarks/bench_fmu.py
 	$(PY) benchmarks/bench_native.py

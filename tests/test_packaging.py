@@ -22,9 +22,12 @@ def test_wheel_ships_c_sources_slave_parameter_sets_and_scenarios_and_builds_bot
     for part in ("fmu_src", "controllers", "scenarios"):
         shutil.copytree(ROOT / part, src / part, ignore=shutil.ignore_patterns("__pycache__"))
     # pip builds in an isolated environment, from the same index `make test` installs from
-    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
+    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--verbose", "--no-deps",
                             "-w", str(tmp_path / "dist"), str(src)], capture_output=True, text=True)
     assert built.returncode == 0, built.stderr[-2000:]
+    # the build backend's output, which `make run` once showed as a flood of warnings
+    log = built.stdout + built.stderr
+    assert "DeprecationWarning" not in log and "would be ignored" not in log, log[-3000:]
     (wheel,) = (tmp_path / "dist").glob("rvm1-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     needed = {"rvm1/native_c/model.c", "rvm1/native_c/model.h", "rvm1/native_c/fmu_core.c",
