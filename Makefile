@@ -7,7 +7,9 @@ PY := $(VENV)/bin/python
 # adds the test extras (Pinocchio, MuJoCo, selenium, Dask: about 1 GB more).
 RUN_STAMP := $(VENV)/.installed-run
 STAMP := $(VENV)/.installed
-PIP := $(PY) -m pip --quiet --disable-pip-version-check
+# setuptools' notice that an editable install imports from the checkout (it is the point
+# of one) is a warning printed through pip's --quiet; the message alone is filtered
+PIP := PYTHONWARNINGS="ignore:Editable installation" $(PY) -m pip --quiet --disable-pip-version-check
 
 .PHONY: venv test fmu pyc run bench clean
 
