@@ -11,9 +11,12 @@ arm at about ``fps`` frames per second) and rounded far below what a screen show
 page stays mailable: about 2.3 MB for the paper scenario.
 
 Once plotly.js is unpacked the page exposes ``window.rvm1Report`` (``times``: the frame
-times [s], ``frame``: the frame shown, ``show(k)``: show frame k) so that a browser test
-can drive it; the drawn arm is in the 3D plot's trace data
-(``document.getElementById("arm").data``).
+times [s], ``frame``: the frame shown, ``show(k)``: show frame k, ``shown``: frames shown
+so far, ``toggle(name)``: what a legend click does) so that a browser test can drive it;
+the drawn arm is in the 3D plot's trace data (``document.getElementById("arm").data``),
+each plot's time cursor is its ``.cursor`` element. The controls stay at the top of the
+window while the plots scroll by; playback shows one frame per screen refresh at most
+and skips frames rather than fall behind.
 """
 
 from __future__ import annotations
@@ -77,6 +80,20 @@ def _packed_plotly_js() -> str:
     return packed
 
 
+def _label(name: str) -> str:
+    """A run name as plotly shows it literally: plotly reads names as HTML (a run named
+    ``<a href=...>`` would be a live link in the legend) and decodes the entities."""
+    return html.escape(name, quote=False)
+
+
+def _inline_json(value) -> str:
+    """JSON that stays data inside a ``<script>`` element: every ``<``, ``>`` and ``&`` (only
+    ever inside strings) as a ``\\u`` escape, so that no ``</script>`` or ``<!--`` in a run
+    name changes how the HTML parser reads the page."""
+    text = json.dumps(value, separators=(",", ":"))
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
 def _r(values, digits):
     return np.round(np.asarray(values, dtype=float), digits).tolist()
 
@@ -87,8 +104,7 @@ def _panels(tracks, key, indices, scale, unit, labels, stride, reference=None):
     gap = 0.04
     height = (1 - gap * (n - 1)) / n
     layout = {"height": 170 * n + 90, "margin": {"l": 70, "r": 20, "t": 30, "b": 40},
-              "hovermode": "x unified", "legend": {"orientation": "h", "y": 1.02, "yanchor": "bottom"},
-              "shapes": []}
+              "hovermode": "x unified", "legend": {"orientation": "h", "y": 1.02, "yanchor": "bottom"}}
     data = []
     for row, i in enumerate(indices):
         ax = "" if row == 0 else str(row + 1)
@@ -104,13 +120,12 @@ def _panels(tracks, key, indices, scale, unit, labels, stride, reference=None):
                     for k, t in enumerate(tracks)]
         for name, track, column, colour, dash in sources:
             sl = slice(None, None, stride)
-            data.append({"type": "scatter", "mode": "lines", "name": name, "legendgroup": name,
+            data.append({"type": "scatter", "mode": "lines", "name": _label(name),
+                         "legendgroup": _label(name),
                          "showlegend": row == 0, "x": _r(track.time[sl], 5),
                          "y": _r(track.table[f"{column}[{i + 1}]"][sl] * scale, 5),
                          "line": {"color": colour, "dash": dash, "width": 1.5},
                          "xaxis": f"x{ax}", "yaxis": f"y{ax}"})
-    layout["shapes"].append({"type": "line", "xref": "x", "yref": "paper", "x0": 0, "x1": 0,
-                             "y0": 0, "y1": 1, "line": {"color": "#444", "width": 1}})
     return {"data": data, "layout": layout}
 
 
@@ -125,7 +140,7 @@ def _arm(tracks: list[Track], idx):
         frames.append([np.round(arm_points(robot, Q[min(k, len(Q) - 1)]), 4).T.tolist()
                        for k in idx])
     centre, half = view_box(tracks, idx)
-    data = [{"type": "scatter3d", "mode": "lines+markers", "name": name,
+    data = [{"type": "scatter3d", "mode": "lines+markers", "name": _label(name),
              "x": frames[j][0][0], "y": frames[j][0][1], "z": frames[j][0][2],
              "line": {"color": colour, "width": width}, "opacity": opacity,
              "marker": {"size": 3, "color": colour}}
@@ -175,46 +190,92 @@ _LOADER = """
 _SCRIPT = """
 function rvm1Main() {
 const R = JSON.parse(document.getElementById('rvm1-data').textContent);
-const plotIds = Object.keys(R.plots);
+const plotIds = Object.keys(R.plots), allIds = plotIds.concat(['arm']);
+const byId = id => document.getElementById(id);
 for (const id of plotIds) Plotly.newPlot(id, R.plots[id].data, R.plots[id].layout, {responsive: true});
 Plotly.newPlot('arm', R.arm.data, R.arm.layout, {responsive: true});
-const slider = document.getElementById('slider'), label = document.getElementById('time');
-const report = {times: R.times, frame: 0, show: null};
+const slider = byId('slider'), label = byId('time');
+const report = {times: R.times, frame: 0, shown: 0, hidden: new Set(), show: null, toggle: null};
+// The time cursor of a plot is a line laid over it, moved without a plotly redraw (a
+// relayout of the three plots cost ~0.3 s a frame); placed from the plot's own x axis.
+const cursors = plotIds.map(id => {
+  const line = document.createElement('div');
+  line.className = 'cursor';
+  byId(id).appendChild(line);
+  return [byId(id), line];
+});
+function place(gd, line, t) {
+  const full = gd._fullLayout, xa = full && full.xaxis;
+  if (!xa || !xa._length) return;
+  const x = xa._offset + xa.l2p(t);
+  line.hidden = !(x >= xa._offset - 0.5 && x <= xa._offset + xa._length + 0.5);
+  line.style.left = x + 'px';
+  line.style.top = full._size.t + 'px';
+  line.style.height = full._size.h + 'px';
+  line.dataset.t = t;
+}
+for (const [gd, line] of cursors) gd.on('plotly_afterplot', () => place(gd, line, R.times[report.frame]));
 report.show = function (k) {
   k = Math.max(0, Math.min(R.times.length - 1, k | 0));
   report.frame = k;
   slider.value = k;
   const t = R.times[k];
   label.textContent = t.toFixed(3) + ' s';
-  const idx = R.frames.map((_, j) => j);
-  Plotly.restyle('arm', {x: R.frames.map(f => f[k][0]),
-                         y: R.frames.map(f => f[k][1]), z: R.frames.map(f => f[k][2])}, idx);
-  for (const id of plotIds) Plotly.relayout(id, {'shapes[0].x0': t, 'shapes[0].x1': t});
+  Plotly.restyle('arm', {x: R.frames.map(f => f[k][0]), y: R.frames.map(f => f[k][1]),
+                         z: R.frames.map(f => f[k][2])}, R.frames.map((_, j) => j));
+  for (const [gd, line] of cursors) place(gd, line, t);
+  report.shown++;
 };
+// A legend click hides or shows that run (or the reference) in every plot, not only in
+// the plot clicked: plotly's own toggle is limited to one plot.
+report.toggle = function (name) {
+  const hide = !report.hidden.has(name);
+  if (hide) report.hidden.add(name); else report.hidden.delete(name);
+  for (const id of allIds) {
+    const gd = byId(id), idx = [];
+    gd.data.forEach((trace, i) => { if (trace.name === name) idx.push(i); });
+    if (idx.length) Plotly.restyle(gd, {visible: hide ? 'legendonly' : true}, idx);
+  }
+};
+for (const id of allIds) {
+  byId(id).on('plotly_legendclick', ev => { report.toggle(ev.data[ev.curveNumber].name); return false; });
+  byId(id).on('plotly_legenddoubleclick', () => false);
+}
 window.rvm1Report = report;
 slider.addEventListener('input', () => report.show(+slider.value));
-let timer = null;
-const play = document.getElementById('play');
+// Playback in simulated time at R.fps frames per simulated second, one frame per screen
+// refresh at most: a slow browser skips frames instead of falling behind.
+const play = byId('play');
+let playing = null;
+function stop() { playing = null; play.textContent = '▶ play'; }
+function step(now) {
+  if (!playing) return;
+  const k = playing.from + Math.floor((now - playing.start) * R.fps / 1000);
+  if (k !== report.frame) report.show(k);
+  if (k >= R.times.length - 1) { stop(); return; }
+  requestAnimationFrame(step);
+}
 play.addEventListener('click', () => {
-  if (timer) { clearInterval(timer); timer = null; play.textContent = '▶ play'; return; }
+  if (playing) { stop(); return; }
   if (report.frame >= R.times.length - 1) report.show(0);
   play.textContent = '❚❚ pause';
-  timer = setInterval(() => {
-    if (report.frame >= R.times.length - 1) { clearInterval(timer); timer = null; play.textContent = '▶ play'; return; }
-    report.show(report.frame + 1);
-  }, 1000 / R.fps);
+  playing = {from: report.frame, start: performance.now()};
+  requestAnimationFrame(step);
 });
 report.show(0);
 }
 """
 
 _STYLE = """
-body { font-family: system-ui, sans-serif; margin: 1.5em auto; max-width: 1100px; color: #222; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
+body { font-family: system-ui, sans-serif; margin: 0 auto; padding: 0 1em 1.5em; max-width: 1100px; color: #222; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; display: block; overflow-x: auto; }
 th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; }
 th:first-child, td:first-child { text-align: left; }
-#controls { display: flex; gap: 1em; align-items: center; margin: 0.5em 0; }
-#slider { flex: 1; }
+#controls { display: flex; gap: 1em; align-items: center; padding: 0.5em 0; position: sticky;
+            top: 0; z-index: 20; background: #fff; border-bottom: 1px solid #ddd; }
+#slider { flex: 1; min-width: 0; }
+.plot { position: relative; }
+.cursor { position: absolute; width: 0; border-left: 1px solid #444; pointer-events: none; z-index: 10; }
 .note { color: #555; font-size: 0.9em; }
 """
 
@@ -267,10 +328,11 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
               "fig12": "Joint errors e = q_ref − q (cf. paper Fig. 12)",
               "fig13": "Tool position error p_ref − p (cf. paper Fig. 13)"}
     title = html.escape(summary.get("title", "rvm1 run"))
-    body = "".join(f"<h2>{titles[k]}</h2><div id='{k}'></div>" for k in plots)
-    data = json.dumps(payload, separators=(",", ":")).replace("</", "<\\/")
+    body = "".join(f"<h2>{titles[k]}</h2><div id='{k}' class='plot'></div>" for k in plots)
+    data = _inline_json(payload)
     page = (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>"
         f"<title>{title}</title><style>{_STYLE}</style></head><body>"
         "<p id='unsupported' hidden>This browser cannot unpack the page's plotting library "
         "(it lacks DecompressionStream); open the page in a current browser.</p>"

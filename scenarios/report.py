@@ -206,6 +206,11 @@ FIGURE_NAMES = ("fig10_joint_angles.png", "fig12_joint_errors_all.png",
                 "fig12_joint_errors_234.png", "fig13_tool_error.png")
 
 
+def _plain(label: str) -> str:
+    """A run name as matplotlib shows it literally (a ``$`` would start mathtext)."""
+    return label.replace("$", r"\$")
+
+
 def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list[Path]:
     """The figures of every run with samples, overlaid; returns the files written.
 
@@ -224,6 +229,8 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from PIL import Image
+
+    from .replay import run_colour      # replay reads its CSVs through this module
 
     deg, mm = 180 / math.pi, 1e3
     figures = {}     # axes count -> (figure, axes): matplotlib's axes and ticks cost more
@@ -254,12 +261,12 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
         for ax, i in zip(axes, indices):
             for line in list(ax.lines):
                 line.remove()
-            ax.set_prop_cycle(None)        # every figure colours the runs alike
             if reference:
                 ax.plot(done[0].time, done[0].signals[f"{reference}[{i + 1}]"] * scale, "k--",
                         lw=1, label="reference")
-            for r in done:
-                ax.plot(r.time, r.signals[f"{key}[{i + 1}]"] * scale, lw=1.2, label=r.name)
+            for k, r in enumerate(done):      # the runs' colours of the page and the replay
+                ax.plot(r.time, r.signals[f"{key}[{i + 1}]"] * scale, lw=1.2,
+                        color=run_colour(k), label=_plain(r.name))
             ax.relim()
             ax.autoscale_view()
             ax.set_ylabel(ylabel(i))

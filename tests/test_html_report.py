@@ -70,6 +70,23 @@ def drawn_arm(driver):
     return np.array(data, dtype=float).transpose(0, 2, 1)
 
 
+def drawn_cursors(driver):
+    """Time [s] at each plot's cursor line as drawn: its pixel place read on the plot's axis."""
+    return driver.execute_script("""
+        return ['fig10', 'fig12', 'fig13'].map(id => {
+          const gd = document.getElementById(id), xa = gd._fullLayout.xaxis;
+          const line = gd.querySelector('.cursor');
+          return line.hidden ? null : xa.p2l(parseFloat(line.style.left) - xa._offset);
+        });""")
+
+
+def cursor_tolerance(driver):
+    """One pixel of the time axis [s]."""
+    return driver.execute_script(
+        "const xa = document.getElementById('fig10')._fullLayout.xaxis;"
+        "return Math.abs(xa.p2l(1) - xa.p2l(0));")
+
+
 def show_frame(driver, k):
     """Move the slider to frame ``k`` with the keyboard, as a user would."""
     from selenium.webdriver.common.keys import Keys
@@ -104,9 +121,7 @@ def test_slider_moves_the_arm_to_the_runs_pose_and_the_cursor(browser, page, tmp
         np.testing.assert_allclose(after[j + 1][-1], track.columns("p", 3)[sample], atol=1e-4)
     np.testing.assert_allclose(after[0], arm_points(tracks[0].robot, tracks[0].q_ref[sample]),
                                atol=1e-4)
-    cursors = browser.execute_script(
-        "return ['fig10', 'fig12', 'fig13'].map(id => document.getElementById(id).layout.shapes[0].x0);")
-    np.testing.assert_allclose(cursors, t)
+    np.testing.assert_allclose(drawn_cursors(browser), t, atol=cursor_tolerance(browser))
     errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
     assert not errors, errors
 
@@ -122,3 +137,76 @@ def test_slider_moves_the_arm_to_the_runs_pose_and_the_cursor(browser, page, tmp
     full = tmp_path / "page.png"
     browser.save_screenshot(str(full))
     assert np.asarray(Image.open(full).convert("L")).std() > 10     # not a blank page
+
+
+def test_page_has_a_viewport_and_run_colours_stay_distinct(page):
+    from rvm1.scenarios.replay import run_colour
+    assert "<meta name='viewport' content='width=device-width" in page.read_text(encoding="utf-8")
+    colours = [run_colour(k) for k in range(60)]
+    assert colours[:2] == ["#1f77b4", "#ff7f0e"]           # the figures' first two
+    assert len(set(colours)) == 60
+    rgb = np.array([[int(c[i:i + 2], 16) for i in (1, 3, 5)] for c in colours[:20]], float)
+    gaps = np.linalg.norm(rgb[:, None] - rgb[None], axis=2) + np.eye(20) * 1e9
+    assert gaps.min() > 60                                   # apart on screen, not just in hex
+
+
+def open_page(browser, page):
+    from selenium.webdriver.support.ui import WebDriverWait
+    browser.get(page.as_uri())
+    WebDriverWait(browser, 60).until(lambda d: d.execute_script("return !!window.rvm1Report;"))
+    errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+    assert not errors, errors
+
+
+def visibility(browser, name):
+    """Every plot's ``visible`` of the traces called ``name``."""
+    return browser.execute_script("""
+        return ['fig10', 'fig12', 'fig13', 'arm'].map(id => document.getElementById(id).data
+            .filter(t => t.name === arguments[0]).map(t => t.visible === undefined ? true : t.visible));
+        """, name)
+
+
+@pytest.mark.slow
+def test_legend_click_hides_the_run_in_every_plot_and_the_controls_stay_in_view(browser, page):
+    from selenium.webdriver.support.ui import WebDriverWait
+    open_page(browser, page)
+    assert all(v and set(v) == {True} for v in visibility(browser, "solid"))
+    entry = browser.execute_script("""
+        return [...document.querySelectorAll('#fig12 .legend .traces')]
+            .find(e => e.textContent === 'solid').querySelector('.legendtoggle');""")
+    entry.click()                                       # in fig12's legend, as a user would
+    WebDriverWait(browser, 30).until(
+        lambda d: all(v and set(v) == {"legendonly"} for v in visibility(d, "solid")))
+    assert all(set(v) == {True} for v in visibility(browser, "cad"))
+    entry.click()
+    WebDriverWait(browser, 30).until(
+        lambda d: all(set(v) == {True} for v in visibility(d, "solid")))
+    # scrolled down to the last plot, the slider is still on screen beside it
+    browser.execute_script("document.getElementById('fig13').scrollIntoView({block: 'end'});")
+    rects = browser.execute_script("""
+        return ['slider', 'fig13'].map(id => document.getElementById(id).getBoundingClientRect())
+            .map(r => [r.top, r.bottom]).concat([[0, window.innerHeight]]);""")
+    (s_top, s_bottom), (f_top, f_bottom), (_, height) = rects
+    assert 0 <= s_top and s_bottom <= height and f_top < height and f_bottom > 0, rects
+
+
+@pytest.mark.slow
+def test_run_names_are_shown_as_text_never_as_markup(browser, page, tmp_path):
+    """A run named ``<!--<script>`` once turned the rest of the page into data; one named
+    ``<a href=...>`` became a live link in plotly's legend."""
+    import dataclasses
+    import json
+    names = ["<!--<script>", "<a href='https://example.com'>x</a> & co"]
+    tracks = [dataclasses.replace(t, name=n) for t, n in zip(read_tracks(page.parent), names)]
+    summary = json.loads((page.parent / "summary.json").read_text())
+    for row, name in zip(summary["runs"], names):
+        row["name"] = name
+    odd = write_html_report(page.parent, out=tmp_path / "odd.html", tracks=tracks,
+                            summary=summary)
+    open_page(browser, odd)
+    shown = browser.execute_script("""
+        return {legend: [...document.querySelectorAll('#fig10 .legend .traces')].map(e => e.textContent),
+                links: document.querySelectorAll('.legend a, table a').length,
+                table: [...document.querySelectorAll('table tr td:first-child')].map(e => e.textContent)};""")
+    assert shown["legend"] == ["reference"] + names
+    assert shown["table"] == names and shown["links"] == 0
