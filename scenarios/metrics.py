@@ -39,6 +39,12 @@ METRIC_NAMES = (
 )
 
 
+#: SI units of the signal groups (:meth:`RunResult.plot` labels its panels with them).
+_UNITS = {"q": "rad", "q_ref": "rad", "e": "rad", "rpy": "rad", "qd": "rad/s",
+          "qd_ref": "rad/s", "qdd_ref": "rad/s²", "tau": "N·m", "G": "N·m", "p": "m",
+          "p_ref": "m", "e_p": "m"}
+
+
 @dataclass
 class RunResult:
     """Outcome of :func:`rvm1.scenarios.loop.run`.
@@ -77,6 +83,69 @@ class RunResult:
     timing: dict = field(default_factory=dict)
     sampled_loop: dict = field(default_factory=dict)
     loop: str = "python"
+
+    def __repr__(self) -> str:
+        # the default repr printed every array (9 kB for a paper run)
+        span = f"{self.time[-1] - self.time[0]:.4g} s" if self.time.size else "no samples"
+        rms = self.metrics.get("rms_joint_error") if self.metrics else None
+        error = ("" if rms is None or not np.isfinite(rms)
+                 else f", RMS joint error {rms * 1e3:.4g} mrad")
+        message = f", {self.message!r}" if self.status != "ok" and self.message else ""
+        return (f"<RunResult {self.name!r}: {self.status}, {self.time.size} samples over "
+                f"{span}{error}, {self.loop} loop{message}>")
+
+    def plot(self, signals=("q", "e"), ax=None, degrees: bool = True):
+        """Plot the run's joint signals over time, one panel per signal group (as
+        python-control's responses plot themselves).
+
+        Parameters
+        ----------
+        signals : sequence of str
+            Signal groups, one panel each: ``"q"`` (joint angles, with the reference
+            ``q_ref`` dashed), ``"e"`` (joint errors), ``"qd"``, ``"tau"``, ``"e_p"``
+            (tool error) ...: the names of :attr:`signals` without their ``[i]``.
+        ax : sequence of matplotlib Axes, optional
+            Where to draw, one per group; default a new pyplot figure (shown inline in
+            a notebook).
+        degrees : bool
+            Angles and their rates (``q``, ``qd``, ``e`` ...) in degrees, else radians.
+
+        Returns
+        -------
+        ndarray of matplotlib Axes
+            One per group, sharing the time axis [s].
+        """
+        groups = [signals] if isinstance(signals, str) else list(signals)
+        missing = [g for g in groups if f"{g}[1]" not in self.signals]
+        if missing:
+            known = sorted({n.split("[")[0] for n in self.signals})
+            raise ValueError(f"RunResult.plot: no signal group {missing}; this run has {known}")
+        if ax is None:
+            import matplotlib.pyplot as plt
+            _, ax = plt.subplots(len(groups), 1, sharex=True, squeeze=False,
+                                 figsize=(7, 2.2 * len(groups) + 0.8))
+            ax = ax[:, 0]
+        ax = np.atleast_1d(np.asarray(ax, dtype=object))
+        if len(ax) != len(groups):
+            raise ValueError(f"RunResult.plot: {len(groups)} signal groups need as many axes, "
+                             f"got {len(ax)}")
+        for axis, group in zip(ax, groups):
+            unit, scale = _UNITS.get(group, ""), 1.0
+            if degrees and unit.startswith("rad"):
+                unit, scale = "deg" + unit[3:], 180 / math.pi
+            count = sum(1 for n in self.signals if n.split("[")[0] == group)
+            for i in range(1, count + 1):
+                line, = axis.plot(self.time, self.signals[f"{group}[{i}]"] * scale, lw=1.2,
+                                  label=f"{group}[{i}]")
+                if group == "q" and f"q_ref[{i}]" in self.signals:
+                    axis.plot(self.time, self.signals[f"q_ref[{i}]"] * scale, "--", lw=0.8,
+                              color=line.get_color())
+            axis.set_ylabel(f"{group} [{unit}]" if unit else group)
+            axis.grid(True, alpha=0.3)
+            axis.legend(fontsize=7, ncol=min(count, 5), loc="best")
+        ax[0].set_title(f"{self.name}: {self.status}")
+        ax[-1].set_xlabel("time [s]")
+        return ax
 
     def table(self) -> dict:
         """The time series as columns: ``{"time": (K,), "q[1]": (K,), ...}`` (SI units).

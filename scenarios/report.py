@@ -224,8 +224,8 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
         raise ValueError(f"names: no figure {sorted(unknown)}; the figures are {FIGURE_NAMES}")
     if not done:
         return []
-    import matplotlib
-    matplotlib.use("Agg")
+    # Figures on their own Agg canvas, not pyplot's: the caller's backend (a notebook's
+    # inline one) stays as it was
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from PIL import Image

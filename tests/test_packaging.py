@@ -43,12 +43,16 @@ def test_wheel_ships_c_sources_slave_parameter_sets_and_scenarios_and_builds_bot
     assert installed.returncode == 0, installed.stderr[-2000:]
     script = ("import sys, rvm1; from rvm1.fmu_build import build_python_fmu; "
               "from rvm1.native_build import build_native_fmu; print(rvm1.__file__); "
+              "from importlib.resources import files; "
+              "from rvm1.scenarios.config import load_scenario; "
+              "print(len(load_scenario(files('rvm1.scenarios') / 'paper.toml').runs)); "
               "print(build_python_fmu('solid', out_dir='out')); "
               "print(build_native_fmu('cad', out_dir='out', fmi_version=3))")
     run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True,
                          env={**os.environ, "PYTHONPATH": str(target)})
     assert run.returncode == 0, run.stderr[-2000:]
-    origin, *fmus = run.stdout.split()
+    origin, n_runs, *fmus = run.stdout.split()
+    assert n_runs == "2"          # the walkthrough's way to the shipped paper scenario
     assert Path(origin).is_relative_to(target)
     assert [Path(f).name for f in fmus] == ["RVM1Plant_solid.fmu", "RVM1Plant_native_fmi3.fmu"]
     assert all((tmp_path / f).is_file() for f in fmus)

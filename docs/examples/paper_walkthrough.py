@@ -1,11 +1,12 @@
 # %% [markdown]
 # # The RV-M1 paper scenario from Python
 #
-# A jupytext-style script (open it in Jupyter with jupytext, or run it as
-# `python docs/examples/paper_walkthrough.py`): load a parameter set, run the paper's
-# comparison, plot the joint errors, write the 3D replay and the browser report, and
-# export the arm as URDF and MJCF. Everything is written under `walkthrough/` in the
-# current folder.
+# A jupytext-style script (open it in Jupyter with jupytext, where the figures show
+# inline, or run it as `python docs/examples/paper_walkthrough.py`): load a parameter
+# set, run the paper's comparison, plot the joint errors, write the 3D replay and the
+# browser report, and export the arm as URDF and MJCF. It needs only an installed rvm1
+# (the paper scenario ships in the package). Everything is written under `walkthrough/`
+# in the current folder.
 
 # %%
 from pathlib import Path
@@ -26,24 +27,29 @@ print("gravity torque at q [N·m]:", np.round(dynamics.gravity(robot, q), 4))
 # ## Run the paper scenario (PD + gravity compensation on the cad and solid plants)
 
 # %%
+from importlib.resources import as_file, files
+
 from rvm1.scenarios import run
 from rvm1.scenarios.config import load_scenario
 from rvm1.scenarios.report import write_results
 
-paper = Path(rvm1.__file__).resolve().parents[2] / "scenarios" / "paper.toml"
-scenario = load_scenario(paper)
+with as_file(files("rvm1.scenarios") / "paper.toml") as paper:   # shipped in the package
+    scenario = load_scenario(paper)
 results = [run(spec) for spec in scenario.runs]      # the native plant FMU, 0.1 ms steps
 for r in results:
     print(f"{r.name}: {r.status}, RMS joint error {r.metrics['rms_joint_error'] * 1e3:.2f} mrad")
-files = write_results(results, out / "paper", title=scenario.title, source=str(paper))
+files_written = write_results(results, out / "paper", title=scenario.title,
+                              source=str(scenario.path))
+results[1]                      # a run in short
 
 # %% [markdown]
 # ## Plot the joint errors (cf. paper Fig. 12)
 
 # %%
-import matplotlib
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+import matplotlib.pyplot as plt     # inline in a notebook; a file either way
+
+axes = results[0].plot(["q", "e"])    # one run: angles (reference dashed) and errors
+axes[0].figure.savefig(out / "cad_run.png", dpi=100)
 
 fig, ax = plt.subplots(figsize=(7, 3))
 for r in results:
