@@ -2,8 +2,8 @@
 
 One file holds the summary table, the paper's figures as interactive plotly.js plots
 (zoom, hover values, a click on a legend entry toggles that run in every panel) and the
-arm in 3D with a time slider and a play button; the slider moves a time cursor on every
-plot. plotly.js comes from the ``plotly`` Python package (``pip install rvm1[report]``),
+arm in 3D (an orthographic view on a canvas: drag to turn, wheel to zoom) with a time
+slider and a play button; the slider moves a time cursor on every plot. plotly.js comes from the ``plotly`` Python package (``pip install rvm1[report]``),
 inlined so that the page needs no network, gzip-compressed and base64-encoded (1.9 MB
 instead of 4.8 MB; the page unpacks it with the browser's DecompressionStream, in every
 current browser); the data are decimated (about ``max_points`` samples per curve, the
@@ -12,8 +12,9 @@ page stays mailable: about 2.3 MB for the paper scenario.
 
 Once plotly.js is unpacked the page exposes ``window.rvm1Report`` (``times``: the frame
 times [s], ``frame``: the frame shown, ``show(k)``: show frame k, ``shown``: frames shown
-so far, ``toggle(name)``: what a legend click does) so that a browser test can drive it;
-the drawn arm is in the 3D plot's trace data (``document.getElementById("arm").data``),
+so far, ``played``: frames shown and seconds taken by the last playback to the end,
+``toggle(name)``: what a legend click does) so that a browser test can drive it;
+``drawn``: the arm's vertices as last drawn on its canvas, each line or null if hidden;
 each plot's time cursor is its ``.cursor`` element. The controls stay at the top of the
 window while the plots scroll by; playback shows one frame per screen refresh at most
 and skips frames rather than fall behind.
@@ -130,27 +131,23 @@ def _panels(tracks, key, indices, scale, unit, labels, stride, reference=None):
 
 
 def _arm(tracks: list[Track], idx):
-    """3D figure of the arm at frame 0 and every frame's vertices, rounded to 0.1 mm."""
+    """The arm's drawn lines (name, colour, width [px], opacity), its view cube and every
+    frame's vertices [m], rounded to 0.1 mm: the page draws them on a 2D canvas.
+
+    A canvas, not plotly's WebGL scene: one plotly 3D redraw took ~0.35 s in headless
+    Chromium (software WebGL), a canvas frame well under a millisecond."""
     first = tracks[0]
-    shown = [("reference", first.robot, first.q_ref, "#999", 10, 0.35)]
-    shown += [(t.name, t.robot, t.q, run_colour(k), 6, 1.0)
+    shown = [("reference", first.robot, first.q_ref, "#999999", 8, 0.45)]
+    shown += [(t.name, t.robot, t.q, run_colour(k), 3, 1.0)
               for k, t in enumerate(tracks)]
     frames = []   # frames[trace][frame] = [xs, ys, zs]
     for _, robot, Q, *_ in shown:
         frames.append([np.round(arm_points(robot, Q[min(k, len(Q) - 1)]), 4).T.tolist()
                        for k in idx])
     centre, half = view_box(tracks, idx)
-    data = [{"type": "scatter3d", "mode": "lines+markers", "name": _label(name),
-             "x": frames[j][0][0], "y": frames[j][0][1], "z": frames[j][0][2],
-             "line": {"color": colour, "width": width}, "opacity": opacity,
-             "marker": {"size": 3, "color": colour}}
-            for j, (name, _, _, colour, width, opacity) in enumerate(shown)]
-    scene = {f"{a}axis": {"range": [c - half, c + half], "title": {"text": f"{a} [m]"}}
-             for a, c in zip("xyz", centre)}
-    scene["aspectmode"] = "cube"
-    layout = {"height": 520, "margin": {"l": 0, "r": 0, "t": 10, "b": 0}, "scene": scene,
-              "legend": {"x": 0, "y": 1}}
-    return {"data": data, "layout": layout}, frames
+    lines = [{"name": _label(name), "text": name, "colour": colour, "width": width,
+              "opacity": opacity} for name, _, _, colour, width, opacity in shown]
+    return {"lines": lines, "centre": _r(centre, 4), "half": round(half, 4)}, frames
 
 
 def _fmt(v, scale=1.0):
@@ -190,12 +187,84 @@ _LOADER = """
 _SCRIPT = """
 function rvm1Main() {
 const R = JSON.parse(document.getElementById('rvm1-data').textContent);
-const plotIds = Object.keys(R.plots), allIds = plotIds.concat(['arm']);
+const plotIds = Object.keys(R.plots);
 const byId = id => document.getElementById(id);
 for (const id of plotIds) Plotly.newPlot(id, R.plots[id].data, R.plots[id].layout, {responsive: true});
-Plotly.newPlot('arm', R.arm.data, R.arm.layout, {responsive: true});
 const slider = byId('slider'), label = byId('time');
-const report = {times: R.times, frame: 0, shown: 0, hidden: new Set(), show: null, toggle: null};
+const report = {times: R.times, frame: 0, shown: 0, hidden: new Set(), show: null, toggle: null,
+                drawn: null};
+// The arm: orthographic view of the view cube (as the replay GIF), drag to turn it,
+// wheel to zoom, double-click to reset. report.drawn: each line's vertices as last drawn
+// (null: hidden).
+const box = byId('arm'), canvas = document.createElement('canvas'), legend = byId('arm-legend');
+box.appendChild(canvas);
+const home = {azimuth: -Math.PI / 3, elevation: Math.PI / 6, zoom: 1};
+const view = Object.assign({}, home);
+const dot = (u, v) => u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
+function drawArm() {
+  const w = box.clientWidth, h = box.clientHeight, dpr = window.devicePixelRatio || 1;
+  if (canvas.width !== Math.round(w * dpr) || canvas.height !== Math.round(h * dpr)) {
+    canvas.width = Math.round(w * dpr); canvas.height = Math.round(h * dpr);
+    canvas.style.width = w + 'px'; canvas.style.height = h + 'px';
+  }
+  const ctx = canvas.getContext('2d');
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+  ctx.clearRect(0, 0, w, h);
+  const a = view.azimuth, e = view.elevation, c = R.arm.centre;
+  const right = [-Math.sin(a), Math.cos(a), 0];
+  const toward = [Math.cos(e) * Math.cos(a), Math.cos(e) * Math.sin(a), Math.sin(e)];
+  const up = [toward[1] * right[2] - toward[2] * right[1], toward[2] * right[0] - toward[0] * right[2],
+              toward[0] * right[1] - toward[1] * right[0]];
+  const scale = view.zoom * 0.46 * Math.min(w, h) / (R.arm.half * Math.sqrt(3));
+  const project = p => {
+    const d = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+    return [w / 2 + scale * dot(d, right), h / 2 - scale * dot(d, up)];
+  };
+  ctx.lineWidth = 1; ctx.font = '12px system-ui, sans-serif'; ctx.fillStyle = ctx.strokeStyle = '#222';
+  const o = project([0, 0, 0]);
+  ['x', 'y', 'z'].forEach((name, i) => {                     // 0.1 m axes at the base
+    const tip = project([0, 1, 2].map(j => j === i ? 0.1 : 0));
+    ctx.beginPath(); ctx.moveTo(o[0], o[1]); ctx.lineTo(tip[0], tip[1]); ctx.stroke();
+    ctx.fillText(name, tip[0] + 3, tip[1] - 3);
+  });
+  ctx.lineJoin = ctx.lineCap = 'round';
+  report.drawn = R.arm.lines.map((line, j) => {
+    if (report.hidden.has(line.name)) return null;
+    const [xs, ys, zs] = R.frames[j][report.frame];
+    const px = xs.map((x, i) => project([x, ys[i], zs[i]]));
+    ctx.globalAlpha = line.opacity; ctx.strokeStyle = ctx.fillStyle = line.colour;
+    ctx.lineWidth = line.width;
+    ctx.beginPath();
+    px.forEach(([x, y], i) => i ? ctx.lineTo(x, y) : ctx.moveTo(x, y));
+    ctx.stroke();
+    for (const [x, y] of px) { ctx.beginPath(); ctx.arc(x, y, line.width / 2 + 1.5, 0, 2 * Math.PI); ctx.fill(); }
+    return [xs, ys, zs];
+  });
+  ctx.globalAlpha = 1;
+}
+let drag = null;
+canvas.addEventListener('pointerdown', ev => { drag = [ev.clientX, ev.clientY]; canvas.setPointerCapture(ev.pointerId); });
+canvas.addEventListener('pointerup', () => { drag = null; });
+canvas.addEventListener('pointermove', ev => {
+  if (!drag) return;
+  view.azimuth -= (ev.clientX - drag[0]) * 0.01;
+  view.elevation = Math.max(-1.55, Math.min(1.55, view.elevation + (ev.clientY - drag[1]) * 0.01));
+  drag = [ev.clientX, ev.clientY];
+  drawArm();
+});
+canvas.addEventListener('wheel', ev => { ev.preventDefault(); view.zoom *= Math.exp(-ev.deltaY * 0.001); drawArm(); }, {passive: false});
+canvas.addEventListener('dblclick', () => { Object.assign(view, home); drawArm(); });
+window.addEventListener('resize', drawArm);
+for (const line of R.arm.lines) {
+  const entry = document.createElement('button');
+  entry.className = 'entry';
+  entry.dataset.name = line.name;
+  const swatch = document.createElement('span');
+  swatch.className = 'swatch'; swatch.style.background = line.colour;
+  entry.append(swatch, document.createTextNode(line.text));
+  entry.addEventListener('click', () => report.toggle(line.name));
+  legend.appendChild(entry);
+}
 // The time cursor of a plot is a line laid over it, moved without a plotly redraw (a
 // relayout of the three plots cost ~0.3 s a frame); placed from the plot's own x axis.
 const cursors = plotIds.map(id => {
@@ -209,7 +278,9 @@ function place(gd, line, t) {
   if (!xa || !xa._length) return;
   const x = xa._offset + xa.l2p(t);
   line.hidden = !(x >= xa._offset - 0.5 && x <= xa._offset + xa._length + 0.5);
-  line.style.left = x + 'px';
+  // moved by a transform on its own layer: the plot under it is not painted again
+  line.style.transform = 'translateX(' + x + 'px)';
+  line.dataset.x = x;
   line.style.top = full._size.t + 'px';
   line.style.height = full._size.h + 'px';
   line.dataset.t = t;
@@ -221,8 +292,7 @@ report.show = function (k) {
   slider.value = k;
   const t = R.times[k];
   label.textContent = t.toFixed(3) + ' s';
-  Plotly.restyle('arm', {x: R.frames.map(f => f[k][0]), y: R.frames.map(f => f[k][1]),
-                         z: R.frames.map(f => f[k][2])}, R.frames.map((_, j) => j));
+  drawArm();
   for (const [gd, line] of cursors) place(gd, line, t);
   report.shown++;
 };
@@ -231,13 +301,15 @@ report.show = function (k) {
 report.toggle = function (name) {
   const hide = !report.hidden.has(name);
   if (hide) report.hidden.add(name); else report.hidden.delete(name);
-  for (const id of allIds) {
+  for (const id of plotIds) {
     const gd = byId(id), idx = [];
     gd.data.forEach((trace, i) => { if (trace.name === name) idx.push(i); });
     if (idx.length) Plotly.restyle(gd, {visible: hide ? 'legendonly' : true}, idx);
   }
+  for (const entry of legend.children) entry.classList.toggle('off', report.hidden.has(entry.dataset.name));
+  drawArm();
 };
-for (const id of allIds) {
+for (const id of plotIds) {
   byId(id).on('plotly_legendclick', ev => { report.toggle(ev.data[ev.curveNumber].name); return false; });
   byId(id).on('plotly_legenddoubleclick', () => false);
 }
@@ -250,16 +322,20 @@ let playing = null;
 function stop() { playing = null; play.textContent = '▶ play'; }
 function step(now) {
   if (!playing) return;
-  const k = playing.from + Math.floor((now - playing.start) * R.fps / 1000);
-  if (k !== report.frame) report.show(k);
-  if (k >= R.times.length - 1) { stop(); return; }
+  const k = playing.from + Math.floor(Math.max(0, now - playing.start) * R.fps / 1000);
+  if (k !== report.frame) { report.show(k); playing.frames++; }
+  if (k >= R.times.length - 1) {
+    report.played = {frames: playing.frames, seconds: (now - playing.start) / 1000};
+    stop();
+    return;
+  }
   requestAnimationFrame(step);
 }
 play.addEventListener('click', () => {
   if (playing) { stop(); return; }
   if (report.frame >= R.times.length - 1) report.show(0);
   play.textContent = '❚❚ pause';
-  playing = {from: report.frame, start: performance.now()};
+  playing = {from: report.frame, start: performance.now(), frames: 0};
   requestAnimationFrame(step);
 });
 report.show(0);
@@ -271,12 +347,18 @@ body { font-family: system-ui, sans-serif; margin: 0 auto; padding: 0 1em 1.5em;
 table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; display: block; overflow-x: auto; }
 th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; }
 th:first-child, td:first-child { text-align: left; }
-#controls { display: flex; gap: 1em; align-items: center; padding: 0.5em 0; position: sticky;
+#controls { display: flex; flex-wrap: wrap; gap: 0.4em 1em; align-items: center; padding: 0.5em 0; position: sticky;
             top: 0; z-index: 20; background: #fff; border-bottom: 1px solid #ddd; }
 #slider { flex: 1; min-width: 0; }
 .plot { position: relative; }
-.cursor { position: absolute; width: 0; border-left: 1px solid #444; pointer-events: none; z-index: 10; }
+.cursor { position: absolute; left: 0; width: 0; border-left: 1px solid #444; pointer-events: none;
+          z-index: 10; will-change: transform; }
 .note { color: #555; font-size: 0.9em; }
+#arm { height: 440px; touch-action: none; cursor: grab; }
+#arm-legend { display: flex; flex-wrap: wrap; gap: 0.3em 1em; font-size: 0.85em; flex-basis: 100%; }
+#arm-legend .entry { border: none; background: none; padding: 0; cursor: pointer; font: inherit; }
+#arm-legend .entry.off { opacity: 0.35; }
+#arm-legend .swatch { display: inline-block; width: 1.6em; height: 0.3em; margin: 0 0.4em 0.2em 0; vertical-align: middle; }
 """
 
 
@@ -343,7 +425,7 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
         "<h2>The arm (reference as the grey ghost)</h2>"
         "<div id='controls'><button id='play'>▶ play</button>"
         f"<input id='slider' type='range' min='0' max='{len(idx) - 1}' value='0' step='1'>"
-        "<span id='time'></span></div><div id='arm'></div>"
+        "<span id='time'></span><div id='arm-legend'></div></div><div id='arm'></div>"
         f"{body}"
         f"<script type='application/json' id='rvm1-data'>{data}</script>"
         f"<script type='application/gzip+base64' id='plotly-gz'>{packed}</script>"

@@ -3,7 +3,6 @@ to the run's pose at the slider's time and the cursor on every plot."""
 
 import shutil
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -64,9 +63,9 @@ def browser():
 
 
 def drawn_arm(driver):
-    """Vertices of every 3D trace as drawn (reference first, then the runs), shape (T, 6, 3)."""
-    data = driver.execute_script(
-        "return document.getElementById('arm').data.map(t => [t.x, t.y, t.z]);")
+    """Vertices of every line of the arm as last drawn (reference first, then the runs),
+    shape (T, 6, 3)."""
+    data = driver.execute_script("return window.rvm1Report.drawn;")
     return np.array(data, dtype=float).transpose(0, 2, 1)
 
 
@@ -76,7 +75,8 @@ def drawn_cursors(driver):
         return ['fig10', 'fig12', 'fig13'].map(id => {
           const gd = document.getElementById(id), xa = gd._fullLayout.xaxis;
           const line = gd.querySelector('.cursor');
-          return line.hidden ? null : xa.p2l(parseFloat(line.style.left) - xa._offset);
+          const drawn = line.getBoundingClientRect().left - gd.getBoundingClientRect().left;
+          return line.hidden ? null : xa.p2l(drawn - xa._offset);
         });""")
 
 
@@ -131,9 +131,19 @@ def test_slider_moves_the_arm_to_the_runs_pose_and_the_cursor(browser, page, tmp
     orange = np.abs(pixels - (255, 127, 14)).sum(axis=2) < 60     # the second run's colour
     blue = np.abs(pixels - (31, 119, 180)).sum(axis=2) < 60
     assert orange.sum() > 50 and blue.sum() > 50, (orange.sum(), blue.sum())
-    browser.find_element("id", "play").click()        # plays on from frame k
-    time.sleep(0.5)                                    # 1/fps = 40 ms per frame
-    assert browser.execute_script("return window.rvm1Report.frame;") > k
+    # playback of the whole run: frames shown per second of the browser's clock, the best
+    # of three (on a loaded machine a playback can be starved; plotly's 3D made 2-5)
+    rates = []
+    for _ in range(3):
+        browser.execute_script("delete window.rvm1Report.played; window.rvm1Report.show(0);"
+                               "document.getElementById('play').click();")
+        WebDriverWait(browser, 60).until(
+            lambda d: d.execute_script("return !!window.rvm1Report.played;"))
+        assert browser.execute_script("return window.rvm1Report.frame;") == len(times) - 1
+        played = browser.execute_script("return window.rvm1Report.played;")
+        rates.append(played["frames"] / played["seconds"])
+    print("playback [frames/s]:", " ".join(f"{r:.1f}" for r in rates))
+    assert max(rates) >= 20, rates        # the page plays at 25 (its fps)
     full = tmp_path / "page.png"
     browser.save_screenshot(str(full))
     assert np.asarray(Image.open(full).convert("L")).std() > 10     # not a blank page
@@ -161,7 +171,7 @@ def open_page(browser, page):
 def visibility(browser, name):
     """Every plot's ``visible`` of the traces called ``name``."""
     return browser.execute_script("""
-        return ['fig10', 'fig12', 'fig13', 'arm'].map(id => document.getElementById(id).data
+        return ['fig10', 'fig12', 'fig13'].map(id => document.getElementById(id).data
             .filter(t => t.name === arguments[0]).map(t => t.visible === undefined ? true : t.visible));
         """, name)
 
@@ -178,9 +188,16 @@ def test_legend_click_hides_the_run_in_every_plot_and_the_controls_stay_in_view(
     WebDriverWait(browser, 30).until(
         lambda d: all(v and set(v) == {"legendonly"} for v in visibility(d, "solid")))
     assert all(set(v) == {True} for v in visibility(browser, "cad"))
+    drawn = "return window.rvm1Report.drawn.map(line => line !== null);"
+    assert browser.execute_script(drawn) == [True, True, False]     # reference, cad, solid
     entry.click()
     WebDriverWait(browser, 30).until(
         lambda d: all(set(v) == {True} for v in visibility(d, "solid")))
+    # the arm's own legend does the same
+    browser.execute_script("return document.querySelector('#arm-legend [data-name=cad]');").click()
+    WebDriverWait(browser, 30).until(
+        lambda d: all(v and set(v) == {"legendonly"} for v in visibility(d, "cad")))
+    assert browser.execute_script(drawn) == [True, False, True]
     # scrolled down to the last plot, the slider is still on screen beside it
     browser.execute_script("document.getElementById('fig13').scrollIntoView({block: 'end'});")
     rects = browser.execute_script("""
@@ -206,7 +223,8 @@ def test_run_names_are_shown_as_text_never_as_markup(browser, page, tmp_path):
     open_page(browser, odd)
     shown = browser.execute_script("""
         return {legend: [...document.querySelectorAll('#fig10 .legend .traces')].map(e => e.textContent),
+                arm: [...document.querySelectorAll('#arm-legend .entry')].map(e => e.textContent),
                 links: document.querySelectorAll('.legend a, table a').length,
                 table: [...document.querySelectorAll('table tr td:first-child')].map(e => e.textContent)};""")
-    assert shown["legend"] == ["reference"] + names
+    assert shown["legend"] == ["reference"] + names == shown["arm"]
     assert shown["table"] == names and shown["links"] == 0
