@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -93,7 +94,13 @@ def read_tracks(results_dir) -> list[Track]:
                           "by `rvm1 run`")
     try:
         rows = json.loads(summary_path.read_text(encoding="utf-8"))["runs"]
-    except (ValueError, KeyError) as exc:
+        if not isinstance(rows, list) or not all(
+                isinstance(r, dict) and isinstance(r.get("name"), str) for r in rows):
+            raise ValueError("'runs' is not a list of runs with a name")
+        for row in rows:
+            if row.get("csv") and not isinstance(row.get("csv"), str):
+                raise ValueError(f"run {row['name']!r}: 'csv' is not a file name")
+    except (ValueError, KeyError, TypeError) as exc:    # also a binary file (UnicodeDecodeError)
         raise ReplayError(f"{summary_path}: not a summary of rvm1 run ({exc})") from None
     tracks = []
     for row in rows:
@@ -107,7 +114,7 @@ def read_tracks(results_dir) -> list[Track]:
         except ParameterError as exc:
             raise ReplayError(f"{summary_path}: run {row['name']!r}: its parameter set "
                               f"cannot be loaded for the replay: {exc}") from None
-        table = read_csv(csv_path)
+        table = _read_run_csv(csv_path)
         missing = [c for c in _REQUIRED if c not in table]
         if missing:
             raise ReplayError(f"{csv_path}: no column(s) {', '.join(missing[:3])}; not a run "
@@ -116,6 +123,24 @@ def read_tracks(results_dir) -> list[Track]:
     if not tracks:
         raise ReplayError(f"{summary_path}: no run with samples to replay")
     return tracks
+
+
+def _read_run_csv(path) -> dict:
+    """:func:`~rvm1.scenarios.report.read_csv`, every way it can fail (binary, truncated,
+    header only) a :class:`ReplayError` naming the file."""
+    import warnings
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")          # numpy's "input contained no data"
+            table = read_csv(path)
+    except StopIteration:
+        raise ReplayError(f"{path}: empty; not a run CSV of rvm1 run") from None
+    except (ValueError, IndexError, OSError) as exc:     # UnicodeDecodeError is a ValueError
+        raise ReplayError(f"{path}: not readable as a run CSV of rvm1 run "
+                          f"(truncated or not a CSV?): {exc}") from None
+    if "time" in table and table["time"].size == 0:
+        raise ReplayError(f"{path}: a header and no samples; nothing to replay")
+    return table
 
 
 def tracks_from_results(results) -> list[Track]:
@@ -321,13 +346,32 @@ def write_animation(tracks, path, fps: float = 25.0, size: int = 400) -> Path:
     return path
 
 
-def _cmd_animate(args) -> int:
-    from rvm1.cli import UsageError
+def _check_writable(path, what: str) -> None:
+    """Refuse, before any drawing, a file that cannot be written where it is to go (a
+    missing or read-only folder, /proc): a probe file made and removed there."""
+    import tempfile
+    folder = Path(path).parent
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".rvm1-probe-"):
+            pass
+    except OSError as exc:
+        raise ReplayError(f"{what} {path}: cannot write in {folder} "
+                          f"({exc.strerror or exc}); choose another place") from None
 
-    from .html_report import ReportError, write_html_report
+
+def _cmd_animate(args) -> int:
+    from rvm1.cli import EXIT_FAILED, UsageError
+
+    from .html_report import PAGE_NAME, ReportError, write_html_report
     out = Path(args.out) if args.out else Path(args.results) / ANIMATION_NAME
     try:
         tracks = read_tracks(args.results)
+        _check_writable(out, "--out" if args.out else "the replay")
+        if args.html:
+            _check_writable(Path(args.results) / PAGE_NAME, "--html:")
+    except (ReplayError, ReportError) as exc:
+        raise UsageError(str(exc)) from None
+    try:
         write_animation(tracks, out, fps=args.fps)
         print(f"wrote {out} ({len(tracks)} run(s))")
         if args.html:
@@ -335,7 +379,24 @@ def _cmd_animate(args) -> int:
             print(f"wrote {page} ({page.stat().st_size / 1e6:.2f} MB)")
     except (ReplayError, ReportError) as exc:
         raise UsageError(str(exc)) from None
+    except OSError as exc:                      # disk full, the folder removed meanwhile
+        print(f"rvm1 animate: writing {exc.filename or out} failed: {exc.strerror or exc}",
+              file=sys.stderr)
+        return EXIT_FAILED
     return 0
+
+
+def _frame_rate(text: str) -> float:
+    """``--fps``: a finite number of frames per simulated second above 0."""
+    import argparse
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and 0 < value <= 1000):
+        raise argparse.ArgumentTypeError(f"expected frames per simulated second, a number "
+                                         f"above 0 and at most 1000, got {text!r}")
+    return value
 
 
 def register(sub):
@@ -345,6 +406,6 @@ def register(sub):
     p.add_argument("results", help="results folder, e.g. results/paper")
     p.add_argument("--out", help=f"GIF file, or MP4 where ffmpeg is installed "
                                  f"(default RESULTS/{ANIMATION_NAME})")
-    p.add_argument("--fps", type=float, default=25.0, help="frames per simulated second")
+    p.add_argument("--fps", type=_frame_rate, default=25.0, help="frames per simulated second")
     p.add_argument("--html", action="store_true", help="also (re)write RESULTS/index.html")
     p.set_defaults(func=_cmd_animate)

@@ -395,3 +395,60 @@ def test_sigkill_of_run_takes_its_drawing_worker_with_it(native_fmu_file, tmp_pa
         proc.communicate()
     assert sorted(p.name for p in out.iterdir()) == before
     assert "index.html" not in before and "replay.gif" not in before
+
+
+# --------------------------------------------------------------------------- rvm1 animate
+
+def _spoil(folder: Path, how: str) -> Path:
+    """Spoil a copy of a results folder; returns the file named in the expected message."""
+    csv = folder / "cad.csv"
+    if how == "truncated CSV":
+        text = csv.read_text()
+        csv.write_text(text[: len(text) // 2 + 7])          # the last row cut mid-way
+    elif how == "header-only CSV":
+        csv.write_text(csv.read_text().splitlines()[0] + "\n")
+    elif how == "binary CSV":
+        csv.write_bytes(bytes(range(256)) * 40)
+    elif how == "empty CSV":
+        csv.write_bytes(b"")
+    else:
+        summary = folder / "summary.json"
+        summary.write_text({"runs as a dict": '{"runs": {"cad": 1}}', "a list": "[1, 2]",
+                            "rows without names": '{"runs": [1, 2]}',
+                            "binary summary": "\udcff"}.get(how, "{}"),
+                           errors="surrogateescape")
+        return summary
+    return csv
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["truncated CSV", "header-only CSV", "binary CSV", "empty CSV",
+                                 "runs as a dict", "a list", "rows without names",
+                                 "binary summary"])
+def test_animate_on_a_spoilt_results_folder_names_the_file(tmp_path_factory, tmp_path, how):
+    """A truncated, header-only or binary CSV, or a summary.json of the wrong shape, once
+    gave `rvm1 animate` a traceback."""
+    import shutil
+    from results_fixture import shared_paper_results
+    folder = tmp_path / "r"
+    shutil.copytree(shared_paper_results(tmp_path_factory), folder)
+    spoilt = _spoil(folder, how)
+    proc = rvm1("animate", folder)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and str(spoilt) in proc.stderr, proc.stderr
+    assert not (folder / "replay.gif").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("option", [["--fps", "0"], ["--fps", "nan"], ["--fps", "-3"],
+                                    ["--fps", "inf"], ["--out", "/proc/rvm1.gif"],
+                                    ["--out", "{tmp}/missing/folder/r.gif"]])
+def test_animate_refuses_bad_options_before_drawing(tmp_path_factory, tmp_path, option):
+    from results_fixture import shared_paper_results
+    folder = shared_paper_results(tmp_path_factory)
+    before = sorted(p.name for p in folder.iterdir())
+    option = [o.replace("{tmp}", str(tmp_path)) for o in option]
+    proc = rvm1("animate", folder, *option)
+    assert proc.returncode == 2, proc.stderr
+    assert option[0] in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert sorted(p.name for p in folder.iterdir()) == before
