@@ -48,3 +48,30 @@ def test_only_the_shipped_paper_toml_is_the_paper_scenario(tmp_path):
     copy = tmp_path / "paper.toml"
     copy.write_text(shipped.read_text())
     assert is_paper_scenario(shipped) and not is_paper_scenario(copy)
+
+
+def test_run_names_with_mathtext_are_drawn_literally(result, tmp_path):
+    """A run named ``$\\frac{$`` once stopped the figures with a mathtext traceback."""
+    import dataclasses
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from rvm1.scenarios.report import FIGURE_NAMES, write_figures
+    odd = [dataclasses.replace(result, name=n) for n in (r"$\frac{$", "a $x$ b")]
+    labels = []
+    original = FigureCanvasAgg.draw
+
+    def record(canvas, *args, **kwargs):
+        out = original(canvas, *args, **kwargs)
+        legend = canvas.figure.axes[0].get_legend()
+        labels.append([t.get_text() for t in legend.get_texts()])
+        return out
+
+    FigureCanvasAgg.draw = record
+    try:
+        written = write_figures(odd, tmp_path)
+    finally:
+        FigureCanvasAgg.draw = original
+    assert [p.name for p in written] == list(FIGURE_NAMES)
+    # escaped for mathtext, so shown as typed
+    assert all(texts[-2:] == [r"\$\frac{\$", r"a \$x\$ b"] for texts in labels), labels
