@@ -229,11 +229,13 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
         raise ValueError(f"names: no figure {sorted(unknown)}; the figures are {FIGURE_NAMES}")
     if not done:
         return []
-    import matplotlib
-    matplotlib.use("Agg")
+    # Figures on their own Agg canvas, not pyplot's: the caller's backend (a notebook's
+    # inline one) stays as it was
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from PIL import Image
+
+    from .replay import run_colour      # replay reads its CSVs through this module
 
     deg, mm = 180 / math.pi, 1e3
     figures = {}     # axes count -> (figure, axes): matplotlib's axes and ticks cost more
@@ -264,13 +266,12 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
         for ax, i in zip(axes, indices):
             for line in list(ax.lines):
                 line.remove()
-            ax.set_prop_cycle(None)        # every figure colours the runs alike
             if reference:
                 ax.plot(done[0].time, done[0].signals[f"{reference}[{i + 1}]"] * scale, "k--",
                         lw=1, label="reference")
-            for r in done:
+            for k, r in enumerate(done):      # the runs' colours of the page and the replay
                 ax.plot(r.time, r.signals[f"{key}[{i + 1}]"] * scale, lw=1.2,
-                        label=plain_label(r.name))
+                        color=run_colour(k), label=plain_label(r.name))
             ax.relim()
             ax.autoscale_view()
             ax.set_ylabel(ylabel(i))
