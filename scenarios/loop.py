@@ -83,14 +83,19 @@ def check_sampled_loop(plant_robot: Robot, system, u0, h: float, q0, strict: boo
     info = {"h": h, "M_diag": M.tolist(), "velocity_gain": kv.tolist(), "limit": limit.tolist(),
             "ok": bool(np.all(h < limit))}
     if strict and not info["ok"]:
-        bad = [f"joint {j + 1} {JOINT_NAMES[j]}: 2 M{j + 1}{j + 1}/Kv{j + 1} = 2 x {M[j]:.4g} kg·m² / "
-               f"{kv[j]:.4g} N·m·s/rad = {limit[j] * 1e3:.4g} ms" for j in range(N) if h >= limit[j]]
-        raise SampledLoopError(
-            f"communication step {h * 1e3:.4g} ms is too long for the controller's velocity "
-            f"gains (the torque is held over each step; the loop diverges for h >= 2 M_jj/Kv_j, "
-            f"M of plant set {plant_robot.name!r} at the initial configuration): "
-            + "; ".join(bad) + f". Use a step below {limit.min() * 1e3:.4g} ms or lower Kd.")
+        raise SampledLoopError(_step_refusal(info, plant_robot.name))
     return info
+
+
+def _step_refusal(info: dict, set_name: str) -> str:
+    """Why :func:`check_sampled_loop`'s ``info`` refuses its step, with each joint's numbers."""
+    h, M, kv, limit = info["h"], info["M_diag"], info["velocity_gain"], info["limit"]
+    bad = [f"joint {j + 1} {JOINT_NAMES[j]}: 2 M{j + 1}{j + 1}/Kv{j + 1} = 2 x {M[j]:.4g} kg·m² / "
+           f"{kv[j]:.4g} N·m·s/rad = {limit[j] * 1e3:.4g} ms" for j in range(N) if h >= limit[j]]
+    return (f"communication step {h * 1e3:.4g} ms is too long for the controller's velocity "
+            f"gains (the torque is held over each step; the loop diverges for h >= 2 M_jj/Kv_j, "
+            f"M of plant set {set_name!r} at the initial configuration): "
+            + "; ".join(bad) + f". Use a step below {min(limit) * 1e3:.4g} ms or lower Kd.")
 
 
 class _NoBar:
@@ -192,8 +197,11 @@ def run(spec: RunSpec, plant: FMUPlant | ModelPlant | None = None,
         u0 = np.zeros(len(INPUTS))
         u0[INPUTS.find("q_ref")] = u0[INPUTS.find("q")] = q0
         u0[INPUTS.find("G")] = dynamics.gravity(plant_robot, q0)
+        # kept on the result even when the step is refused (a sweep counts that as refused)
         result.sampled_loop = check_sampled_loop(plant_robot, system, u0, spec.step, q0,
-                                                 strict=spec.check_step)
+                                                 strict=False)
+        if spec.check_step and not result.sampled_loop["ok"]:
+            raise SampledLoopError(_step_refusal(result.sampled_loop, plant_robot.name))
         result.loop = _loop_kind(spec, sampled, plant)
         own = plant is None and fmus is None
         if own:

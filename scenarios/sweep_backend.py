@@ -231,21 +231,8 @@ class RunnerBackend:
         spec = job[0].replace(fmu=fmu_path)
         result = run(spec, fmus=plant)
         status = result.status
-        if status == "error" and not result.sampled_loop and _step_refused(spec, plant):
-            status = REFUSED
+        if status == "error" and spec.check_step and not result.sampled_loop.get("ok", True):
+            status = REFUSED            # the runner refused the step before the run
         return status, result.message or "", result.metrics
 
 
-def _step_refused(spec, plant) -> bool:
-    """Whether the runner refused ``spec`` because its step is too long for its gains.
-
-    The runner reports the refusal as an error without samples; its own step check, run
-    again not strictly on a one-sample run of the spec, tells it from other errors before
-    the run (a raising controller, an unreachable pose) without reading messages. Costs
-    one run's set-up, and only for a run that did not start.
-    """
-    from .loop import run
-    if not spec.check_step:
-        return False
-    probe = run(spec.replace(check_step=False, duration=spec.step), fmus=plant)
-    return bool(probe.sampled_loop) and not probe.sampled_loop.get("ok", True)
