@@ -34,6 +34,7 @@ from rvm1.controllers.signals import SIGNALS, TAU, N
 from rvm1.fmu_interface import BY_NAME, start_values
 from rvm1.native_build import build_native_fmu
 
+from .durable import lock_folder
 from .export_components import (ExportError, closed_loop_component, controller_component,
                                 controller_law, model_component, reference_component)
 from .spec import ScenarioError
@@ -247,7 +248,8 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
     export, so a kill or a full disk leaves the earlier export or the new one, never a torn
     file. Folders of an earlier export (marked by :data:`MARKER`) whose run is no longer in
     the file or can no longer be exported are removed; other folders are left alone, and a
-    run whose folder exists without the marker is refused.
+    run whose folder exists without the marker is refused. ``out_dir`` belongs to this
+    process while it exports (another exporter or ``rvm1 run`` there is refused).
 
     Returns
     -------
@@ -259,6 +261,11 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
     scenario = load_scenario(path)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        # one exporter per folder: the leftovers removed next could be another's work
+        lock_folder(out_dir)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
     for stale in out_dir.glob(f".*{_BUILDING}"):     # left by a killed export
         shutil.rmtree(stale, ignore_errors=True)
     for stale in out_dir.glob(".manifest.json.*.tmp"):   # rvm1.atomic's, of a killed export

@@ -36,7 +36,9 @@ def main_export(args) -> int:
 def register(sub):
     """The ``export`` subcommand."""
     from rvm1.cli import add_verb
+
+    from .durable import releasing
     p = add_verb(sub, "export")
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
     p.add_argument("--out", help="output folder (default build/<scenario name>)")
-    p.set_defaults(func=main_export)
+    p.set_defaults(func=releasing(main_export))

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write
 from .fmu_interface import UNITS, VARIABLES, Variable
 from .native_build import (NativeBuildError, _CAPABILITIES, _LOG_CATEGORIES, _PLATFORM_DIR,
                            _build_description, _c_double, _identifier, _token, c_source_dir,
@@ -225,7 +226,7 @@ def build_component_fmu(c: Component, out_dir, fmi_version: int = 2) -> Path:
             for f in sorted(sources.iterdir()):
                 z.write(f, f"sources/{f.name}")
             z.writestr("documentation/index.html" if fmi_version == 3 else "documentation/_main.html", doc)
-        part = fmu_path.with_name(fmu_path.name + ".part")
-        shutil.copyfile(tmp_fmu, part)
-        os.replace(part, fmu_path)
+        # a hidden temporary that a kill leaves removed, or renamed into place whole
+        with open(tmp_fmu, "rb") as src, atomic_write(fmu_path, "wb") as dst:
+            shutil.copyfileobj(src, dst)
     return fmu_path
