@@ -127,10 +127,14 @@ def _fixed_margins(fig) -> None:
                         wspace=0.45, hspace=0.55)
 
 
+def _subplots(nrow, ncol, figsize, squeeze=False):
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrow, ncol, squeeze=squeeze)
+
+
 def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # Figure objects (_subplots), not pyplot: a sweep run from a notebook keeps its backend
 
     folder.mkdir(parents=True, exist_ok=True)
     ok = [r for r in rows if r.get("status") == "ok"]
@@ -141,7 +145,7 @@ def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
     ncol = min(3, len(cols))
     nrow = math.ceil(len(cols) / ncol)
 
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4 * ncol, 3 * nrow), squeeze=False)
+    fig, axes = _subplots(nrow, ncol, figsize=(4 * ncol, 3 * nrow), squeeze=False)
     for ax, m in zip(axes.flat, cols):
         values = numeric_column(ok, m)
         unit, scale = display_unit(m)
@@ -154,12 +158,11 @@ def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
     _fixed_margins(fig)
     with atomic_write(folder / "histograms.png", "wb") as fh:
         fig.savefig(fh, dpi=90, format="png", pil_kwargs={"compress_level": 1})
-    plt.close(fig)
     made.append(("Metric distributions (ok runs)", "figures/histograms.png"))
 
     pairs = [(m, sens[m]["ranking"][0][0]) for m in cols if m in sens and sens[m]["ranking"]]
     if pairs:
-        fig, axes = plt.subplots(math.ceil(len(pairs) / ncol), ncol,
+        fig, axes = _subplots(math.ceil(len(pairs) / ncol), ncol,
                                  figsize=(4 * ncol, 3 * math.ceil(len(pairs) / ncol)), squeeze=False)
         for ax, (m, label) in zip(axes.flat, pairs):
             name = label.split(" (+")[0]
@@ -171,16 +174,15 @@ def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
         _fixed_margins(fig)
         with atomic_write(folder / "scatter.png", "wb") as fh:
             fig.savefig(fh, dpi=90, format="png", pil_kwargs={"compress_level": 1})
-        plt.close(fig)
-        made.append(("Each metric against its most influential input", "figures/scatter.png"))
+            made.append(("Each metric against its most influential input", "figures/scatter.png"))
 
     numeric = [a for a, v in sweep.grid.items() if isinstance(v[0], float) and len(v) > 1]
     if len(numeric) >= 2 and sweep.design == "product":
-        made.append(_heatmap(plt, ok, sweep, numeric[:2], cols[:HEATMAP_METRICS], folder))
+        made.append(_heatmap(ok, sweep, numeric[:2], cols[:HEATMAP_METRICS], folder))
     return made
 
 
-def _heatmap(plt, ok, sweep, axes_xy, cols, folder):
+def _heatmap(ok, sweep, axes_xy, cols, folder):
     """Mean of each metric over the first two numeric grid axes; one row per value of the
     first text axis (e.g. each base run), other axes and samples averaged."""
     ax_x, ax_y = axes_xy
@@ -188,7 +190,7 @@ def _heatmap(plt, ok, sweep, axes_xy, cols, folder):
     text_axes = [a for a, v in sweep.grid.items() if isinstance(v[0], str) and len(v) > 1]
     groups = [(None, None)] if not text_axes else [(text_axes[0], v)
                                                      for v in sweep.grid[text_axes[0]]]
-    fig, axes = plt.subplots(len(groups), len(cols), figsize=(4.2 * len(cols), 3.4 * len(groups)),
+    fig, axes = _subplots(len(groups), len(cols), figsize=(4.2 * len(cols), 3.4 * len(groups)),
                              squeeze=False)
     for g, (axis, value) in enumerate(groups):
         rows = ok if axis is None else [r for r in ok if r[axis] == value]
@@ -214,7 +216,6 @@ def _heatmap(plt, ok, sweep, axes_xy, cols, folder):
     fig.tight_layout()
     with atomic_write(folder / "heatmap.png", "wb") as fh:
         fig.savefig(fh, dpi=90, format="png")
-    plt.close(fig)
     return (f"Mean metric over the {ax_x} x {ax_y} grid", "figures/heatmap.png")
 
 
