@@ -34,7 +34,8 @@ import numpy as np
 
 from rvm1.atomic import write_text_atomic
 
-from .replay import Track, arm_points, frame_indices, read_tracks, run_colour, view_box
+from .colours import run_colour
+from .replay import Track, arm_points, frame_indices, read_tracks, view_box
 
 __all__ = ["ReportError", "write_html_report", "write_views", "PAGE_NAME"]
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -23,11 +22,12 @@ from rvm1.kinematics import frames
 from rvm1.parameters import ParameterError, Robot, load
 from rvm1.robot_description import WAIST_COLUMN
 
+from .colours import COLOURS, run_colour
 from .report import read_csv
 
 __all__ = ["Track", "ReplayError", "read_tracks", "tracks_from_results", "projection",
            "COLOURS", "run_colour", "arm_points", "frame_indices", "view_box",
-           "write_animation", "register"]
+           "write_animation"]
 
 N = 5
 #: Animation file written next to the figures.
@@ -189,27 +189,6 @@ def view_box(tracks, idx):
     return centre, float((cloud.max(axis=0) - cloud.min(axis=0)).max() / 2 + 0.03)
 
 
-#: Colours of the first runs, in order: matplotlib's default cycle (tab10) without its grey,
-#: which the grey reference would hide.
-COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
-           "#bcbd22", "#17becf")
-_GOLDEN_ANGLE = 137.50776405003785     # [deg]: successive hues as far apart as they can be
-
-
-def run_colour(k: int) -> str:
-    """Colour of the ``k``-th run (0-based): :data:`COLOURS`, then hues a golden angle
-    apart at three lightnesses, so that no two runs of a scenario share a colour."""
-    if k < len(COLOURS):
-        return COLOURS[k]
-    import colorsys
-    j = k - len(COLOURS)
-    # start hue and lightnesses chosen to stay far from COLOURS (>= 60 of 255 apart in RGB
-    # over the first 20 runs)
-    hue = (j * _GOLDEN_ANGLE / 360.0 + 0.62) % 1.0
-    r, g, b = colorsys.hls_to_rgb(hue, (0.30, 0.50, 0.70)[j % 3], 1.0)
-    return "#" + "".join(f"{round(c * 255):02x}" for c in (r, g, b))
-
-
 _GHOST, _INK, _GRID, _PAPER = "#c8c8c8", "#222222", "#e2e2e2", "#ffffff"
 #: matplotlib's default 3D view (azimuth -60°, elevation 30°): the replay looks like its plots.
 _AZIMUTH, _ELEVATION = math.radians(-60.0), math.radians(30.0)
@@ -344,68 +323,3 @@ def write_animation(tracks, path, fps: float = 25.0, size: int = 400) -> Path:
     finally:
         tmp.unlink(missing_ok=True)
     return path
-
-
-def _check_writable(path, what: str) -> None:
-    """Refuse, before any drawing, a file that cannot be written where it is to go (a
-    missing or read-only folder, /proc): a probe file made and removed there."""
-    import tempfile
-    folder = Path(path).parent
-    try:
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".rvm1-probe-"):
-            pass
-    except OSError as exc:
-        raise ReplayError(f"{what} {path}: cannot write in {folder} "
-                          f"({exc.strerror or exc}); choose another place") from None
-
-
-def _cmd_animate(args) -> int:
-    from rvm1.cli import EXIT_FAILED, UsageError
-
-    from .html_report import PAGE_NAME, ReportError, write_html_report
-    out = Path(args.out) if args.out else Path(args.results) / ANIMATION_NAME
-    try:
-        tracks = read_tracks(args.results)
-        _check_writable(out, "--out" if args.out else "the replay")
-        if args.html:
-            _check_writable(Path(args.results) / PAGE_NAME, "--html:")
-    except (ReplayError, ReportError) as exc:
-        raise UsageError(str(exc)) from None
-    try:
-        write_animation(tracks, out, fps=args.fps)
-        print(f"wrote {out} ({len(tracks)} run(s))")
-        if args.html:
-            page = write_html_report(args.results, fps=args.fps, tracks=tracks)
-            print(f"wrote {page} ({page.stat().st_size / 1e6:.2f} MB)")
-    except (ReplayError, ReportError) as exc:
-        raise UsageError(str(exc)) from None
-    except OSError as exc:                      # disk full, the folder removed meanwhile
-        print(f"rvm1 animate: writing {exc.filename or out} failed: {exc.strerror or exc}",
-              file=sys.stderr)
-        return EXIT_FAILED
-    return 0
-
-
-def _frame_rate(text: str) -> float:
-    """``--fps``: a finite number of frames per simulated second above 0."""
-    import argparse
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and 0 < value <= 1000):
-        raise argparse.ArgumentTypeError(f"expected frames per simulated second, a number "
-                                         f"above 0 and at most 1000, got {text!r}")
-    return value
-
-
-def register(sub):
-    """The ``animate`` subcommand."""
-    from rvm1.cli import add_verb
-    p = add_verb(sub, "animate")
-    p.add_argument("results", help="results folder, e.g. results/paper")
-    p.add_argument("--out", help=f"GIF file, or MP4 where ffmpeg is installed "
-                                 f"(default RESULTS/{ANIMATION_NAME})")
-    p.add_argument("--fps", type=_frame_rate, default=25.0, help="frames per simulated second")
-    p.add_argument("--html", action="store_true", help="also (re)write RESULTS/index.html")
-    p.set_defaults(func=_cmd_animate)

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .colours import run_colour
 from .durable import atomic_write
 from .metrics import METRIC_NAMES, RunResult
 
@@ -235,7 +236,6 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
     from matplotlib.figure import Figure
     from PIL import Image
 
-    from .replay import run_colour      # replay reads its CSVs through this module
 
     deg, mm = 180 / math.pi, 1e3
     figures = {}     # axes count -> (figure, axes): matplotlib's axes and ticks cost more

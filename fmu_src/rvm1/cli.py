@@ -34,7 +34,7 @@ COMMANDS = {
     "run": ("rvm1.scenarios.cli", "co-simulate a scenario file (controllers + plant FMU)"),
     "sweep": ("rvm1.scenarios.sweep", "Monte Carlo / gain-grid parameter study (Dask)"),
     "export-model": ("rvm1.robot_description", "write the arm as URDF or MJCF for other tools"),
-    "animate": ("rvm1.scenarios.replay", "3D replay (GIF) of a results folder of rvm1 run"),
+    "animate": ("rvm1.scenarios.animate_cli", "3D replay (GIF) of a results folder of rvm1 run"),
     "export": ("rvm1.scenarios.export_cli",
                "export each run as a closed-loop FMU (FMI 2.0, 3.0) and an SSP 1.0 archive"),
     "excite": ("rvm1.identify_cli", "optimise an excitation trajectory, write its scenario"),

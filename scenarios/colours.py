@@ -1,0 +1,24 @@
+"""The runs' colours, one per run of a scenario, shared by the figures, the replay and the
+browser report (a run has the same colour everywhere)."""
+
+__all__ = ["COLOURS", "run_colour"]
+
+#: Colours of the first runs, in order: matplotlib's default cycle (tab10) without its grey,
+#: which the grey reference would hide.
+COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+           "#bcbd22", "#17becf")
+_GOLDEN_ANGLE = 137.50776405003785     # [deg]: successive hues as far apart as they can be
+
+
+def run_colour(k: int) -> str:
+    """Colour of the ``k``-th run (0-based): :data:`COLOURS`, then hues a golden angle
+    apart at three lightnesses, so that no two runs of a scenario share a colour."""
+    if k < len(COLOURS):
+        return COLOURS[k]
+    import colorsys
+    j = k - len(COLOURS)
+    # start hue and lightnesses chosen to stay far from COLOURS (>= 60 of 255 apart in RGB
+    # over the first 20 runs)
+    hue = (j * _GOLDEN_ANGLE / 360.0 + 0.62) % 1.0
+    r, g, b = colorsys.hls_to_rgb(hue, (0.30, 0.50, 0.70)[j % 3], 1.0)
+    return "#" + "".join(f"{round(c * 255):02x}" for c in (r, g, b))
