@@ -33,11 +33,11 @@ def _cmd_animate(args) -> int:
     out = Path(args.out) if args.out else Path(args.results) / ANIMATION_NAME
     try:
         tracks = read_tracks(args.results)
-        # it rewrites files of the folder: not while rvm1 run (or another animate) writes it
-        lock_folder(args.results, "RESULTS")
         _check_writable(out, "--out" if args.out else "the replay")
         if args.html:
             _check_writable(Path(args.results) / PAGE_NAME, "--html:")
+        # it rewrites files of the folder: not while rvm1 run (or another animate) writes it
+        lock_folder(args.results, "RESULTS")
     except (ReplayError, ReportError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     try:
