@@ -11,7 +11,8 @@ from rvm1 import dynamics as dyn
 from rvm1.cli import main
 from rvm1.excitation import FourierTrajectory, Limits, optimise
 from rvm1.identification import identify
-from rvm1.identification_data import DataError, JointData, read_csv
+from rvm1.identification_data import DataError, JointData
+from rvm1.identification_read import read_data
 from rvm1.parameters import load
 from rvm1.regressor import parameters_from_robot
 from rvm1.scenarios.config import load_scenario, loads_scenario
@@ -92,14 +93,14 @@ def rows(n=200, dt=1e-3):
 def test_missing_and_misnamed_columns_are_named(tmp_path):
     header = ["t", "q1", "q2", "q3", "q4", "q_5", "tau1", "tau2", "tau3", "tau4"]
     with pytest.raises(DataError, match=r"missing column\(s\) q5 \(found 'q_5'\?\), tau5"):
-        read_csv(write(tmp_path / "d.csv", header, [r[:10] for r in rows()]))
+        read_data(write(tmp_path / "d.csv", header, [r[:10] for r in rows()]))
 
 
 def test_non_finite_value_is_named_by_column_and_row(tmp_path):
     data = rows()
     data[17][8] = "nan"
     with pytest.raises(DataError, match=r"non-finite value nan in column tau3 at data row 18"):
-        read_csv(write(tmp_path / "d.csv", HEADER, data))
+        read_data(write(tmp_path / "d.csv", HEADER, data))
 
 
 def test_non_uniform_sampling_is_refused_naming_the_rows(tmp_path):
@@ -107,19 +108,19 @@ def test_non_uniform_sampling_is_refused_naming_the_rows(tmp_path):
     for r in data[100:]:
         r[0] += 3e-4
     with pytest.raises(DataError, match=r"non-uniform sampling: .* rows 100-101"):
-        read_csv(write(tmp_path / "d.csv", HEADER, data))
+        read_data(write(tmp_path / "d.csv", HEADER, data))
 
 
 def test_too_short_data_is_refused(tmp_path):
     with pytest.raises(DataError, match="too short: 20 samples"):
-        read_csv(write(tmp_path / "d.csv", HEADER, rows(20)))
+        read_data(write(tmp_path / "d.csv", HEADER, rows(20)))
 
 
 def test_non_numeric_cell_is_named(tmp_path):
     data = rows()
     data[3][2] = "abc"
     with pytest.raises(DataError, match=r"row 5, column q2: expected a number, got 'abc'"):
-        read_csv(write(tmp_path / "d.csv", HEADER, data))
+        read_data(write(tmp_path / "d.csv", HEADER, data))
 
 
 @pytest.mark.slow

@@ -284,7 +284,7 @@ def identify(data: JointData, prior: Robot, *, window: float = 0.05, polyorder: 
     Parameters
     ----------
     data : JointData
-        Checked joint data (:func:`rvm1.identification_data.read_csv`).
+        Checked joint data (:func:`rvm1.identification_read.read_data`).
     prior : Robot
         Geometry, gravity and Coulomb velocity scale of the arm, and the prior for the
         directions the torques do not determine.

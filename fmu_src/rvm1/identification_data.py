@@ -1,6 +1,6 @@
-"""Joint data for identification: the CSV format, its checks, and filtered derivatives.
+"""Joint data for identification: the recorded signals, their checks, filtered derivatives.
 
-CSV columns (a header row; SI units; any order; extra columns are ignored):
+The signals (read from a file by :mod:`rvm1.identification_read`; SI units):
 
 ==========================  ================================================
 ``t``                       sample time [s], uniform sampling
@@ -24,20 +24,13 @@ which the mean of the two held torques ``(tau_{k-1} + tau_k) / 2`` produces.
 
 from __future__ import annotations
 
-import csv
-import difflib
 from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
 from scipy.signal import savgol_filter
 
-__all__ = ["DataError", "JointData", "Filtered", "read_csv", "check", "filtered", "COLUMNS"]
+__all__ = ["DataError", "JointData", "Filtered", "check", "filtered", "resample"]
 
 N = 5
-#: Required and optional columns.
-COLUMNS = {"t": True, **{f"q{i}": True for i in range(1, 6)},
-           **{f"qd{i}": False for i in range(1, 6)}, **{f"tau{i}": True for i in range(1, 6)}}
 #: Relative deviation of any sample interval from the median that counts as non-uniform.
 SAMPLING_TOL = 1e-3
 
@@ -48,66 +41,24 @@ class DataError(ValueError):
 
 @dataclass
 class JointData:
-    """Sampled joint data: t (K,) [s]; q, tau (K, 5); qd (K, 5) or None; source text."""
+    """Sampled joint data: t (K,) [s]; q, tau (K, 5); qd (K, 5) or None; source text.
+
+    ``reference`` is the tracked reference ``(q_ref, qd_ref, qdd_ref)``, each (K, 5), when
+    the recording has one (rvm1's own files); ``columns`` says which file columns were read.
+    """
 
     t: np.ndarray
     q: np.ndarray
     tau: np.ndarray
     qd: np.ndarray | None = None
     source: str = "<data>"
+    reference: tuple | None = None
+    columns: str = ""
 
     @property
     def dt(self) -> float:
         """Median sample interval [s]."""
         return float(np.median(np.diff(self.t)))
-
-
-def read_csv(path) -> JointData:
-    """Read a joint-data CSV (module doc) and :func:`check` it; raises :class:`DataError`."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: no such data file")
-    with path.open(newline="", encoding="utf-8") as fh:
-        rows = list(csv.reader(fh))
-    if not rows:
-        raise DataError(f"{path}: empty file (expected a header row t, q1..q5, tau1..tau5)")
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c, required in COLUMNS.items() if required and c not in header]
-    if missing:
-        hints = []
-        for c in missing:
-            close = difflib.get_close_matches(c, [h for h in header if h not in COLUMNS], n=1)
-            hints.append(f"{c} (found {close[0]!r}?)" if close else c)
-        raise DataError(f"{path}: missing column(s) {', '.join(hints)}; expected t, q1..q5, "
-                        f"tau1..tau5 and optionally qd1..qd5 (SI units); header is {header}")
-    dup = sorted({h for h in header if header.count(h) > 1 and h in COLUMNS})
-    if dup:
-        raise DataError(f"{path}: column(s) {', '.join(dup)} appear more than once")
-    col = {h: k for k, h in enumerate(header)}
-    values = {}
-    for name in COLUMNS:
-        if name not in col:
-            continue
-        out = np.empty(len(rows) - 1)
-        for r, row in enumerate(rows[1:]):
-            try:
-                out[r] = float(row[col[name]])
-            except (IndexError, ValueError):
-                cell = row[col[name]] if col[name] < len(row) else "<missing>"
-                raise DataError(f"{path}: row {r + 2}, column {name}: expected a number, "
-                                f"got {cell!r}") from None
-        values[name] = out
-    has_qd = [f"qd{i}" in values for i in range(1, 6)]
-    if any(has_qd) and not all(has_qd):
-        raise DataError(f"{path}: velocity columns must be all of qd1..qd5 or none; missing "
-                        + ", ".join(f"qd{i + 1}" for i in range(N) if not has_qd[i]))
-    data = JointData(
-        t=values["t"], q=np.column_stack([values[f"q{i}"] for i in range(1, 6)]),
-        tau=np.column_stack([values[f"tau{i}"] for i in range(1, 6)]),
-        qd=np.column_stack([values[f"qd{i}"] for i in range(1, 6)]) if all(has_qd) else None,
-        source=str(path))
-    check(data)
-    return data
 
 
 def check(data: JointData, min_samples: int = 50) -> None:
@@ -118,6 +69,8 @@ def check(data: JointData, min_samples: int = 50) -> None:
     arrays = {"t": data.t[:, None], "q": data.q, "tau": data.tau}
     if data.qd is not None:
         arrays["qd"] = data.qd
+    if data.reference is not None:
+        arrays.update(zip(("q_ref", "qd_ref", "qdd_ref"), data.reference))
     for name, arr in arrays.items():
         bad = np.argwhere(~np.isfinite(arr))
         if bad.size:
@@ -138,7 +91,41 @@ def check(data: JointData, min_samples: int = 50) -> None:
         raise DataError(
             f"{src}: non-uniform sampling: interval {dt[r]:.6g} s at data rows {r + 1}-{r + 2} "
             f"differs from the median {med:.6g} s by {100 * dev[r]:.3g} % ({int(np.sum(dev > SAMPLING_TOL))} "
-            f"interval(s) beyond {100 * SAMPLING_TOL:g} %); resample to a uniform grid first")
+            f"interval(s) beyond {100 * SAMPLING_TOL:g} %); pass --resample to interpolate onto a "
+            "uniform grid, or resample it yourself")
+
+
+#: Largest interval, in median intervals, that :func:`resample` bridges.
+MAX_GAP = 1.5
+
+
+def resample(data: JointData) -> JointData:
+    """The data interpolated onto a uniform grid of the median interval (cubic splines).
+
+    For time stamps with jitter (a logger's clock); a gap longer than :data:`MAX_GAP`
+    median intervals (lost samples) is refused rather than bridged.
+    """
+    from scipy.interpolate import CubicSpline
+    dt = np.diff(data.t)
+    if np.any(dt <= 0):
+        check(data)                     # names the rows where time does not increase
+    med = float(np.median(dt))
+    if np.any(dt > MAX_GAP * med):
+        r = int(np.argmax(dt > MAX_GAP * med))
+        raise DataError(f"{data.source}: a gap of {dt[r]:.6g} s ({dt[r] / med:.3g} median "
+                        f"intervals) at data rows {r + 1}-{r + 2}: samples are missing, "
+                        "resampling would invent them; cut the record there")
+    n = int(np.floor((data.t[-1] - data.t[0]) / med + 1e-9)) + 1
+    t = data.t[0] + med * np.arange(n)
+
+    def at(x):
+        return None if x is None else CubicSpline(data.t, x, axis=0)(t)
+
+    ref = None if data.reference is None else tuple(at(x) for x in data.reference)
+    out = JointData(t, at(data.q), at(data.tau), at(data.qd), data.source + " (resampled)",
+                    ref, data.columns)
+    check(out)
+    return out
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""``rvm1 excite`` (an excitation scenario) and ``rvm1 identify DATA.csv`` (a parameter set).
+"""``rvm1 excite`` (an excitation scenario) and ``rvm1 identify DATA`` (a parameter set).
 
 The commands' output files are written atomically (temporary file, then rename).
 """
@@ -101,21 +101,47 @@ def identified_toml(result) -> str:
     return text + "\n".join(lines) + "\n"
 
 
-def _cmd_excite(args) -> int:
-    from .cli import UsageError, _load_robot
-    from .excitation import Limits, optimise
+#: Most harmonics ``rvm1 excite`` optimises: the optimiser's grid (120 samples a period)
+#: resolves far more, but its cost grows with the square of the coefficients, and harmonics
+#: this high are cut by the acceleration limit anyway.
+MAX_HARMONICS = 20
+#: Most periods written into the scenario.
+MAX_PERIODS = 1000
 
+
+def _cmd_excite(args) -> int:
+    from .cli import UsageError, _deg_vector, _finite, _load_robot
+    from .excitation import Limits, optimise
+    from .identification import MAX_CONDITION
+
+    if not 2 <= args.harmonics <= MAX_HARMONICS:
+        raise UsageError(f"--harmonics: expected a whole number from 2 to {MAX_HARMONICS}, "
+                         f"got {args.harmonics}")
+    frequency = float(_finite([args.frequency], "frequency", "Hz")[0])
+    if not frequency > 0:
+        raise UsageError(f"--frequency: expected a number > 0 [Hz], got {args.frequency!r}")
+    if not 1 <= args.periods <= MAX_PERIODS:
+        raise UsageError(f"--periods: expected a whole number from 1 to {MAX_PERIODS}, "
+                         f"got {args.periods}")
+    if args.maxiter < 1:
+        raise UsageError(f"--maxiter: expected a whole number >= 1, got {args.maxiter}")
     robot = _load_robot(args.params)
-    if args.harmonics < 2 or not args.frequency > 0 or args.periods < 1:
-        raise UsageError("--harmonics must be >= 2, --frequency > 0 Hz, --periods >= 1")
-    limits = Limits(np.radians(args.centre_deg), np.radians(args.range_deg),
-                    np.radians(args.qd_max_deg), np.radians(args.qdd_max_deg))
-    for name in ("half_range", "qd_max", "qdd_max"):
+    limits = Limits(*(_deg_vector(getattr(args, name), name.replace("_", "-"))
+                      for name in ("centre_deg", "range_deg", "qd_max_deg", "qdd_max_deg")))
+    for name, option in (("half_range", "range-deg"), ("qd_max", "qd-max-deg"),
+                         ("qdd_max", "qdd-max-deg")):
         if not np.all(getattr(limits, name) > 0):
-            raise UsageError(f"--{name.replace('_', '-')}: every limit must be > 0")
-    print(f"optimising {args.harmonics} harmonics of {args.frequency:g} Hz ...", file=sys.stderr)
-    traj, cond = optimise(robot, limits, args.frequency, args.harmonics, maxiter=args.maxiter,
+            raise UsageError(f"--{option}: every limit must be > 0, got "
+                             f"{' '.join(f'{v:g}' for v in getattr(args, option.replace('-', '_')))}")
+    print(f"optimising {args.harmonics} harmonics of {frequency:g} Hz ...", file=sys.stderr)
+    traj, cond = optimise(robot, limits, frequency, args.harmonics, maxiter=args.maxiter,
                           seed=args.seed)
+    if not cond <= MAX_CONDITION:
+        print(f"rvm1 excite: no usable excitation found: condition number {cond:.4g} (rvm1 "
+              f"identify refuses above {MAX_CONDITION:g}); {args.out} not written. Widen the "
+              "limits, add harmonics or iterations (--maxiter), or try another --seed",
+              file=sys.stderr)
+        return 1
     write_text_atomic(args.out, excite_scenario_text(traj, cond, args.params, args.periods,
                                                 limits=limits))
     print(f"wrote {args.out}: condition number {cond:.4g}, period {traj.period:g} s, "
@@ -126,12 +152,15 @@ def _cmd_excite(args) -> int:
 def _cmd_identify(args) -> int:
     from .cli import UsageError
     from .identification import identify
-    from .identification_data import DataError, read_csv
+    from .identification_data import DataError
+    from .identification_read import read_data
     from .parameters import ParameterError, load, loads
 
     try:
         prior = load(args.prior)
-        data = read_csv(args.data)
+        data = read_data(args.data)
+        print(f"{args.data}: {len(data.t)} samples at {1 / data.dt:.6g} Hz; columns "
+              f"{data.columns}", file=sys.stderr)
         result = identify(data, prior, window=args.window, polyorder=args.polyorder,
                           torque_hold=args.torque_held, max_condition=args.max_condition,
                           prior_weight=args.prior_weight, coulomb_velocity=args.coulomb_velocity,
@@ -154,7 +183,7 @@ def register(sub):
     p.add_argument("--out", required=True, help="scenario TOML to write, e.g. excite.toml")
     p.add_argument("--params", default="cad", help="parameter set (geometry; plant of the run)")
     p.add_argument("--frequency", type=float, default=0.2, help="base frequency [Hz]")
-    p.add_argument("--harmonics", type=int, default=5, help="harmonics per joint (>= 2)")
+    p.add_argument("--harmonics", type=int, default=5, help=f"harmonics per joint (2 to {MAX_HARMONICS})")
     p.add_argument("--periods", type=int, default=2, help="periods in the scenario")
     p.add_argument("--centre-deg", nargs=5, type=float, default=DEFAULT_CENTRE_DEG,
                    metavar="DEG", help="centre of each joint's range [deg]")
@@ -169,7 +198,8 @@ def register(sub):
     p.set_defaults(func=_cmd_excite)
 
     p = add_verb(sub, "identify")
-    p.add_argument("data", help="CSV with columns t, q1..q5, [qd1..qd5], tau1..tau5 (SI)")
+    p.add_argument("data", help="recording: rvm1's own <run>.csv or .npz, or a CSV with columns "
+                   "t, q1..q5, [qd1..qd5], tau1..tau5 (SI; [deg] in a header is converted)")
     p.add_argument("--out", required=True, help="parameter TOML to write")
     p.add_argument("--name", help="set name (default: the output file's stem)")
     p.add_argument("--prior", default="cad",
