@@ -278,7 +278,7 @@ class Identification:
 def identify(data: JointData, prior: Robot, *, window: float = 0.05, polyorder: int = 4,
              torque_hold: bool = False, max_condition: float = MAX_CONDITION,
              prior_weight: float = 1e-3, coulomb_velocity: float | None = None,
-             name: str = "identified") -> Identification:
+             name: str = "identified", checks: bool = True) -> Identification:
     """Identify a physically consistent parameter set from joint data.
 
     Parameters
@@ -296,15 +296,22 @@ def identify(data: JointData, prior: Robot, *, window: float = 0.05, polyorder: 
         lambda of the prior term (module doc).
     coulomb_velocity : float, optional
         Velocity scale of the Coulomb term [rad/s]; default the prior's.
+    checks : bool
+        Run :func:`rvm1.identification_checks.check_recording` (units, signs, scale and
+        column order against the prior) before fitting.
 
     Raises
     ------
     DataError
-        Too few samples for the base parameters, or weak excitation (the message gives
-        the condition number and the base parameters left unidentifiable).
+        A recording the checks refuse, too few samples for the base parameters, or weak
+        excitation (the message gives the condition number and the base parameters left
+        unidentifiable).
     """
+    from .identification_checks import check_recording
     base = base_parameters(prior)
     f = filtered(data, window, polyorder, torque_hold)
+    if checks:
+        check_recording(data, f, predict(prior, f), prior.name)
     W, y = stack(prior, base, f, coulomb_velocity)
     if len(f.t) < 3 * base.n_base:
         raise DataError(f"{data.source}: too short: {len(f.t)} filtered samples for "

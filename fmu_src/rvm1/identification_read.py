@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .identification_data import SAMPLING_TOL, DataError, JointData, check
+from .identification_data import resample as resample_data
 
 __all__ = ["read_data", "MAX_CSV_BYTES", "MAX_NPZ_BYTES", "MAX_SAMPLES"]
 
@@ -194,8 +195,15 @@ def _read_npz_columns(path: Path):
     return arrays, found
 
 
-def read_data(path) -> JointData:
+def read_data(path, resample: bool = False) -> JointData:
     """Read a joint recording (module doc) and :func:`~rvm1.identification_data.check` it.
+
+    Parameters
+    ----------
+    path : str or Path
+    resample : bool
+        Interpolate jittered time stamps onto a uniform grid
+        (:func:`rvm1.identification_data.resample`) instead of refusing them.
 
     Returns
     -------
@@ -238,6 +246,8 @@ def read_data(path) -> JointData:
                      reference=tuple(refs) if all(r is not None for r in refs) else None,
                      columns="; ".join(used))
     data = _drop_short_last_row(data)
+    if resample:
+        return resample_data(data)
     check(data)
     return data
 

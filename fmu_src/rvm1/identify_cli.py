@@ -158,13 +158,13 @@ def _cmd_identify(args) -> int:
 
     try:
         prior = load(args.prior)
-        data = read_data(args.data)
+        data = read_data(args.data, resample=args.resample)
         print(f"{args.data}: {len(data.t)} samples at {1 / data.dt:.6g} Hz; columns "
               f"{data.columns}", file=sys.stderr)
         result = identify(data, prior, window=args.window, polyorder=args.polyorder,
                           torque_hold=args.torque_held, max_condition=args.max_condition,
                           prior_weight=args.prior_weight, coulomb_velocity=args.coulomb_velocity,
-                          name=args.name or Path(args.out).stem)
+                          name=args.name or Path(args.out).stem, checks=not args.skip_checks)
         text = identified_toml(result)
         load_check = loads(text, str(args.out))      # the file must load as it will be read
     except (DataError, ParameterError) as exc:
@@ -211,6 +211,10 @@ def register(sub):
     p.add_argument("--max-condition", type=float, default=1e3,
                    help="refuse data whose base regressor is worse conditioned")
     p.add_argument("--prior-weight", type=float, default=1e-3, help="weight of the prior term")
+    p.add_argument("--resample", action="store_true",
+                   help="interpolate jittered time stamps onto a uniform grid (cubic splines)")
+    p.add_argument("--skip-checks", action="store_true",
+                   help="fit even if units, signs, scale or column order disagree with the prior")
     p.add_argument("--coulomb-velocity", type=float,
                    help="velocity scale of the Coulomb term [rad/s] (default: the prior's)")
     p.set_defaults(func=_cmd_identify)
