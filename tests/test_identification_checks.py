@@ -107,3 +107,23 @@ def test_cli_refuses_unlabelled_degrees_with_exit_2_and_writes_nothing(recording
     assert main(["identify", str(path), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "deg.csv: joint 1's angles span" in err and "[deg]" in err and not out.exists()
+
+
+def test_the_filter_window_follows_the_motions_bandwidth(recording):
+    """Bandwidth of a Fourier excitation with a known top harmonic, under angle noise; the
+    chosen window's -3 dB point (its own frequency response) at 10x that bandwidth."""
+    from scipy.signal import freqz, savgol_coeffs
+    from rvm1.identification_data import CUTOFF_FACTOR, auto_window, bandwidth
+    traj = FourierTrajectory.from_table(load_scenario(EXCITE).runs[0].fourier)
+    top = traj.frequency * traj.a.shape[1]                      # 5 harmonics of 0.2 Hz
+    rng = np.random.default_rng(3)
+    for dt, noise in ((1e-3, 1e-4), (1e-3, 1e-3), (2e-3, 1e-3)):
+        t = np.arange(0, 2 * traj.period, dt)
+        q = traj.evaluate(t)[0] + rng.normal(0, noise, (len(t), 5))
+        data = JointData(t, q, np.zeros_like(q), None, "bw.csv")
+        bw = bandwidth(data)
+        assert top <= bw <= 1.5 * top, (dt, noise, bw)
+        n = int(round(auto_window(data, 3) / dt))
+        w, h = freqz(savgol_coeffs(n, 3), worN=8192, fs=1 / dt)
+        f3 = w[np.argmax(np.abs(h) < 2 ** -0.5)]
+        assert 0.8 <= f3 / (CUTOFF_FACTOR * bw) <= 1.25, (dt, noise, f3, bw)

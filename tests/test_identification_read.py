@@ -134,6 +134,8 @@ def test_readme_flow_excite_run_identify_recovers_the_simulated_arm(tmp_path, mo
         truth, est = base.K @ parameters_from_robot(cad), base.K @ parameters_from_robot(got)
         # the cad plant is the truth; relative to the largest base parameter
         assert np.max(np.abs(est - truth)) < 1e-3 * np.max(np.abs(truth))
+        report = (tmp_path / "sim_arm.report.md").read_text()
+        assert "| held-out | identified |" in report and "- status: optimal" in report
 
 
 @pytest.mark.parametrize("option, match", [
@@ -150,3 +152,21 @@ def test_excite_refuses_bad_options_by_name_with_exit_2(tmp_path, capsys, option
     err = capsys.readouterr().err
     assert re.search(match, err) and "Traceback" not in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("option, match", [
+    (["--window", "nan"], r"--window: expected auto or a duration > 0"),
+    (["--window", "-1"], r"--window: expected auto or a duration > 0"),
+    (["--window", "wide"], r"--window: expected auto or a duration > 0"),
+    (["--polyorder", "-1"], r"--polyorder: expected a whole number"),
+    (["--prior-weight", "-1"], r"--prior-weight: expected a number > 0"),
+    (["--max-condition", "nan"], r"--max-condition: expected a number >= 1"),
+    (["--holdout", "0.9"], r"--holdout: expected a share"),
+])
+def test_identify_refuses_bad_options_by_name_with_exit_2(tmp_path, capsys, option, match):
+    t, q, qd, tau = signals()
+    path = write_table(tmp_path / "run1.csv", rvm1_header(), [t, q, qd, tau, t])
+    out = tmp_path / "x.toml"
+    assert main(["identify", str(path), "--out", str(out), *option]) == 2
+    err = capsys.readouterr().err
+    assert re.search(match, err) and "Traceback" not in err and not out.exists()

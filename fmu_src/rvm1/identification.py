@@ -9,19 +9,15 @@
 2. **Excitation check**: the condition number of W with unit-norm columns; above
    ``max_condition`` the data are refused, naming the base parameters that span the
    weak directions (the right singular vectors of the small singular values).
-3. **Physically consistent full set**: each link's 10 parameters are written through
-   the log-Cholesky factor of its pseudo-inertia ``J = [[Sigma, h], [hᵀ, m]]``
-   (Rucker & Wensing 2022): ``J = U Uᵀ`` with ``U`` upper triangular with a positive
-   diagonal, 10 unconstrained numbers per link. Any such J is positive definite, which
-   is exactly a positive mass and a positive-definite inertia satisfying the strict
-   triangle inequalities. Friction coefficients are squares of free numbers (>= 0).
-   ``scipy.optimize.least_squares`` minimises
-   ``|R (K pi - pi_base_hat)|² + lambda² |(pi - pi_prior) / s|²``, R the Cholesky factor of
-   the base estimate's information matrix (the first term equals the torque residual up
-   to a constant) and the second a weak pull towards a prior set (default ``cad``) that
-   only decides the directions the torques do not determine. Standard deviations of the
-   full set from the linearised posterior ``(Aᵀ A)⁻¹``, ``A = [R K; lambda diag(1/s)]``;
-   a value whose standard deviation exceeds its own scale is flagged as set by the prior.
+3. **Physically consistent full set** (:mod:`rvm1.identification_consistent`): the
+   semidefinite program ``min |R (K pi - pi_base_hat)|² + lambda² |(pi - pi_prior) / s|²``
+   over links whose pseudo-inertias keep a margin from the boundary, friction >= 0; R the
+   Cholesky factor of the base estimate's information matrix (the first term equals the
+   torque residual up to a constant), the second a weak pull towards a prior set (default
+   ``cad``) that only decides the directions the torques do not determine. Solved to a
+   certified duality gap; a failed solve is refused. Standard deviations of the full set
+   from the linearised posterior ``(Aᵀ A)⁻¹``, ``A = [R K; lambda diag(1/s)]``; a value
+   whose standard deviation exceeds its own scale is flagged as set by the prior.
 """
 
 from __future__ import annotations
@@ -30,10 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
-from scipy.optimize import least_squares
 
 from .base_parameters import BaseParameters, base_parameters
-from .identification_data import DataError, Filtered, JointData, filtered
+from .identification_consistent import SolveResult, solve
+from .identification_data import DataError, Filtered, JointData, auto_window, filtered
 from .parameters import LINK_NAMES, Robot
 from .regressor import (N_LINK_PARAMS, N_PARAMS, link_from_block, parameters_from_robot,
                         regressor, robot_from_parameters)
@@ -44,6 +40,10 @@ __all__ = ["BaseEstimate", "Identification", "estimate_base", "excitation",
 N = 5
 #: Default limit on the column-normalised condition number of the base regressor.
 MAX_CONDITION = 1e3
+#: Default share of a recording held out for validation.
+HOLDOUT = 0.25
+#: Fewest held-out samples.
+MIN_HELD_OUT = 20
 #: Scale floors of the prior term per parameter kind (kg, kg·m, kg·m², friction).
 _SCALE_FLOOR = {"m": 0.1, "mc": 0.01, "I": 1e-3, "f": 0.01}
 
@@ -154,58 +154,6 @@ def excitation(W, base: BaseParameters, max_condition: float = MAX_CONDITION):
 
 # ---------------------------------------------------------------- consistent set
 
-def _theta_from_link(block):
-    """Log-Cholesky numbers (10) of one link's parameters (m, h, iota about the origin)."""
-    m, h = block[0], block[1:4]
-    xx, xy, yy, xz, yz, zz = block[4:]
-    I_o = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
-    Sigma = 0.5 * np.trace(I_o) * np.eye(3) - I_o
-    J = np.zeros((4, 4))
-    J[:3, :3], J[:3, 3], J[3, :3], J[3, 3] = Sigma, h, h, m
-    P = np.eye(4)[::-1]
-    U = P @ np.linalg.cholesky(P @ J @ P) @ P          # J = U Uᵀ, U upper triangular
-    e_alpha = U[3, 3]
-    U = U / e_alpha
-    return np.array([np.log(e_alpha), *np.log(np.diag(U)[:3]), U[0, 1], U[1, 2], U[0, 2],
-                     *U[:3, 3]])
-
-
-def _link_from_theta(theta):
-    # the clip only keeps trial steps of the solver finite (e^±50 is far beyond any link)
-    alpha, d1, d2, d3 = np.clip(theta[:4], -50.0, 50.0)
-    s12, s23, s13, t1, t2, t3 = theta[4:]
-    U = np.exp(alpha) * np.array([[np.exp(d1), s12, s13, t1], [0, np.exp(d2), s23, t2],
-                                  [0, 0, np.exp(d3), t3], [0, 0, 0, 1.0]])
-    J = U @ U.T
-    Sigma, h, m = J[:3, :3], J[:3, 3], J[3, 3]
-    I_o = np.trace(Sigma) * np.eye(3) - Sigma
-    return np.array([m, *h, I_o[0, 0], I_o[0, 1], I_o[1, 1], I_o[0, 2], I_o[1, 2], I_o[2, 2]])
-
-
-def _pi_from_x(x):
-    pi = np.empty(N_PARAMS)
-    for i in range(N):
-        pi[N_LINK_PARAMS * i:N_LINK_PARAMS * (i + 1)] = _link_from_theta(x[N_LINK_PARAMS * i:
-                                                                          N_LINK_PARAMS * (i + 1)])
-    pi[N * N_LINK_PARAMS:] = x[N * N_LINK_PARAMS:] ** 2        # friction >= 0
-    return pi
-
-
-def _pi_jacobian(x, eps=1e-6):
-    """d pi / d x, shape (60, 60): per-link central differences (block diagonal)."""
-    D = np.zeros((N_PARAMS, N_PARAMS))
-    for i in range(N):
-        sl = slice(N_LINK_PARAMS * i, N_LINK_PARAMS * (i + 1))
-        theta = x[sl]
-        for k in range(N_LINK_PARAMS):
-            step = np.zeros(N_LINK_PARAMS)
-            step[k] = eps
-            D[sl, N_LINK_PARAMS * i + k] = (_link_from_theta(theta + step)
-                                            - _link_from_theta(theta - step)) / (2 * eps)
-    D[N * N_LINK_PARAMS:, N * N_LINK_PARAMS:] = np.diag(2 * x[N * N_LINK_PARAMS:])
-    return D
-
-
 def _prior_scale(pi_prior):
     kinds = ["m"] + ["mc"] * 3 + ["I"] * 6
     floor = np.array([_SCALE_FLOOR[k] for k in kinds * N] + [_SCALE_FLOOR["f"]] * 2 * N)
@@ -230,26 +178,17 @@ def consistent_parameters(base: BaseParameters, est: BaseEstimate, prior: Robot,
     info = np.linalg.pinv(est.cov)
     R = scipy.linalg.cholesky(0.5 * (info + info.T) + 1e-12 * np.trace(info) / len(info)
                               * np.eye(len(info)))
-    x0 = np.concatenate([_theta_from_link(pi_prior[N_LINK_PARAMS * i:N_LINK_PARAMS * (i + 1)])
-                         for i in range(N)] + [np.sqrt(np.maximum(pi_prior[N * N_LINK_PARAMS:],
-                                                                  1e-4))])
+    sol = solve(R @ base.K, R @ est.value, prior_weight / s, pi_prior)
+    if not sol.ok:
+        raise DataError(f"the physically consistent fit did not reach its optimum: "
+                        f"{sol.status} (objective {sol.objective:.6g}, gap {sol.gap:.3g}); "
+                        "no parameter set written")
+    pi = sol.pi
     A = np.vstack([R @ base.K, np.diag(prior_weight / s)])
-    target = np.concatenate([R @ est.value, prior_weight * pi_prior / s])
-
-    def residual(x):
-        return A @ _pi_from_x(x) - target
-
-    def jacobian(x):
-        return A @ _pi_jacobian(x)
-
-    # Levenberg-Marquardt: unconstrained, which the parameterisation makes possible
-    sol = least_squares(residual, x0, jac=jacobian, method="lm", x_scale="jac",
-                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=5000)
-    pi = _pi_from_x(sol.x)
     _, sv, Vt = np.linalg.svd(A, full_matrices=False)      # (AᵀA)⁻¹ without squaring cond(A)
     cov = (Vt.T / sv ** 2) @ Vt
     prior_share = np.sqrt(np.diag(cov)) / (s / prior_weight)
-    return pi, cov, prior_share
+    return pi, cov, prior_share, sol
 
 
 # ---------------------------------------------------------------- top level
@@ -267,7 +206,13 @@ class Identification:
     prior_share: np.ndarray
     robot: Robot
     n_samples: int
+    solve: SolveResult
     settings: dict = field(default_factory=dict)
+    #: ``{"training": {"identified": (5,), "prior": (5,)}, "held-out": {...}, "samples":
+    #: {...}}``: relative RMS torque errors per joint (:func:`identify`).
+    validation: dict = field(default_factory=dict)
+    #: The prior set (with the Coulomb velocity used).
+    prior: Robot | None = None
 
     @property
     def sd(self) -> np.ndarray:
@@ -275,10 +220,11 @@ class Identification:
         return np.sqrt(np.diag(self.cov))
 
 
-def identify(data: JointData, prior: Robot, *, window: float = 0.05, polyorder: int = 4,
+def identify(data: JointData, prior: Robot, *, window: float | None = None, polyorder: int = 4,
              torque_hold: bool = False, max_condition: float = MAX_CONDITION,
              prior_weight: float = 1e-3, coulomb_velocity: float | None = None,
-             name: str = "identified", checks: bool = True) -> Identification:
+             name: str = "identified", checks: bool = True,
+             holdout: float = HOLDOUT) -> Identification:
     """Identify a physically consistent parameter set from joint data.
 
     Parameters
@@ -289,7 +235,8 @@ def identify(data: JointData, prior: Robot, *, window: float = 0.05, polyorder: 
         Geometry, gravity and Coulomb velocity scale of the arm, and the prior for the
         directions the torques do not determine.
     window, polyorder, torque_hold
-        Filter settings (:func:`rvm1.identification_data.filtered`).
+        Filter settings (:func:`rvm1.identification_data.filtered`); window None chooses it
+        from the motion's bandwidth (:func:`rvm1.identification_data.auto_window`).
     max_condition : float
         Refuse data whose column-normalised base regressor is worse conditioned.
     prior_weight : float
@@ -299,6 +246,9 @@ def identify(data: JointData, prior: Robot, *, window: float = 0.05, polyorder: 
     checks : bool
         Run :func:`rvm1.identification_checks.check_recording` (units, signs, scale and
         column order against the prior) before fitting.
+    holdout : float
+        Share of the recording, at its end, kept out of the fit to validate it (0 fits on
+        everything and validates on the training data only).
 
     Raises
     ------
@@ -309,9 +259,17 @@ def identify(data: JointData, prior: Robot, *, window: float = 0.05, polyorder: 
     """
     from .identification_checks import check_recording
     base = base_parameters(prior)
+    window_from = "given"
+    if window is None:
+        window, window_from = auto_window(data, polyorder), "from the bandwidth"
     f = filtered(data, window, polyorder, torque_hold)
     if checks:
         check_recording(data, f, predict(prior, f), prior.name)
+    if not 0 <= holdout < 1:
+        raise ValueError(f"holdout: expected a share from 0 to below 1, got {holdout!r}")
+    lag = int(round(window / data.dt))
+    f_all = f
+    f, f_test = _split(f, holdout, lag)
     W, y = stack(prior, base, f, coulomb_velocity)
     if len(f.t) < 3 * base.n_base:
         raise DataError(f"{data.source}: too short: {len(f.t)} filtered samples for "
@@ -322,20 +280,54 @@ def identify(data: JointData, prior: Robot, *, window: float = 0.05, polyorder: 
             f"{data.source}: weak excitation: the base regressor's condition number is "
             f"{cond:.4g} (limit {max_condition:g}); left unidentifiable: {', '.join(weak)}. "
             "Record a richer motion (e.g. `rvm1 excite`) moving every joint")
-    lag = int(round(window / data.dt))
     ols = estimate_base(W, y, "ols", lag)
     wls = estimate_base(W, y, "wls", lag)
     v_c = prior.coulomb_velocity if coulomb_velocity is None else coulomb_velocity
     template = prior if coulomb_velocity is None else prior.replace(coulomb_velocity=v_c)
-    pi, cov, share = consistent_parameters(base, wls, template, prior_weight)
+    pi, cov, share, solve_result = consistent_parameters(base, wls, template, prior_weight)
     robot = robot_from_parameters(
         pi, template, name=name, provenance="identified",
         description=f"identified from {data.source} ({len(data.t)} samples); base parameters "
                     f"by WLS, full set physically consistent, prior set {prior.name}")
-    return Identification(base, ols, wls, cond, pi, cov, share, robot, len(data.t),
-                          {"window": window, "polyorder": polyorder, "torque_hold": torque_hold,
+    validation = {"training": _fit_errors(f, robot, template)}
+    if f_test is not None:
+        validation["held-out"] = _fit_errors(f_test, robot, template)
+    validation["samples"] = {"training": len(f.t), "held-out": 0 if f_test is None
+                             else len(f_test.t), "filtered": len(f_all.t)}
+    return Identification(base, ols, wls, cond, pi, cov, share, robot, len(data.t), solve_result,
+                          {"window": window, "window_from": window_from,
+                           "polyorder": polyorder, "torque_hold": torque_hold,
                            "prior": prior.name, "prior_weight": prior_weight,
-                           "coulomb_velocity": v_c})
+                           "coulomb_velocity": v_c, "holdout": holdout}, validation, template)
+
+
+
+
+def _split(f: Filtered, holdout: float, gap: int):
+    """Training and held-out parts of filtered samples (the end held out), ``gap`` samples
+    apart so that no filter window spans both; the held-out part None for holdout 0."""
+    if holdout == 0:
+        return f, None
+    k = int(round(len(f.t) * (1 - holdout)))
+
+    def part(sl):
+        return Filtered(f.t[sl], f.q[sl], f.qd[sl], f.qdd[sl], f.tau[sl])
+    if len(f.t) - k - gap < MIN_HELD_OUT:
+        raise DataError(f"too short to hold out {holdout:g} of the recording for validation "
+                        f"({max(len(f.t) - k - gap, 0)} samples after the filter's gap, need "
+                        f"{MIN_HELD_OUT}); record longer or pass --holdout 0")
+    return part(slice(0, k)), part(slice(k + gap, len(f.t)))
+
+
+def _fit_errors(f: Filtered, robot: Robot, prior: Robot) -> dict:
+    """Relative RMS torque error per joint (RMS of predicted minus measured over RMS of
+    measured, filtered torques) of the identified and of the prior set."""
+    rms = np.sqrt(np.mean(f.tau ** 2, axis=0))
+    out = {}
+    for label, r in (("identified", robot), ("prior", prior)):
+        err = np.sqrt(np.mean((predict(r, f) - f.tau) ** 2, axis=0))
+        out[label] = err / np.where(rms > 0, rms, 1.0)
+    return out
 
 
 def predict(robot: Robot, f: Filtered) -> np.ndarray:

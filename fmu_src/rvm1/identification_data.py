@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import savgol_filter
 
-__all__ = ["DataError", "JointData", "Filtered", "check", "filtered", "resample"]
+__all__ = ["DataError", "JointData", "Filtered", "check", "filtered", "resample", "bandwidth",
+           "auto_window"]
 
 N = 5
 #: Relative deviation of any sample interval from the median that counts as non-uniform.
@@ -174,3 +175,55 @@ def filtered(data: JointData, window: float = 0.05, polyorder: int = 4,
         q, qd, qdd = sg(data.q), sg(data.qd), sg(data.qd, 1)
     keep = slice(n // 2 + 1, len(data.t) - n // 2)
     return Filtered(data.t[keep], q[keep], qd[keep], qdd[keep], sg(tau)[keep])
+
+
+#: Cut-off over motion bandwidth (Gautier's rule of thumb: 5 to 10; the upper end recovered
+#: the base parameters best on the synthetic recordings of docs/identification.md).
+CUTOFF_FACTOR = 10.0
+#: A spectral line counts as motion where its power exceeds the noise floor this much ...
+SIGNAL_OVER_FLOOR = 1e3
+#: ... and this share of the strongest line (noise-free data have no floor).
+DYNAMIC_RANGE = 1e-10
+
+
+def bandwidth(data: JointData) -> float:
+    """Highest frequency of the recorded motion [Hz], over the joints.
+
+    Per joint, the power spectrum of the angles (mean and trend removed, a Blackman-Harris
+    window, whose sidelobes sit 92 dB down); the noise floor is the median power above a
+    quarter of the sampling rate, and the bandwidth the highest frequency whose power
+    exceeds :data:`SIGNAL_OVER_FLOOR` times it and :data:`DYNAMIC_RANGE` of the peak.
+    """
+    from scipy.signal import detrend, get_window
+    fs = 1.0 / data.dt
+    n = len(data.t)
+    win = get_window("blackmanharris", n)
+    freq = np.fft.rfftfreq(n, data.dt)
+    high = freq > fs / 4
+    best = 0.0
+    for j in range(data.q.shape[1]):
+        P = np.abs(np.fft.rfft(detrend(data.q[:, j]) * win)) ** 2
+        floor = float(np.median(P[high])) if np.any(high) else 0.0
+        level = max(SIGNAL_OVER_FLOOR * floor, DYNAMIC_RANGE * float(P.max()), 1e-300)
+        above = np.flatnonzero(P[1:] > level) + 1
+        if above.size:
+            best = max(best, float(freq[above[-1]]))
+    if best == 0.0:
+        raise DataError(f"{data.source}: no motion found in the angles' spectrum (every "
+                        "joint at rest or noise only); cannot choose a filter window")
+    return best
+
+
+def auto_window(data: JointData, polyorder: int) -> float:
+    """Savitzky-Golay window [s] whose -3 dB cut-off is CUTOFF_FACTOR x the bandwidth.
+
+    Schafer (2011, "What is a Savitzky-Golay filter?"): a window of 2M + 1 samples and
+    degree N has its -3 dB point near ``(N + 1) / (3.2 M - 4.6)`` of the Nyquist
+    frequency; solved for M at ``f_c = CUTOFF_FACTOR x bandwidth(data)``. At least
+    ``polyorder + 2`` samples, at most a quarter of the record.
+    """
+    fs = 1.0 / data.dt
+    fc = min(CUTOFF_FACTOR * bandwidth(data), 0.45 * fs)
+    M = ((polyorder + 1) * fs / (2 * fc) + 4.6) / 3.2
+    n = min(max(2 * int(round(M)) + 1, polyorder + 2), len(data.t) // 4)
+    return n / fs

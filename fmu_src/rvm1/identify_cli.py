@@ -109,6 +109,62 @@ MAX_HARMONICS = 20
 MAX_PERIODS = 1000
 
 
+def identification_report(result, data) -> str:
+    """``summary.md``-style report of an identification: data, fit, optimiser, plausibility.
+
+    Fit: relative RMS torque error per joint on the training part and on the held-out end
+    of the recording, for the identified and the prior set. Plausibility: each written
+    value against the prior's, and whether the torques determine it.
+    """
+    from .identification import value_uncertainty
+    from .parameters import LINK_NAMES
+
+    v, sol, st = result.validation, result.solve, result.settings
+    lines = [f"# Identification of {result.robot.name}", "",
+             f"- recording: {data.source}, {len(data.t)} samples at {1 / data.dt:.6g} Hz",
+             f"- columns: {data.columns or 't, q, tau' + (', qd' if data.qd is not None else '')}",
+             f"- filter: Savitzky-Golay window {st['window']:.4g} s ({st['window_from']}), "
+             f"degree {st['polyorder']}"
+             + (", torque held (zero-order hold)" if st["torque_hold"] else ""),
+             f"- samples after filtering: {v['samples']['filtered']}; training "
+             f"{v['samples']['training']}, held out (the end of the recording) "
+             f"{v['samples']['held-out']}",
+             f"- condition number of the base regressor: {result.condition_number:.4g}",
+             "", "## Torque fit (relative RMS error per joint, filtered torques)", "",
+             "| part | set | " + " | ".join(f"joint {j + 1}" for j in range(5)) + " |",
+             "|---|---|" + "---|" * 5]
+    for part in ("training", "held-out"):
+        for label in ("identified", "prior"):
+            if part in v:
+                lines.append(f"| {part} | {label if label == 'identified' else st['prior']} | "
+                             + " | ".join(f"{100 * e:.3g} %" for e in v[part][label]) + " |")
+    lines += ["", "## Consistent fit (semidefinite program)", "",
+              f"- status: {sol.status}",
+              f"- objective {sol.objective:.10g}, certified duality gap {sol.gap:.3g}, "
+              f"{sol.newton_steps} Newton steps",
+              "- margin per link (smallest eigenvalue of J relative to the prior's J; the "
+              "floor is 0.001): " + ", ".join(f"{m:.3g}" for m in sol.margin),
+              "", f"## Values against the prior {st['prior']}", "",
+              "| value | prior | identified | change | sd | set by |", "|---|---|---|---|---|---|"]
+    sd, from_prior = value_uncertainty(result)
+    prior_links = {l.name: l for l in result.prior.links}
+    for link in result.robot.links:
+        p = prior_links[link.name]
+        rows = [("mass", p.mass, link.mass)] + [
+            (f"com.{a}", p.com[k], link.com[k]) for k, a in enumerate("xyz")] + [
+            (f"inertia.{a}{a}", p.inertia[k, k], link.inertia[k, k]) for k, a in enumerate("xyz")]
+        for key, old, new in rows:
+            full = f"links.{link.name}.{key.split('.')[0] if key.startswith('com') else key}"
+            change = (f"{100 * (new - old) / abs(old):+.3g} %" if abs(old) > 1e-12
+                      else f"{new - old:+.3g}")
+            s = sd.get(full, "")
+            s = s if isinstance(s, str) else f"{s:.3g}"
+            by = "prior" if from_prior.get(full) else "torques"
+            lines.append(f"| {link.name}.{key} | {old:.6g} | {new:.6g} | {change} | {s} | {by} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
 def _cmd_excite(args) -> int:
     from .cli import UsageError, _deg_vector, _finite, _load_robot
     from .excitation import Limits, optimise
@@ -156,20 +212,51 @@ def _cmd_identify(args) -> int:
     from .identification_read import read_data
     from .parameters import ParameterError, load, loads
 
+    import math
+    window = None
+    if args.window != "auto":
+        try:
+            window = float(args.window)
+        except ValueError:
+            raise UsageError(f"--window: expected auto or a duration > 0 [s], got "
+                             f"{args.window!r}") from None
+    for option, value, ok, want in (
+            ("--window", 1.0 if window is None else window, lambda v: math.isfinite(v) and v > 0,
+             "auto or a duration > 0 [s]"),
+            ("--polyorder", args.polyorder, lambda v: 1 <= v <= 10, "a whole number from 1 to 10"),
+            ("--max-condition", args.max_condition, lambda v: v >= 1, "a number >= 1"),
+            ("--prior-weight", args.prior_weight, lambda v: math.isfinite(v) and v > 0,
+             "a number > 0"),
+            ("--holdout", args.holdout, lambda v: 0 <= v <= 0.5, "a share from 0 to 0.5")):
+        if not ok(value):
+            raise UsageError(f"{option}: expected {want}, got {value!r}")
+    if args.coulomb_velocity is not None and not (math.isfinite(args.coulomb_velocity)
+                                                  and args.coulomb_velocity > 0):
+        raise UsageError(f"--coulomb-velocity: expected a velocity > 0 [rad/s], got "
+                         f"{args.coulomb_velocity!r}")
     try:
         prior = load(args.prior)
         data = read_data(args.data, resample=args.resample)
         print(f"{args.data}: {len(data.t)} samples at {1 / data.dt:.6g} Hz; columns "
               f"{data.columns}", file=sys.stderr)
-        result = identify(data, prior, window=args.window, polyorder=args.polyorder,
+        result = identify(data, prior, window=window, polyorder=args.polyorder,
                           torque_hold=args.torque_held, max_condition=args.max_condition,
                           prior_weight=args.prior_weight, coulomb_velocity=args.coulomb_velocity,
-                          name=args.name or Path(args.out).stem, checks=not args.skip_checks)
+                          name=args.name or Path(args.out).stem, checks=not args.skip_checks,
+                          holdout=args.holdout)
         text = identified_toml(result)
         load_check = loads(text, str(args.out))      # the file must load as it will be read
     except (DataError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
+    report = Path(args.out).with_suffix(".report.md")
     write_text_atomic(args.out, text)
+    write_text_atomic(report, identification_report(result, data))
+    held = result.validation.get("held-out")
+    if held is not None:
+        print(f"held-out torque error per joint: "
+              + ", ".join(f"{100 * e:.3g} %" for e in held["identified"])
+              + f" ({result.settings['prior']}: "
+              + ", ".join(f"{100 * e:.3g} %" for e in held["prior"]) + f"); report {report}")
     print(f"wrote {args.out} ({load_check.name}): condition number "
           f"{result.condition_number:.4g}, {result.base.n_base} base parameters, torque "
           "residual RMS " + ", ".join(f"{x:.3g}" for x in result.wls.residual_rms) + " N·m")
@@ -204,13 +291,17 @@ def register(sub):
     p.add_argument("--name", help="set name (default: the output file's stem)")
     p.add_argument("--prior", default="cad",
                    help="geometry and prior for what torques cannot determine (cad, solid, TOML)")
-    p.add_argument("--window", type=float, default=0.05, help="Savitzky-Golay window [s]")
+    p.add_argument("--window", default="auto",
+                   help="Savitzky-Golay window [s], or auto: its cut-off 10x the motion's "
+                        "bandwidth (default)")
     p.add_argument("--polyorder", type=int, default=4, help="Savitzky-Golay degree")
     p.add_argument("--torque-held", action="store_true",
                    help="tau is a command held from each sample to the next (zero-order hold)")
     p.add_argument("--max-condition", type=float, default=1e3,
                    help="refuse data whose base regressor is worse conditioned")
     p.add_argument("--prior-weight", type=float, default=1e-3, help="weight of the prior term")
+    p.add_argument("--holdout", type=float, default=0.25,
+                   help="share at the end of the recording kept out of the fit to validate it")
     p.add_argument("--resample", action="store_true",
                    help="interpolate jittered time stamps onto a uniform grid (cubic splines)")
     p.add_argument("--skip-checks", action="store_true",
