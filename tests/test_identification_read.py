@@ -170,3 +170,14 @@ def test_identify_refuses_bad_options_by_name_with_exit_2(tmp_path, capsys, opti
     assert main(["identify", str(path), "--out", str(out), *option]) == 2
     err = capsys.readouterr().err
     assert re.search(match, err) and "Traceback" not in err and not out.exists()
+
+
+def test_all_zero_torques_are_refused_with_a_message_not_a_traceback(tmp_path, capsys):
+    t = 1e-3 * np.arange(3000)
+    q = np.column_stack([0.3 * np.sin(2 * np.pi * (0.5 + 0.1 * j) * t + j) for j in range(N)])
+    header = ["t"] + [f"q{j + 1}" for j in range(N)] + [f"tau{j + 1}" for j in range(N)]
+    path = write_table(tmp_path / "zero.csv", header, [t, q, 0 * q])
+    for extra in ([], ["--skip-checks"]):
+        assert main(["identify", str(path), "--out", str(tmp_path / "z.toml"), *extra]) == 2
+        err = capsys.readouterr().err
+        assert "zero.csv: " in err and "Traceback" not in err

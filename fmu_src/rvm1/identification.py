@@ -116,6 +116,9 @@ def estimate_base(W, y, method: str = "wls", correlation_lag: int = 0) -> BaseEs
         res = (y - W @ pi).reshape(N, K)
     wres = res * weights[:, None]
     s2 = float(np.sum(wres ** 2) / max(rows - r, 1))
+    if not s2 > 0:
+        raise DataError("the torques are fitted exactly (residual 0: all-zero or constant "
+                        "torques?); no uncertainty can be estimated from them")
     inflation = max(_autocorrelation_time(wres[j], correlation_lag) for j in range(N)) \
         if correlation_lag else 1.0
     Ww = W * np.repeat(weights, K)[:, None]
@@ -280,8 +283,11 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
             f"{data.source}: weak excitation: the base regressor's condition number is "
             f"{cond:.4g} (limit {max_condition:g}); left unidentifiable: {', '.join(weak)}. "
             "Record a richer motion (e.g. `rvm1 excite`) moving every joint")
-    ols = estimate_base(W, y, "ols", lag)
-    wls = estimate_base(W, y, "wls", lag)
+    try:
+        ols = estimate_base(W, y, "ols", lag)
+        wls = estimate_base(W, y, "wls", lag)
+    except DataError as exc:
+        raise DataError(f"{data.source}: {exc}") from None
     v_c = prior.coulomb_velocity if coulomb_velocity is None else coulomb_velocity
     template = prior if coulomb_velocity is None else prior.replace(coulomb_velocity=v_c)
     pi, cov, share, solve_result = consistent_parameters(base, wls, template, prior_weight)
