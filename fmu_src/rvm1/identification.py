@@ -31,7 +31,7 @@ from .base_parameters import BaseParameters, base_parameters
 from .identification_consistent import SolveResult, solve
 from .identification_data import DataError, Filtered, JointData, auto_window, filtered
 from .parameters import LINK_NAMES, Robot
-from .regressor import (N_LINK_PARAMS, N_PARAMS, link_from_block, parameters_from_robot,
+from .regressor import (N_LINK_PARAMS, link_from_block, parameters_from_robot,
                         regressor, robot_from_parameters)
 
 __all__ = ["BaseEstimate", "Identification", "estimate_base", "excitation",

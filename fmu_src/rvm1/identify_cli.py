@@ -117,7 +117,6 @@ def identification_report(result, data) -> str:
     value against the prior's, and whether the torques determine it.
     """
     from .identification import value_uncertainty
-    from .parameters import LINK_NAMES
 
     v, sol, st = result.validation, result.solve, result.settings
     lines = [f"# Identification of {result.robot.name}", "",
@@ -253,7 +252,7 @@ def _cmd_identify(args) -> int:
     write_text_atomic(report, identification_report(result, data))
     held = result.validation.get("held-out")
     if held is not None:
-        print(f"held-out torque error per joint: "
+        print("held-out torque error per joint: "
               + ", ".join(f"{100 * e:.3g} %" for e in held["identified"])
               + f" ({result.settings['prior']}: "
               + ", ".join(f"{100 * e:.3g} %" for e in held["prior"]) + f"); report {report}")
