@@ -34,7 +34,7 @@ from .parameters import LINK_NAMES, Robot
 from .regressor import (N_LINK_PARAMS, link_from_block, parameters_from_robot,
                         regressor, robot_from_parameters)
 
-__all__ = ["BaseEstimate", "Identification", "estimate_base", "excitation",
+__all__ = ["BaseEstimate", "Identification", "estimate_base", "estimate_base_iv", "excitation",
            "consistent_parameters", "identify", "predict", "stack", "value_uncertainty"]
 
 N = 5
@@ -127,6 +127,45 @@ def estimate_base(W, y, method: str = "wls", correlation_lag: int = 0) -> BaseEs
                         np.sqrt(np.mean(res ** 2, axis=1)))
 
 
+def estimate_base_iv(W, Z, y, correlation_lag: int = 0) -> BaseEstimate:
+    """Instrumental-variable estimate of the base parameters (closed-loop data).
+
+    In a closed loop the torque is computed from the *measured* angles, so the noise of
+    the regressor W (built from them) is correlated with the torque and least squares is
+    biased. ``Z`` is the same regressor built from signals that follow the motion but
+    carry none of its measurement noise (here the tracked reference, which the loop does
+    not feed back into): ``pi = (Zᵀ W)⁻¹ Zᵀ y`` (Janot, Vandanjon & Gautier's IDIM-IV uses
+    a simulated model output as Z; the reference is the simplest such instrument). Rows
+    are weighted per joint by the inverse residual standard deviation of a first IV pass,
+    as WLS does. Covariance ``s² (ZᵀW)⁻¹ ZᵀZ (WᵀZ)⁻¹`` (weighted), inflated like
+    :func:`estimate_base`'s.
+    """
+    rows, r = W.shape
+    K = rows // N
+    weights = np.ones(N)
+    for _ in range(2):
+        w = np.repeat(weights, K)
+        Ww, Zw, yw = W * w[:, None], Z * w[:, None], y * w
+        A = Zw.T @ Ww
+        pi = np.linalg.solve(A, Zw.T @ yw)
+        res = (y - W @ pi).reshape(N, K)
+        sigma_j = np.sqrt(np.sum(res ** 2, axis=1) / max(K - r / N, 1.0))
+        if not np.all(sigma_j > 0):
+            raise DataError("the torques are fitted exactly (residual 0: all-zero or constant "
+                            "torques?); no uncertainty can be estimated from them")
+        new = 1.0 / sigma_j
+        if np.allclose(new, weights):
+            break
+        weights = new
+    wres = res * weights[:, None]
+    s2 = float(np.sum(wres ** 2) / max(rows - r, 1))
+    inflation = max(_autocorrelation_time(wres[j], correlation_lag) for j in range(N)) \
+        if correlation_lag else 1.0
+    A_inv = np.linalg.inv(A)
+    cov = s2 * inflation * A_inv @ (Zw.T @ Zw) @ A_inv.T
+    return BaseEstimate(pi, np.sqrt(np.diag(cov)), cov, "iv", np.sqrt(np.mean(res ** 2, axis=1)))
+
+
 def excitation(W, base: BaseParameters, max_condition: float = MAX_CONDITION):
     """Condition number of W with unit columns, and the base parameters of weak directions.
 
@@ -216,6 +255,13 @@ class Identification:
     validation: dict = field(default_factory=dict)
     #: The prior set (with the Coulomb velocity used).
     prior: Robot | None = None
+    #: The instrumental-variable estimate (closed-loop data), else None.
+    iv: BaseEstimate | None = None
+
+    @property
+    def estimate(self) -> BaseEstimate:
+        """The base estimate the full set was fitted to: IV for closed loop, else WLS."""
+        return self.iv or self.wls
 
     @property
     def sd(self) -> np.ndarray:
@@ -227,7 +273,7 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
              torque_hold: bool = False, max_condition: float = MAX_CONDITION,
              prior_weight: float = 1e-3, coulomb_velocity: float | None = None,
              name: str = "identified", checks: bool = True,
-             holdout: float = HOLDOUT) -> Identification:
+             holdout: float = HOLDOUT, closed_loop: bool = False) -> Identification:
     """Identify a physically consistent parameter set from joint data.
 
     Parameters
@@ -252,6 +298,10 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
     holdout : float
         Share of the recording, at its end, kept out of the fit to validate it (0 fits on
         everything and validates on the training data only).
+    closed_loop : bool
+        The torques were computed by a controller from the measured angles: estimate the
+        base parameters by instrumental variables (:func:`estimate_base_iv`) with the
+        recording's tracked reference as instruments (``data.reference`` required).
 
     Raises
     ------
@@ -268,12 +318,23 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
     f = filtered(data, window, polyorder, torque_hold)
     if checks:
         check_recording(data, f, predict(prior, f), prior.name)
+    if closed_loop and data.reference is None:
+        raise DataError(f"{data.source}: closed-loop identification needs the tracked "
+                        "reference (columns q_ref, qd_ref, qdd_ref, as rvm1's recordings have) "
+                        "for its instruments")
+    f_ref = None
+    if closed_loop:
+        keep = np.searchsorted(data.t, f.t)
+        f_ref = Filtered(f.t, *(x[keep] for x in data.reference), f.tau)
     if not 0 <= holdout < 1:
         raise ValueError(f"holdout: expected a share from 0 to below 1, got {holdout!r}")
     lag = int(round(window / data.dt))
     f_all = f
     f, f_test = _split(f, holdout, lag)
     W, y = stack(prior, base, f, coulomb_velocity)
+    if f_ref is not None:
+        f_ref, _ = _split(f_ref, holdout, lag)
+        Z, _ = stack(prior, base, f_ref, coulomb_velocity)
     if len(f.t) < 3 * base.n_base:
         raise DataError(f"{data.source}: too short: {len(f.t)} filtered samples for "
                         f"{base.n_base} base parameters (need at least {3 * base.n_base})")
@@ -286,15 +347,18 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
     try:
         ols = estimate_base(W, y, "ols", lag)
         wls = estimate_base(W, y, "wls", lag)
+        iv = estimate_base_iv(W, Z, y, lag) if f_ref is not None else None
     except DataError as exc:
         raise DataError(f"{data.source}: {exc}") from None
     v_c = prior.coulomb_velocity if coulomb_velocity is None else coulomb_velocity
     template = prior if coulomb_velocity is None else prior.replace(coulomb_velocity=v_c)
-    pi, cov, share, solve_result = consistent_parameters(base, wls, template, prior_weight)
+    pi, cov, share, solve_result = consistent_parameters(base, iv or wls, template,
+                                                         prior_weight)
     robot = robot_from_parameters(
         pi, template, name=name, provenance="identified",
         description=f"identified from {data.source} ({len(data.t)} samples); base parameters "
-                    f"by WLS, full set physically consistent, prior set {prior.name}")
+                    f"by {'IV (closed loop)' if iv else 'WLS'}, full set physically consistent, "
+                    f"prior set {prior.name}")
     validation = {"training": _fit_errors(f, robot, template)}
     if f_test is not None:
         validation["held-out"] = _fit_errors(f_test, robot, template)
@@ -304,7 +368,8 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
                           {"window": window, "window_from": window_from,
                            "polyorder": polyorder, "torque_hold": torque_hold,
                            "prior": prior.name, "prior_weight": prior_weight,
-                           "coulomb_velocity": v_c, "holdout": holdout}, validation, template)
+                           "coulomb_velocity": v_c, "holdout": holdout,
+                           "closed_loop": closed_loop}, validation, template, iv)
 
 
 

@@ -88,13 +88,13 @@ def identified_toml(result) -> str:
         sds = result.sd[offset:offset + 5]
         notes[f"friction.{kind}"] = "sd " + ", ".join(f"{s:.3g}" for s in sds) + " (1 sigma)"
     text = to_toml(result.robot, notes=notes)
-    w = result.wls
+    w = result.estimate
     lines = ["", "# ---- identification record (rvm1 identify) ----",
              f"# samples {result.n_samples}; condition number {result.condition_number:.4g}; "
              f"filter {result.settings}",
              "# torque residual RMS per joint [N·m]: "
              + ", ".join(f"{x:.4g}" for x in w.residual_rms),
-             "# base parameters (WLS estimate ± 1 sigma), pi_base = K pi:"]
+             f"# base parameters ({w.method.upper()} estimate ± 1 sigma), pi_base = K pi:"]
     for k, formula in enumerate(result.base.formulas()):
         unit = PARAMETER_UNITS[PARAMETER_NAMES.index(result.base.names[k])]
         lines.append(f"#   {formula}  =  {w.value[k]:.6g} ± {w.sd[k]:.2g} {unit}")
@@ -129,6 +129,8 @@ def identification_report(result, data) -> str:
              f"{v['samples']['training']}, held out (the end of the recording) "
              f"{v['samples']['held-out']}",
              f"- condition number of the base regressor: {result.condition_number:.4g}",
+             f"- base parameters by {result.estimate.method.upper()}"
+             + (" (closed loop: instruments from the tracked reference)" if result.iv else ""),
              "", "## Torque fit (relative RMS error per joint, filtered torques)", "",
              "| part | set | " + " | ".join(f"joint {j + 1}" for j in range(5)) + " |",
              "|---|---|" + "---|" * 5]
@@ -242,7 +244,7 @@ def _cmd_identify(args) -> int:
                           torque_hold=args.torque_held, max_condition=args.max_condition,
                           prior_weight=args.prior_weight, coulomb_velocity=args.coulomb_velocity,
                           name=args.name or Path(args.out).stem, checks=not args.skip_checks,
-                          holdout=args.holdout)
+                          holdout=args.holdout, closed_loop=args.closed_loop)
         text = identified_toml(result)
         load_check = loads(text, str(args.out))      # the file must load as it will be read
     except (DataError, ParameterError) as exc:
@@ -258,7 +260,7 @@ def _cmd_identify(args) -> int:
               + ", ".join(f"{100 * e:.3g} %" for e in held["prior"]) + f"); report {report}")
     print(f"wrote {args.out} ({load_check.name}): condition number "
           f"{result.condition_number:.4g}, {result.base.n_base} base parameters, torque "
-          "residual RMS " + ", ".join(f"{x:.3g}" for x in result.wls.residual_rms) + " N·m")
+          "residual RMS " + ", ".join(f"{x:.3g}" for x in result.estimate.residual_rms) + " N·m")
     return 0
 
 
@@ -301,6 +303,10 @@ def register(sub):
     p.add_argument("--prior-weight", type=float, default=1e-3, help="weight of the prior term")
     p.add_argument("--holdout", type=float, default=0.25,
                    help="share at the end of the recording kept out of the fit to validate it")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="torques computed by a controller from the measured angles: "
+                        "instrumental variables with the recorded reference (q_ref, qd_ref, "
+                        "qdd_ref) as instruments")
     p.add_argument("--resample", action="store_true",
                    help="interpolate jittered time stamps onto a uniform grid (cubic splines)")
     p.add_argument("--skip-checks", action="store_true",
