@@ -181,3 +181,13 @@ def test_all_zero_torques_are_refused_with_a_message_not_a_traceback(tmp_path, c
         assert main(["identify", str(path), "--out", str(tmp_path / "z.toml"), *extra]) == 2
         err = capsys.readouterr().err
         assert "zero.csv: " in err and "Traceback" not in err
+
+
+def test_an_oversized_csv_is_refused_before_parsing(tmp_path, monkeypatch):
+    import rvm1.identification_read as reader
+    t, q, qd, tau = signals()
+    path = write_table(tmp_path / "big.csv", rvm1_header(), [t, q, qd, tau, t])
+    monkeypatch.setattr(reader, "MAX_CSV_BYTES", path.stat().st_size - 1)
+    with pytest.raises(DataError, match=r"big\.csv: \d+ MB of CSV, more than identify parses"
+                                        r".*pass the run's \.npz"):
+        read_data(path)
