@@ -1,4 +1,4 @@
-"""``rvm1 excite`` (an excitation scenario) and ``rvm1 identify DATA.csv`` (a parameter set).
+"""``rvm1 excite`` (an excitation scenario) and ``rvm1 identify DATA`` (a parameter set).
 
 The commands' output files are written atomically (temporary file, then rename).
 """
@@ -88,34 +88,117 @@ def identified_toml(result) -> str:
         sds = result.sd[offset:offset + 5]
         notes[f"friction.{kind}"] = "sd " + ", ".join(f"{s:.3g}" for s in sds) + " (1 sigma)"
     text = to_toml(result.robot, notes=notes)
-    w = result.wls
+    w = result.estimate
     lines = ["", "# ---- identification record (rvm1 identify) ----",
              f"# samples {result.n_samples}; condition number {result.condition_number:.4g}; "
              f"filter {result.settings}",
              "# torque residual RMS per joint [N·m]: "
              + ", ".join(f"{x:.4g}" for x in w.residual_rms),
-             "# base parameters (WLS estimate ± 1 sigma), pi_base = K pi:"]
+             f"# base parameters ({w.method.upper()} estimate ± 1 sigma), pi_base = K pi:"]
     for k, formula in enumerate(result.base.formulas()):
         unit = PARAMETER_UNITS[PARAMETER_NAMES.index(result.base.names[k])]
         lines.append(f"#   {formula}  =  {w.value[k]:.6g} ± {w.sd[k]:.2g} {unit}")
     return text + "\n".join(lines) + "\n"
 
 
-def _cmd_excite(args) -> int:
-    from .cli import UsageError, _load_robot
-    from .excitation import Limits, optimise
+#: Most harmonics ``rvm1 excite`` optimises: the optimiser's grid (120 samples a period)
+#: resolves far more, but its cost grows with the square of the coefficients, and harmonics
+#: this high are cut by the acceleration limit anyway.
+MAX_HARMONICS = 20
+#: Most periods written into the scenario.
+MAX_PERIODS = 1000
 
+
+def identification_report(result, data) -> str:
+    """``summary.md``-style report of an identification: data, fit, optimiser, plausibility.
+
+    Fit: relative RMS torque error per joint on the training part and on the held-out end
+    of the recording, for the identified and the prior set. Plausibility: each written
+    value against the prior's, and whether the torques determine it.
+    """
+    from .identification import value_uncertainty
+
+    v, sol, st = result.validation, result.solve, result.settings
+    lines = [f"# Identification of {result.robot.name}", "",
+             f"- recording: {data.source}, {len(data.t)} samples at {1 / data.dt:.6g} Hz",
+             f"- columns: {data.columns or 't, q, tau' + (', qd' if data.qd is not None else '')}",
+             f"- filter: Savitzky-Golay window {st['window']:.4g} s ({st['window_from']}), "
+             f"degree {st['polyorder']}"
+             + (", torque held (zero-order hold)" if st["torque_hold"] else ""),
+             f"- samples after filtering: {v['samples']['filtered']}; training "
+             f"{v['samples']['training']}, held out (the end of the recording) "
+             f"{v['samples']['held-out']}",
+             f"- condition number of the base regressor: {result.condition_number:.4g}",
+             f"- base parameters by {result.estimate.method.upper()}"
+             + (" (closed loop: instruments from the tracked reference)" if result.iv else ""),
+             "", "## Torque fit (relative RMS error per joint, filtered torques)", "",
+             "| part | set | " + " | ".join(f"joint {j + 1}" for j in range(5)) + " |",
+             "|---|---|" + "---|" * 5]
+    for part in ("training", "held-out"):
+        for label in ("identified", "prior"):
+            if part in v:
+                lines.append(f"| {part} | {label if label == 'identified' else st['prior']} | "
+                             + " | ".join(f"{100 * e:.3g} %" for e in v[part][label]) + " |")
+    lines += ["", "## Consistent fit (semidefinite program)", "",
+              f"- status: {sol.status}",
+              f"- objective {sol.objective:.10g}, certified duality gap {sol.gap:.3g}, "
+              f"{sol.newton_steps} Newton steps",
+              "- margin per link (smallest eigenvalue of J relative to the prior's J; the "
+              "floor is 0.001): " + ", ".join(f"{m:.3g}" for m in sol.margin),
+              "", f"## Values against the prior {st['prior']}", "",
+              "| value | prior | identified | change | sd | set by |", "|---|---|---|---|---|---|"]
+    sd, from_prior = value_uncertainty(result)
+    prior_links = {l.name: l for l in result.prior.links}
+    for link in result.robot.links:
+        p = prior_links[link.name]
+        rows = [("mass", p.mass, link.mass)] + [
+            (f"com.{a}", p.com[k], link.com[k]) for k, a in enumerate("xyz")] + [
+            (f"inertia.{a}{a}", p.inertia[k, k], link.inertia[k, k]) for k, a in enumerate("xyz")]
+        for key, old, new in rows:
+            full = f"links.{link.name}.{key.split('.')[0] if key.startswith('com') else key}"
+            change = (f"{100 * (new - old) / abs(old):+.3g} %" if abs(old) > 1e-12
+                      else f"{new - old:+.3g}")
+            s = sd.get(full, "")
+            s = s if isinstance(s, str) else f"{s:.3g}"
+            by = "prior" if from_prior.get(full) else "torques"
+            lines.append(f"| {link.name}.{key} | {old:.6g} | {new:.6g} | {change} | {s} | {by} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def _cmd_excite(args) -> int:
+    from .cli import UsageError, _deg_vector, _finite, _load_robot
+    from .excitation import Limits, optimise
+    from .identification import MAX_CONDITION
+
+    if not 2 <= args.harmonics <= MAX_HARMONICS:
+        raise UsageError(f"--harmonics: expected a whole number from 2 to {MAX_HARMONICS}, "
+                         f"got {args.harmonics}")
+    frequency = float(_finite([args.frequency], "frequency", "Hz")[0])
+    if not frequency > 0:
+        raise UsageError(f"--frequency: expected a number > 0 [Hz], got {args.frequency!r}")
+    if not 1 <= args.periods <= MAX_PERIODS:
+        raise UsageError(f"--periods: expected a whole number from 1 to {MAX_PERIODS}, "
+                         f"got {args.periods}")
+    if args.maxiter < 1:
+        raise UsageError(f"--maxiter: expected a whole number >= 1, got {args.maxiter}")
     robot = _load_robot(args.params)
-    if args.harmonics < 2 or not args.frequency > 0 or args.periods < 1:
-        raise UsageError("--harmonics must be >= 2, --frequency > 0 Hz, --periods >= 1")
-    limits = Limits(np.radians(args.centre_deg), np.radians(args.range_deg),
-                    np.radians(args.qd_max_deg), np.radians(args.qdd_max_deg))
-    for name in ("half_range", "qd_max", "qdd_max"):
+    limits = Limits(*(_deg_vector(getattr(args, name), name.replace("_", "-"))
+                      for name in ("centre_deg", "range_deg", "qd_max_deg", "qdd_max_deg")))
+    for name, option in (("half_range", "range-deg"), ("qd_max", "qd-max-deg"),
+                         ("qdd_max", "qdd-max-deg")):
         if not np.all(getattr(limits, name) > 0):
-            raise UsageError(f"--{name.replace('_', '-')}: every limit must be > 0")
-    print(f"optimising {args.harmonics} harmonics of {args.frequency:g} Hz ...", file=sys.stderr)
-    traj, cond = optimise(robot, limits, args.frequency, args.harmonics, maxiter=args.maxiter,
+            raise UsageError(f"--{option}: every limit must be > 0, got "
+                             f"{' '.join(f'{v:g}' for v in getattr(args, option.replace('-', '_')))}")
+    print(f"optimising {args.harmonics} harmonics of {frequency:g} Hz ...", file=sys.stderr)
+    traj, cond = optimise(robot, limits, frequency, args.harmonics, maxiter=args.maxiter,
                           seed=args.seed)
+    if not cond <= MAX_CONDITION:
+        print(f"rvm1 excite: no usable excitation found: condition number {cond:.4g} (rvm1 "
+              f"identify refuses above {MAX_CONDITION:g}); {args.out} not written. Widen the "
+              "limits, add harmonics or iterations (--maxiter), or try another --seed",
+              file=sys.stderr)
+        return 1
     write_text_atomic(args.out, excite_scenario_text(traj, cond, args.params, args.periods,
                                                 limits=limits))
     print(f"wrote {args.out}: condition number {cond:.4g}, period {traj.period:g} s, "
@@ -126,24 +209,58 @@ def _cmd_excite(args) -> int:
 def _cmd_identify(args) -> int:
     from .cli import UsageError
     from .identification import identify
-    from .identification_data import DataError, read_csv
+    from .identification_data import DataError
+    from .identification_read import read_data
     from .parameters import ParameterError, load, loads
 
+    import math
+    window = None
+    if args.window != "auto":
+        try:
+            window = float(args.window)
+        except ValueError:
+            raise UsageError(f"--window: expected auto or a duration > 0 [s], got "
+                             f"{args.window!r}") from None
+    for option, value, ok, want in (
+            ("--window", 1.0 if window is None else window, lambda v: math.isfinite(v) and v > 0,
+             "auto or a duration > 0 [s]"),
+            ("--polyorder", args.polyorder, lambda v: 1 <= v <= 10, "a whole number from 1 to 10"),
+            ("--max-condition", args.max_condition, lambda v: v >= 1, "a number >= 1"),
+            ("--prior-weight", args.prior_weight, lambda v: math.isfinite(v) and v > 0,
+             "a number > 0"),
+            ("--holdout", args.holdout, lambda v: 0 <= v <= 0.5, "a share from 0 to 0.5")):
+        if not ok(value):
+            raise UsageError(f"{option}: expected {want}, got {value!r}")
+    if args.coulomb_velocity is not None and not (math.isfinite(args.coulomb_velocity)
+                                                  and args.coulomb_velocity > 0):
+        raise UsageError(f"--coulomb-velocity: expected a velocity > 0 [rad/s], got "
+                         f"{args.coulomb_velocity!r}")
     try:
         prior = load(args.prior)
-        data = read_csv(args.data)
-        result = identify(data, prior, window=args.window, polyorder=args.polyorder,
+        data = read_data(args.data, resample=args.resample)
+        print(f"{args.data}: {len(data.t)} samples at {1 / data.dt:.6g} Hz; columns "
+              f"{data.columns}", file=sys.stderr)
+        result = identify(data, prior, window=window, polyorder=args.polyorder,
                           torque_hold=args.torque_held, max_condition=args.max_condition,
                           prior_weight=args.prior_weight, coulomb_velocity=args.coulomb_velocity,
-                          name=args.name or Path(args.out).stem)
+                          name=args.name or Path(args.out).stem, checks=not args.skip_checks,
+                          holdout=args.holdout, closed_loop=args.closed_loop)
         text = identified_toml(result)
         load_check = loads(text, str(args.out))      # the file must load as it will be read
     except (DataError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
+    report = Path(args.out).with_suffix(".report.md")
     write_text_atomic(args.out, text)
+    write_text_atomic(report, identification_report(result, data))
+    held = result.validation.get("held-out")
+    if held is not None:
+        print("held-out torque error per joint: "
+              + ", ".join(f"{100 * e:.3g} %" for e in held["identified"])
+              + f" ({result.settings['prior']}: "
+              + ", ".join(f"{100 * e:.3g} %" for e in held["prior"]) + f"); report {report}")
     print(f"wrote {args.out} ({load_check.name}): condition number "
           f"{result.condition_number:.4g}, {result.base.n_base} base parameters, torque "
-          "residual RMS " + ", ".join(f"{x:.3g}" for x in result.wls.residual_rms) + " N·m")
+          "residual RMS " + ", ".join(f"{x:.3g}" for x in result.estimate.residual_rms) + " N·m")
     return 0
 
 
@@ -154,7 +271,7 @@ def register(sub):
     p.add_argument("--out", required=True, help="scenario TOML to write, e.g. excite.toml")
     p.add_argument("--params", default="cad", help="parameter set (geometry; plant of the run)")
     p.add_argument("--frequency", type=float, default=0.2, help="base frequency [Hz]")
-    p.add_argument("--harmonics", type=int, default=5, help="harmonics per joint (>= 2)")
+    p.add_argument("--harmonics", type=int, default=5, help=f"harmonics per joint (2 to {MAX_HARMONICS})")
     p.add_argument("--periods", type=int, default=2, help="periods in the scenario")
     p.add_argument("--centre-deg", nargs=5, type=float, default=DEFAULT_CENTRE_DEG,
                    metavar="DEG", help="centre of each joint's range [deg]")
@@ -169,18 +286,31 @@ def register(sub):
     p.set_defaults(func=_cmd_excite)
 
     p = add_verb(sub, "identify")
-    p.add_argument("data", help="CSV with columns t, q1..q5, [qd1..qd5], tau1..tau5 (SI)")
+    p.add_argument("data", help="recording: rvm1's own <run>.csv or .npz, or a CSV with columns "
+                   "t, q1..q5, [qd1..qd5], tau1..tau5 (SI; [deg] in a header is converted)")
     p.add_argument("--out", required=True, help="parameter TOML to write")
     p.add_argument("--name", help="set name (default: the output file's stem)")
     p.add_argument("--prior", default="cad",
                    help="geometry and prior for what torques cannot determine (cad, solid, TOML)")
-    p.add_argument("--window", type=float, default=0.05, help="Savitzky-Golay window [s]")
+    p.add_argument("--window", default="auto",
+                   help="Savitzky-Golay window [s], or auto: its cut-off 10x the motion's "
+                        "bandwidth (default)")
     p.add_argument("--polyorder", type=int, default=4, help="Savitzky-Golay degree")
     p.add_argument("--torque-held", action="store_true",
                    help="tau is a command held from each sample to the next (zero-order hold)")
     p.add_argument("--max-condition", type=float, default=1e3,
                    help="refuse data whose base regressor is worse conditioned")
     p.add_argument("--prior-weight", type=float, default=1e-3, help="weight of the prior term")
+    p.add_argument("--holdout", type=float, default=0.25,
+                   help="share at the end of the recording kept out of the fit to validate it")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="torques computed by a controller from the measured angles: "
+                        "instrumental variables with the recorded reference (q_ref, qd_ref, "
+                        "qdd_ref) as instruments")
+    p.add_argument("--resample", action="store_true",
+                   help="interpolate jittered time stamps onto a uniform grid (cubic splines)")
+    p.add_argument("--skip-checks", action="store_true",
+                   help="fit even if units, signs, scale or column order disagree with the prior")
     p.add_argument("--coulomb-velocity", type=float,
                    help="velocity scale of the Coulomb term [rad/s] (default: the prior's)")
     p.set_defaults(func=_cmd_identify)
