@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from rvm1.atomic import write_text_atomic
+from rvm1.parameters import JOINT_LABELS, N_JOINTS
 
 from .colours import run_colour
 from .replay import Track, arm_points, frame_indices, read_tracks, view_box
@@ -41,7 +42,7 @@ __all__ = ["ReportError", "write_html_report", "write_views", "PAGE_NAME"]
 
 PAGE_NAME = "index.html"
 _DEG, _MM = 180 / math.pi, 1e3
-_JOINTS = ("φ1 waist", "θ2 shoulder", "θ3 elbow", "θ4 wrist pitch", "θ5 wrist roll")
+_JOINTS = JOINT_LABELS
 
 
 class ReportError(RuntimeError):
@@ -400,8 +401,8 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
     idx = frame_indices(first.time, fps)
     arm, frames = _arm(tracks, idx)
     plots = {
-        "fig10": _panels(tracks, "q", range(5), _DEG, "deg", _JOINTS, stride, reference="q_ref"),
-        "fig12": _panels(tracks, "e", range(5), _DEG, "deg", [f"e {j}" for j in _JOINTS], stride),
+        "fig10": _panels(tracks, "q", range(N_JOINTS), _DEG, "deg", _JOINTS, stride, reference="q_ref"),
+        "fig12": _panels(tracks, "e", range(N_JOINTS), _DEG, "deg", [f"e {j}" for j in _JOINTS], stride),
     }
     if all("e_p[1]" in t.table for t in tracks):
         plots["fig13"] = _panels(tracks, "e_p", range(3), _MM, "mm", ("e_x", "e_y", "e_z"), stride)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from rvm1.kinematics import frames
-from rvm1.parameters import ParameterError, Robot, load
+from rvm1.parameters import N_JOINTS, ParameterError, Robot, load
 from rvm1.robot_description import WAIST_COLUMN
 
 from .colours import COLOURS, run_colour
@@ -29,7 +29,7 @@ __all__ = ["Track", "ReplayError", "read_tracks", "tracks_from_results", "projec
            "COLOURS", "run_colour", "arm_points", "frame_indices", "view_box",
            "write_animation"]
 
-N = 5
+N = N_JOINTS
 #: Animation file written next to the figures.
 ANIMATION_NAME = "replay.gif"
 

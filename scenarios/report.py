@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rvm1.parameters import JOINT_LABELS, N_JOINTS
+
 from .colours import run_colour
 from .durable import atomic_write
 from .metrics import METRIC_NAMES, RunResult
@@ -34,7 +36,7 @@ __all__ = ["FIGURE_NAMES", "plain_label", "write_results", "write_run_files", "w
            "write_figures", "read_csv", "write_npz", "read_npz", "csv_name", "npz_name",
            "signal_unit", "default_record_every", "summary_rows", "summary_document"]
 
-_JOINT_LABEL = ("φ1 (waist)", "θ2 (shoulder)", "θ3 (elbow)", "θ4 (wrist pitch)", "θ5 (wrist roll)")
+_JOINT_LABEL = tuple(label.replace(" ", " (", 1) + ")" for label in JOINT_LABELS)   # "φ1 (waist)"
 
 #: Unit of each signal group of :class:`RunResult` (SI, ASCII so any CSV reader shows it).
 _UNITS = {"time": "s", "q_ref": "rad", "qd_ref": "rad/s", "qdd_ref": "rad/s^2", "q": "rad",
@@ -296,9 +298,9 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
         return f" (cf. paper Fig. {figure})" if paper else ""
 
     written = [
-        stacked(FIGURE_NAMES[0], "Joint angles" + cf(10), "q", range(5), deg,
+        stacked(FIGURE_NAMES[0], "Joint angles" + cf(10), "q", range(N_JOINTS), deg,
                 lambda i: f"{_JOINT_LABEL[i]} [deg]", reference="q_ref"),
-        stacked(FIGURE_NAMES[1], "Joint errors, all joints", "e", range(5), deg,
+        stacked(FIGURE_NAMES[1], "Joint errors, all joints", "e", range(N_JOINTS), deg,
                 joint_error_label),
         stacked(FIGURE_NAMES[2], "Joint errors θ2, θ3, θ4" + cf(12), "e",
                 (1, 2, 3), deg, joint_error_label),

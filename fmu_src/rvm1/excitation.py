@@ -26,12 +26,12 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .base_parameters import base_parameters
-from .parameters import Robot
+from .parameters import N_JOINTS, Robot
 from .regressor import regressor
 
 __all__ = ["FourierTrajectory", "Limits", "optimise", "condition_number"]
 
-N = 5
+N = N_JOINTS
 
 
 @dataclass(frozen=True)

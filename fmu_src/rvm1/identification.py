@@ -30,14 +30,14 @@ import scipy.linalg
 from .base_parameters import BaseParameters, base_parameters
 from .identification_consistent import SolveResult, solve
 from .identification_data import DataError, Filtered, JointData, auto_window, filtered
-from .parameters import LINK_NAMES, Robot
+from .parameters import LINK_NAMES, N_JOINTS, Robot
 from .regressor import (N_LINK_PARAMS, link_from_block, parameters_from_robot,
                         regressor, robot_from_parameters)
 
 __all__ = ["BaseEstimate", "Identification", "estimate_base", "estimate_base_iv", "excitation",
            "consistent_parameters", "identify", "predict", "stack", "value_uncertainty"]
 
-N = 5
+N = N_JOINTS
 #: Default limit on the column-normalised condition number of the base regressor.
 MAX_CONDITION = 1e3
 #: Default share of a recording held out for validation.

@@ -27,10 +27,11 @@ from __future__ import annotations
 import numpy as np
 
 from .identification_data import DataError, Filtered, JointData
+from .parameters import N_JOINTS
 
 __all__ = ["check_recording", "MAX_ANGLE_SPAN", "MAX_SCALE"]
 
-N = 5
+N = N_JOINTS
 #: Largest span of one joint's angles [rad]; the RV-M1's widest joint (waist) turns 300 deg.
 MAX_ANGLE_SPAN = 2 * np.pi
 #: Largest factor between measured torques and the prior's prediction.

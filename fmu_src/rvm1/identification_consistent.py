@@ -39,11 +39,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .parameters import N_JOINTS
 import scipy.linalg
 
 __all__ = ["SolveResult", "pseudo_inertia", "solve", "MARGIN", "GAP"]
 
-N = 5
+N = N_JOINTS
 N_LINK = 10
 N_FRICTION = 2 * N
 #: Fraction of the prior's pseudo-inertia every link keeps in every direction.

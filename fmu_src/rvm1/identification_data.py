@@ -26,12 +26,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import numpy as np
+
+from .parameters import N_JOINTS
 from scipy.signal import savgol_filter
 
 __all__ = ["DataError", "JointData", "Filtered", "check", "filtered", "resample", "bandwidth",
            "auto_window"]
 
-N = 5
+N = N_JOINTS
 #: Relative deviation of any sample interval from the median that counts as non-uniform.
 SAMPLING_TOL = 1e-3
 

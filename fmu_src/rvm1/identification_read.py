@@ -31,10 +31,11 @@ import numpy as np
 
 from .identification_data import SAMPLING_TOL, DataError, JointData, check
 from .identification_data import resample as resample_data
+from .parameters import N_JOINTS
 
 __all__ = ["read_data", "MAX_CSV_BYTES", "MAX_NPZ_BYTES", "MAX_SAMPLES"]
 
-N = 5
+N = N_JOINTS
 #: Largest CSV read (its text parse needs several times its size in memory) [bytes].
 MAX_CSV_BYTES = 150_000_000
 #: Largest ``.npz`` read (uncompressed, read whole) [bytes].

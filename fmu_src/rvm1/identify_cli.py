@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import write_text_atomic
+from .parameters import N_JOINTS
 
 __all__ = ["register", "excite_scenario_text", "identified_toml"]
 
@@ -132,7 +133,7 @@ def identification_report(result, data) -> str:
              f"- base parameters by {result.estimate.method.upper()}"
              + (" (closed loop: instruments from the tracked reference)" if result.iv else ""),
              "", "## Torque fit (relative RMS error per joint, filtered torques)", "",
-             "| part | set | " + " | ".join(f"joint {j + 1}" for j in range(5)) + " |",
+             "| part | set | " + " | ".join(f"joint {j + 1}" for j in range(N_JOINTS)) + " |",
              "|---|---|" + "---|" * 5]
     for part in ("training", "held-out"):
         for label in ("identified", "prior"):

@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from .kinematics import frames
-from .parameters import LINK_NAMES, Link, Robot, validate
+from .parameters import LINK_NAMES, N_JOINTS, Link, Robot, validate
 
 __all__ = [
     "N_LINK_PARAMS",
@@ -48,7 +48,7 @@ __all__ = [
     "robot_from_parameters",
 ]
 
-N = 5
+N = N_JOINTS
 N_LINK_PARAMS = 10
 #: Parameter names in the order of pi (link/joint index 1..5 appended).
 PARAMETER_NAMES = tuple(
