@@ -91,8 +91,9 @@ def test_build_defaults_to_every_kind_like_make_fmu():
 
 
 @pytest.mark.slow
-def test_sweep_with_failed_runs_exits_one(tmp_path):
-    """Two of four runs use a step too long for the gains (refused): the sweep exits 1."""
+def test_sweep_whose_refused_runs_are_by_design_exits_zero_and_counts_them(tmp_path):
+    """Two of four runs use a step too long for the gains: refused before they run, which
+    is the sweep's design, not a failure (exit 0; README, sweep exit codes)."""
     (tmp_path / "s.toml").write_text(textwrap.dedent(f"""
         [sweep]
         scenario = "{(SCENARIOS / 'paper.toml').as_posix()}"
@@ -104,6 +105,6 @@ def test_sweep_with_failed_runs_exits_one(tmp_path):
         kp_scale = [1.0, 2.0]
     """))
     result = rvm1("sweep", "s.toml", "--workers", "0", "--out", "out", cwd=tmp_path)
-    assert result.returncode == 1, result.stderr
-    assert "4 runs" in result.stdout and "2 failed" in result.stdout
+    assert result.returncode == 0, result.stderr
+    assert "4 runs" in result.stdout and "2 refused, 0 failed" in result.stdout
     assert "\r" not in result.stderr      # not a terminal: no progress frames
