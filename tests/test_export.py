@@ -23,6 +23,7 @@ from rvm1.controllers import Sampled, make_controller
 from rvm1.controllers.signals import INPUTS, SIGNALS, TAU
 from rvm1.parameters import load
 from rvm1.scenarios.config import load_scenario
+from rvm1.scenarios.durable import LOCK
 from rvm1.scenarios.export import export_run
 from rvm1.scenarios.export_components import (ExportError, controller_component, controller_law,
                                               model_component, reference_component)
@@ -371,7 +372,8 @@ def test_reexport_replaces_only_its_own_folders_and_drops_runs_no_longer_exporte
     from rvm1.scenarios.export import export_scenario
     out = tmp_path / "out"
     export_scenario(_tiny(tmp_path, ["keep", "gone", "broken"]), out, fmi_versions=(2,))
-    assert {p.name for p in out.iterdir()} == {"keep", "gone", "broken", "manifest.json"}
+    # the exporter's own lock file (one exporter per folder) besides the runs and manifest
+    assert {p.name for p in out.iterdir()} == {"keep", "gone", "broken", "manifest.json", LOCK}
     (out / "notes").mkdir()
     (out / "notes" / "mine.txt").write_text("not the exporter's")
     (out / ".keep.abc.rvm1-export-building").mkdir()      # as a killed export leaves it
@@ -381,7 +383,7 @@ def test_reexport_replaces_only_its_own_folders_and_drops_runs_no_longer_exporte
                                                  'name = "broken"\nstep = 5e-3\nduration = 0.01\n'))
     done = export_scenario(second, out, fmi_versions=(2,))
     assert "error" not in done["keep"] and "too long" in done["broken"]["error"]
-    assert {p.name for p in out.iterdir()} == {"keep", "notes", "manifest.json"}
+    assert {p.name for p in out.iterdir()} == {"keep", "notes", "manifest.json", LOCK}
     assert (out / "notes" / "mine.txt").read_text() == "not the exporter's"
     assert not [p for p in out.rglob("*") if p.name.endswith((".part", ".tmp"))]
     (out / "keep" / ".rvm1-export").unlink()        # no longer recognisably an export: kept
