@@ -23,6 +23,7 @@ What the formats cannot say, said as XML comments in the files:
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -33,6 +34,7 @@ __all__ = ["FORMATS", "VISUAL_RADIUS", "WAIST_COLUMN", "joint_placements", "to_u
            "register"]
 
 FORMATS = ("urdf", "mjcf")
+_SUFFIX = {"urdf": "urdf", "mjcf": "xml"}
 #: Radius of the illustrative link visuals [m].
 VISUAL_RADIUS = 0.02
 #: Height of the illustrative waist column below the shoulder [m] (not in the parameter set).
@@ -254,17 +256,21 @@ def export(robot: Robot, fmt: str) -> str:
 
 
 def _cmd_export(args):
-    from .parameters import ParameterError
-    try:
-        robot = load(args.params)
-    except ParameterError as exc:
-        raise SystemExit(f"rvm1 export-model: {exc}") from None
+    from .atomic import write_text_atomic
+    from .cli import UsageError, _load_robot
+    robot = _load_robot(args.params)         # a bad set: its message, exit 2
     text = export(robot, args.format)
     if args.out in (None, "-"):
         print(text, end="")
         return 0
-    from .atomic import write_text_atomic
-    out = write_text_atomic(args.out, text)
+    out = Path(args.out)
+    if out.is_dir():
+        raise UsageError(f"--out {out}: is a folder; give a file name, e.g. "
+                         f"{out / f'rvm1_{robot.name}.{_SUFFIX[args.format]}'}")
+    try:
+        write_text_atomic(out, text)
+    except OSError as exc:    # under a file, /proc, a read-only folder, disk full
+        raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
     print(f"wrote {out} ({args.format.upper()}, set {robot.name})")
     return 0
 
