@@ -195,13 +195,14 @@ def _heatmap(ok, sweep, axes_xy, cols, folder):
     for g, (axis, value) in enumerate(groups):
         rows = ok if axis is None else [r for r in ok if r[axis] == value]
         for c, m in enumerate(cols):
+            unit, scale = display_unit(m)
             cell = np.full((len(ys), len(xs)), np.nan)
             for j, yv in enumerate(ys):
                 for i, xv in enumerate(xs):
                     vals = [float(r[m]) for r in rows if float(r[ax_x]) == xv
                             and float(r[ax_y]) == yv and r[m] != ""]
                     if vals:
-                        cell[j, i] = np.mean(vals)
+                        cell[j, i] = np.mean(vals) * scale
             ax = axes[g, c]
             im = ax.imshow(cell, origin="lower", aspect="auto", cmap="viridis")
             ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=7)
@@ -210,7 +211,7 @@ def _heatmap(ok, sweep, axes_xy, cols, folder):
             ax.set_ylabel(ax_y, fontsize=8)
             ax.set_title(m + ("" if axis is None else f" ({axis} {plain_label(value)})"),
                          fontsize=8)
-            fig.colorbar(im, ax=ax)
+            fig.colorbar(im, ax=ax).set_label(f"{m} [{unit}]" if unit else m, fontsize=7)
     fig.suptitle("mean over samples and other axes; blank: no ok run or the metric is undefined (NaN,"
                  " e.g. not settled)", fontsize=8)
     fig.tight_layout()

@@ -732,3 +732,22 @@ def test_shipped_sweep_files_describe_the_requested_studies():
     gains = load_sweep(folder / "gains.toml")
     assert gains.grid["run"] == ("cad", "solid") and gains.n_runs == 50
     assert {"kp_scale", "kd_scale"} <= set(gains.grid) and 1.0 in gains.grid["kp_scale"]
+
+
+def test_heat_map_shows_each_metric_in_its_unit_named_on_the_colour_bar(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from matplotlib.figure import Figure
+
+    from rvm1.scenarios import sweep_report
+    drawn, save = [], Figure.savefig
+    monkeypatch.setattr(Figure, "savefig", lambda fig, *a, **k: (drawn.append(fig), save(fig, *a, **k))[1])
+    sweep = SimpleNamespace(grid={"kp_scale": [0.5, 1.0], "kd_scale": [1.0, 2.0]})
+    rows = [dict(kp_scale=kp, kd_scale=kd, rms_joint_error=0.01 * kp * kd, status="ok")
+            for kp in (0.5, 1.0) for kd in (1.0, 2.0)]
+    sweep_report._heatmap(rows, sweep, ("kp_scale", "kd_scale"), ["rms_joint_error"], tmp_path)
+    (fig,) = drawn
+    (bar,) = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
+    assert bar.get_ylabel() == "rms_joint_error [mrad]"
+    cells = fig.axes[0].images[0].get_array()
+    assert float(cells.max()) == pytest.approx(0.01 * 1.0 * 2.0 * 1e3)      # 20 mrad, not 0.02 rad
