@@ -1,4 +1,5 @@
-"""Sweep summary: metric distributions, sensitivity ranking and figures (``summary.md``).
+"""Sweep summary: metric distributions, sensitivity ranking and figures (``summary.md``, and
+the same as a page, ``index.html``).
 
 Sensitivity is computed over the runs with status ``ok`` and the numeric inputs that
 vary among them: Spearman's rank correlation of each input with each metric, and
@@ -10,6 +11,8 @@ one regressor, named after its first column (signs refer to that column).
 
 from __future__ import annotations
 
+import base64
+import html
 import math
 from pathlib import Path
 
@@ -24,7 +27,7 @@ from .sweep_table import INDEX, numeric_column
 HEATMAP_METRICS = 4
 
 __all__ = ["spearman", "standardized_regression", "sensitivity", "display_unit",
-           "write_summary"]
+           "write_summary", "PAGE_NAME"]
 
 
 def spearman(x, y) -> float:
@@ -222,8 +225,28 @@ def _heatmap(ok, sweep, axes_xy, cols, folder):
 
 def write_summary(path: Path, sweep, rows: list, metrics: tuple, wall_time: float | None = None,
                   figures: bool = True) -> Path:
-    """Write ``summary.md`` (and ``figures/*.png`` next to it) for a finished sweep."""
+    """Write ``summary.md``, ``figures/*.png`` and the same summary as a page,
+    ``index.html`` (self-contained: the figures inlined), next to it, for a finished sweep."""
     path = Path(path)
+    blocks = _summary_blocks(sweep, rows, metrics, wall_time)
+    if figures:
+        made = _figures(rows, sweep, metrics, sensitivity(rows, sweep.factor_columns, metrics),
+                        path.parent / "figures")
+        if made:
+            blocks += [("h2", "Figures")] + [("img", title, rel) for title, rel in made]
+    write_text_atomic(path, _markdown(blocks))
+    write_text_atomic(path.parent / PAGE_NAME, _page(blocks, path.parent, f"Sweep {sweep.name}"))
+    return path
+
+
+#: The sweep's page, beside summary.md.
+PAGE_NAME = "index.html"
+
+
+def _summary_blocks(sweep, rows: list, metrics: tuple, wall_time) -> list:
+    """The summary as blocks, rendered by :func:`_markdown` and :func:`_page`: ``("h1" | "h2"
+    | "h3" | "p", text)``, ``("ul", [text])``, ``("table", header, rows)``, ``("img", title,
+    relative path)``; text marks code with backticks."""
     ok = [r for r in rows if r.get("status") == "ok"]
     failed = [r for r in rows if r.get("status") != "ok"]
     counts = {}
@@ -238,28 +261,26 @@ def write_summary(path: Path, sweep, rows: list, metrics: tuple, wall_time: floa
         base = f"run `{sweep.run}` of `{sweep.scenario}`"
     else:
         base = f"the only run of `{sweep.scenario}`"
-    lines = [f"# Sweep `{sweep.name}`", "",
-             f"- sweep file: `{sweep.path}`; base: {base}",
-             f"- design: {sweep.design}; grid: "
+    facts = [f"sweep file: `{sweep.path}`; base: {base}",
+             f"design: {sweep.design}; grid: "
              + (", ".join(f"{k} = {list(v)}" for k, v in sweep.grid.items()) or "none")
              + f"; samples: {sweep.samples}; seed: {sweep.seed}",
-             f"- perturbed FMU parameters: {len(sweep.perturbed_variables)}"
+             f"perturbed FMU parameters: {len(sweep.perturbed_variables)}"
              + (("; draws that make the plant impossible are "
                  + ("redrawn (physical = \"resample\": the distributions are truncated to "
                     "physical plants)" if sweep.physical == "resample" else
                     "refused (physical = \"refuse\": such runs are recorded as refused, naming the "
                     "value)"))
                 if sweep.perturbations else ""),
-             f"- runs: {len(rows)} of {sweep.n_runs}; "
-             + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())),
-             ]
+             f"runs: {len(rows)} of {sweep.n_runs}; "
+             + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items()))]
     if wall_time is not None:
-        lines.append(f"- wall time of this invocation: {wall_time:.1f} s")
-    lines += ["", "## Metric distributions (ok runs)", "",
-              "Joint errors in mrad and tool errors in mm, as in `rvm1 run`'s summary "
-              "(the table, results.csv, keeps SI units: rad, m).", "",
-              "| metric | unit | n | mean | std | min | p5 | median | p95 | max |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+        facts.append(f"wall time of this invocation: {wall_time:.1f} s")
+    blocks = [("h1", f"Sweep `{sweep.name}`"), ("ul", facts),
+              ("h2", "Metric distributions (ok runs)"),
+              ("p", "Joint errors in mrad and tool errors in mm, as in `rvm1 run`'s summary "
+                    "(the table, results.csv, keeps SI units: rad, m).")]
+    table = []
     for m in metrics:
         col = numeric_column(ok, m)
         col = np.array([]) if col is None else col[np.isfinite(col)]
@@ -269,40 +290,94 @@ def write_summary(path: Path, sweep, rows: list, metrics: tuple, wall_time: floa
             stats = [col.mean(), col.std(), col.min(), p[0], p[1], p[2], col.max()]
         else:
             stats = [math.nan] * 7
-        lines.append(f"| {m} | {unit} | {col.size} | "
-                     + " | ".join(_fmt(s * scale) for s in stats) + " |")
-    lines += ["", "## Sensitivity", "",
-              "Inputs ranked by |Spearman rank correlation| with each metric over the ok runs; "
-              "SRC = standardized regression coefficient of a linear fit of the metric on all "
-              "varying inputs (R² says how much of the metric's variance that fit explains).", ""]
+        table.append([m, unit, str(col.size)] + [_fmt(s * scale) for s in stats])
+    blocks.append(("table", ["metric", "unit", "n", "mean", "std", "min", "p5", "median", "p95",
+                             "max"], table))
+    blocks += [("h2", "Sensitivity"),
+               ("p", "Inputs ranked by |Spearman rank correlation| with each metric over the ok "
+                     "runs; SRC = standardized regression coefficient of a linear fit of the "
+                     "metric on all varying inputs (R² says how much of the metric's variance "
+                     "that fit explains).")]
     if not sens:
-        lines.append("No numeric input varies among the ok runs (or too few ok runs).")
+        blocks.append(("p", "No numeric input varies among the ok runs (or too few ok runs)."))
     for m, s in sens.items():
-        lines += [f"### {m} (linear fit R² = {_fmt(s['r2'])})", "",
-                  "| rank | input | Spearman rho | SRC |", "|---|---|---|---|"]
-        for k, (label, rho, src) in enumerate(s["ranking"][:10], 1):
-            lines.append(f"| {k} | `{label}` | {_fmt(rho)} | {_fmt(src)} |")
+        ranking = [[str(k), f"`{label}`", _fmt(rho), _fmt(src)]
+                   for k, (label, rho, src) in enumerate(s["ranking"][:10], 1)]
         if len(s["ranking"]) > 10:
-            lines.append(f"| … | {len(s['ranking']) - 10} more | | |")
-        lines.append("")
-    lines += ["## Runs not ok (refused before they ran, or failed)", ""]
+            ranking.append(["…", f"{len(s['ranking']) - 10} more", "", ""])
+        blocks += [("h3", f"{m} (linear fit R² = {_fmt(s['r2'])})"),
+                   ("table", ["rank", "input", "Spearman rho", "SRC"], ranking)]
+    blocks.append(("h2", "Runs not ok (refused before they ran, or failed)"))
     if not failed:
-        lines.append("None.")
+        blocks.append(("p", "None."))
     else:
-        lines += ["| run | status | inputs | message |", "|---|---|---|---|"]
         grid_inputs = [c for c in inputs if c in sweep.grid or c == "sample"]
-        for r in failed[:50]:
-            shown = ", ".join(f"{c}={r.get(c, '')}" for c in grid_inputs) or "—"
-            message = r.get("message", "").replace("|", "\\|").replace("\n", " ")
-            lines.append(f"| {r[INDEX]} | {r.get('status')} | {shown} | {message[:300]} |")
+        shown = [[str(r[INDEX]), str(r.get("status")),
+                  ", ".join(f"{c}={r.get(c, '')}" for c in grid_inputs) or "—",
+                  r.get("message", "").replace("\n", " ")[:300]] for r in failed[:50]]
+        blocks.append(("table", ["run", "status", "inputs", "message"], shown))
         if len(failed) > 50:
-            lines.append(f"\n{len(failed) - 50} more: see the table.")
-        lines.append("\nEvery input of such a run (including each perturbed value) is in "
-                     "its table row.")
-    if figures:
-        made = _figures(rows, sweep, metrics, sens, path.parent / "figures")
-        if made:
-            lines += ["", "## Figures", ""]
-            lines += [f"![{title}]({rel})" for title, rel in made]
-    write_text_atomic(path, "\n".join(lines) + "\n")
-    return path
+            blocks.append(("p", f"{len(failed) - 50} more: see the table."))
+        blocks.append(("p", "Every input of such a run (including each perturbed value) is in "
+                            "its table row."))
+    return blocks
+
+
+def _markdown(blocks) -> str:
+    lines = []
+    for kind, *rest in blocks:
+        if kind in ("h1", "h2", "h3"):
+            lines += ["#" * int(kind[1]) + " " + rest[0], ""]
+        elif kind == "p":
+            lines += [rest[0], ""]
+        elif kind == "ul":
+            lines += [f"- {item}" for item in rest[0]] + [""]
+        elif kind == "table":
+            header, body = rest
+            cell = lambda x: str(x).replace("|", "\\|")  # noqa: E731
+            lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+            lines += ["| " + " | ".join(cell(x) for x in row) + " |" for row in body] + [""]
+        elif kind == "img":
+            lines.append(f"![{rest[0]}]({rest[1]})")
+        else:
+            raise ValueError(f"summary block {kind!r}")
+    return "\n".join(lines).rstrip("\n") + "\n"
+
+
+def _inline(text: str) -> str:
+    """HTML of a block's text: escaped, `code` as <code>."""
+    parts = html.escape(text, quote=False).split("`")
+    return "".join(f"<code>{p}</code>" if k % 2 else p for k, p in enumerate(parts))
+
+
+def _page(blocks, folder: Path, title: str) -> str:
+    """The summary as one self-contained page (figures inlined as PNG data)."""
+    body = []
+    for kind, *rest in blocks:
+        if kind in ("h1", "h2", "h3", "p"):
+            body.append(f"<{kind}>{_inline(rest[0])}</{kind}>")
+        elif kind == "ul":
+            body.append("<ul>" + "".join(f"<li>{_inline(x)}</li>" for x in rest[0]) + "</ul>")
+        elif kind == "table":
+            header, rows = rest
+            body.append("<table><thead><tr>" + "".join(f"<th>{_inline(h)}</th>" for h in header)
+                        + "</tr></thead><tbody>"
+                        + "".join("<tr>" + "".join(f"<td>{_inline(str(x))}</td>" for x in row)
+                                  + "</tr>" for row in rows) + "</tbody></table>")
+        elif kind == "img":
+            data = base64.b64encode((folder / rest[1]).read_bytes()).decode("ascii")
+            body.append(f'<figure><img alt="{html.escape(rest[0])}" '
+                        f'src="data:image/png;base64,{data}"><figcaption>{_inline(rest[0])}'
+                        "</figcaption></figure>")
+        else:
+            raise ValueError(f"summary block {kind!r}")
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
+            f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>\n"
+            + "\n".join(body) + "\n</body></html>\n")
+
+
+_STYLE = ("body{font:15px/1.45 system-ui,sans-serif;max-width:1100px;margin:1em auto;padding:0 1em}"
+          "table{border-collapse:collapse;margin:.5em 0 1em}th,td{border:1px solid #ccc;"
+          "padding:.2em .5em;text-align:left}th{background:#f3f3f3}img{max-width:100%}"
+          "code{background:#f3f3f3;padding:0 .2em}")

@@ -228,3 +228,26 @@ def test_run_names_are_shown_as_text_never_as_markup(browser, page, tmp_path):
                 table: [...document.querySelectorAll('table tr td:first-child')].map(e => e.textContent)};""")
     assert shown["legend"] == ["reference"] + names == shown["arm"]
     assert shown["table"] == names and shown["links"] == 0
+
+
+@pytest.mark.slow
+def test_a_sweep_writes_a_page_with_its_tables_units_and_figures(tmp_path, browser):
+    from rvm1.scenarios.sweep import run_sweep
+    (tmp_path / "s.toml").write_text(
+        '[sweep]\nscenario = "' + str(Path("scenarios/paper.toml").resolve()) + '"\n'
+        'run = "cad"\nduration = 0.02\n[grid]\nkp_scale = [0.5, 1.0]\nkd_scale = [1.0, 2.0]\n')
+    run_sweep(tmp_path / "s.toml", tmp_path / "out", workers=0, progress=False)
+    page = tmp_path / "out" / "index.html"
+    browser.get(page.as_uri())
+    assert browser.title == "Sweep s"
+    assert browser.execute_script(
+        "return document.querySelector('meta[name=viewport]') !== null")
+    units = browser.execute_script(
+        "return [...document.querySelectorAll('table')[0].querySelectorAll('tbody tr')]"
+        ".map(r => [r.cells[0].textContent, r.cells[1].textContent])")
+    assert ["rms_joint_error", "mrad"] in units and ["max_tool_error", "mm"] in units
+    images = browser.execute_script(
+        "return [...document.images].map(i => [i.alt, i.complete && i.naturalWidth > 0])")
+    assert {alt for alt, _ in images} >= {"Metric distributions (ok runs)"}
+    assert any("grid" in alt for alt, _ in images)          # the heat map
+    assert all(loaded for _, loaded in images), images
