@@ -6,16 +6,28 @@ them, :mod:`rvm1.controllers.library` for the interface and the shipped factorie
 :mod:`rvm1.controllers.sampled` for running a controller at a communication step.
 """
 
-from .library import (FACTORIES, PAPER_KD, PAPER_KP, SIGNALS, TAU, ControllerError,
-                      computed_torque, lqr, pd_gravity, pid_gravity, plant_system)
-from .lookup import check_system, make_controller, resolve_factory
-from .plant import PLANT_SYSTEM_OUTPUTS
-from .sampled import Sampled, velocity_gain
-from .signals import INPUTS, LAYOUT, PLANT_OUTPUTS, Layout, controller_inputs
+import importlib
 
-__all__ = [
-    "FACTORIES", "PAPER_KD", "PAPER_KP", "SIGNALS", "TAU", "LAYOUT", "INPUTS",
-    "PLANT_OUTPUTS", "PLANT_SYSTEM_OUTPUTS", "Layout", "controller_inputs", "ControllerError",
-    "check_system", "computed_torque", "lqr", "make_controller", "pd_gravity",
-    "pid_gravity", "plant_system", "resolve_factory", "Sampled", "velocity_gain",
-]
+# Loaded on first use (PEP 562): a module that needs only the signal layout
+# (rvm1.controllers.signals) does not import python-control with the package.
+_WHERE = {**dict.fromkeys(("FACTORIES", "PAPER_KD", "PAPER_KP", "computed_torque", "lqr",
+                           "pd_gravity", "pid_gravity", "plant_system"), "library"),
+          **dict.fromkeys(("SIGNALS", "TAU", "INPUTS", "LAYOUT", "PLANT_OUTPUTS", "Layout",
+                           "controller_inputs"), "signals"),
+          "ControllerError": "errors", "PLANT_SYSTEM_OUTPUTS": "plant",
+          **dict.fromkeys(("check_system", "make_controller", "resolve_factory"), "lookup"),
+          **dict.fromkeys(("Sampled", "velocity_gain"), "sampled")}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))

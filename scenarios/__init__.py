@@ -10,20 +10,27 @@ files; :mod:`~rvm1.scenarios.report` writes CSV, figures and summaries; ``rvm1 r
 (:mod:`~rvm1.scenarios.sweep`) runs parameter studies.
 """
 
-# python-control before the modules below: imported after them (config, references, the
-# model), the same set of modules loads ~0.1-0.15 s slower here, measured in every process
-# timing of `rvm1 run` (benchmarks/bench_peers.py --parts process); the time goes to the
-# bodies of numpy.f2py and scipy modules. The cause is not pinned down; the order is free.
-import control  # noqa: F401
+import importlib
 
-from .config import Scenario, load_scenario
-from .host import FMUError, FMUHost
-from .loop import check_sampled_loop, run
-from .metrics import METRIC_NAMES, RunResult
-from .plants import FMU_KINDS, FMUPlant, ModelPlant, fmu_path
-from .references import Pose
-from .spec import RunSpec, SampledLoopError, ScenarioError, check_spec
+# The package loads its modules on first use (PEP 562): a verb's `-h`, which imports only
+# that verb's module, then starts without python-control, scipy or fmpy.
+_WHERE = {"Scenario": "config", "load_scenario": "config", "FMUError": "host",
+          "FMUHost": "host", "check_sampled_loop": "loop", "run": "loop",
+          "METRIC_NAMES": "metrics", "RunResult": "metrics", "FMU_KINDS": "plants",
+          "FMUPlant": "plants", "ModelPlant": "plants", "fmu_path": "plants",
+          "Pose": "references", "RunSpec": "spec", "SampledLoopError": "spec",
+          "ScenarioError": "spec", "check_spec": "spec"}
 
-__all__ = ["FMU_KINDS", "METRIC_NAMES", "FMUError", "FMUHost", "FMUPlant", "ModelPlant",
-           "Pose", "RunResult", "RunSpec", "SampledLoopError", "ScenarioError",
-           "Scenario", "check_sampled_loop", "check_spec", "fmu_path", "load_scenario", "run"]
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))

@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 
 from .durable import lock_folder, releasing
-from .html_report import PAGE_NAME, ReportError, write_html_report
-from .replay import ANIMATION_NAME, ReplayError, read_tracks, write_animation
+from .views import ANIMATION_NAME, PAGE_NAME
 
 __all__ = ["register"]
 
@@ -18,6 +17,8 @@ def _check_writable(path, what: str) -> None:
     """Refuse, before any drawing, a file that cannot be written where it is to go (a
     missing or read-only folder, /proc): a probe file made and removed there."""
     import tempfile
+
+    from .replay import ReplayError
     folder = Path(path).parent
     try:
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".rvm1-probe-"):
@@ -29,6 +30,9 @@ def _check_writable(path, what: str) -> None:
 
 def _cmd_animate(args) -> int:
     from rvm1.cli import EXIT_FAILED, UsageError
+
+    from .html_report import ReportError, write_html_report
+    from .replay import ReplayError, read_tracks, write_animation
 
     out = Path(args.out) if args.out else Path(args.results) / ANIMATION_NAME
     try:

@@ -34,6 +34,11 @@ def main_run(args) -> int:
     once the summaries it shows are.
     """
     with heavy_imports():
+        # python-control first: imported after the modules below, the same set loads
+        # ~0.1-0.15 s slower (measured in whole `rvm1 run` processes; the time goes to the
+        # bodies of numpy.f2py and scipy modules; the cause is not pinned down)
+        import control  # noqa: F401
+
         from .config import load_scenario
         from .durable import prepare_results_dir
         from .loop import run

@@ -35,12 +35,11 @@ import numpy as np
 from rvm1.atomic import write_text_atomic
 from rvm1.parameters import JOINT_LABELS, N_JOINTS
 
-from .colours import run_colour
+from .views import ANIMATION_NAME, PAGE_NAME, run_colour
 from .replay import Track, arm_points, frame_indices, read_tracks, view_box
 
 __all__ = ["ReportError", "write_html_report", "write_views", "PAGE_NAME"]
 
-PAGE_NAME = "index.html"
 _DEG, _MM = 180 / math.pi, 1e3
 _JOINTS = JOINT_LABELS
 
@@ -450,7 +449,7 @@ def write_views(results_dir, fps: float = 25.0, animation: bool = True,
     Returns ``{"animation": path or None, "page": path or None, "notes": [str]}``; a note
     says why a view was not written (no run with samples, plotly not installed).
     """
-    from .replay import ANIMATION_NAME, ReplayError, write_animation
+    from .replay import ReplayError, write_animation
     folder = Path(results_dir)
     views = {"animation": None, "page": None, "notes": []}
     try:

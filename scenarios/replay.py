@@ -22,7 +22,7 @@ from rvm1.kinematics import frames
 from rvm1.parameters import N_JOINTS, ParameterError, Robot, load
 from rvm1.robot_description import WAIST_COLUMN
 
-from .colours import COLOURS, run_colour
+from .views import COLOURS, run_colour
 from .report import read_csv
 
 __all__ = ["Track", "ReplayError", "read_tracks", "tracks_from_results", "projection",
@@ -31,7 +31,6 @@ __all__ = ["Track", "ReplayError", "read_tracks", "tracks_from_results", "projec
 
 N = N_JOINTS
 #: Animation file written next to the figures.
-ANIMATION_NAME = "replay.gif"
 
 
 class ReplayError(ValueError):

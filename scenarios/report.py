@@ -28,7 +28,7 @@ import numpy as np
 
 from rvm1.parameters import JOINT_LABELS, N_JOINTS
 
-from .colours import run_colour
+from .views import run_colour
 from .durable import atomic_write
 from .metrics import METRIC_NAMES, RunResult
 

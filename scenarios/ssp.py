@@ -15,7 +15,6 @@ the model's G next, the controller's torque last), which is the sampled loop of
 
 from __future__ import annotations
 
-import os
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile

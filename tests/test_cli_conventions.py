@@ -27,8 +27,11 @@ def rvm1(*args, cwd=None):
 
 @pytest.mark.parametrize("argv", [["--version"], ["--help"],
                                   ["fk", "--q", "0", "30", "-60", "-60", "0"],
-                                  ["ik", "--position", "0.25", "0", "0.05"]])
-def test_version_help_fk_and_ik_import_no_heavy_library(argv):
+                                  ["ik", "--position", "0.25", "0", "0.05"]]
+                         + [[verb, "-h"] for verb in COMMANDS])
+def test_version_help_fk_ik_and_every_verbs_help_import_no_heavy_library(argv):
+    """What keeps them fast on any machine (a verb's -h in well under 0.5 s): none of
+    python-control, scipy, matplotlib, fmpy or Dask is imported."""
     code = textwrap.dedent(f"""
         import sys, rvm1.cli
         try:

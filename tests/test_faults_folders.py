@@ -20,7 +20,6 @@ from pathlib import Path
 import pytest
 
 from rvm1.scenarios.durable import LOCK, MARKER, lock_folder, prepare_results_dir, unlock_folder
-from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"

@@ -32,7 +32,7 @@ COMMANDS = {
     "dynamics": ("rvm1.cli", "mass matrix M, Coriolis C, gravity G and torque tau at a state"),
     "build": ("rvm1.fmu_build", "build the plant FMUs (pythonfmu and native C, FMI 2.0/3.0)"),
     "run": ("rvm1.scenarios.cli", "co-simulate a scenario file (controllers + plant FMU)"),
-    "sweep": ("rvm1.scenarios.sweep", "Monte Carlo / gain-grid parameter study (Dask)"),
+    "sweep": ("rvm1.scenarios.sweep_cli", "Monte Carlo / gain-grid parameter study (Dask)"),
     "export-model": ("rvm1.robot_description", "write the arm as URDF or MJCF for other tools"),
     "animate": ("rvm1.scenarios.animate_cli", "3D replay (GIF) of a results folder of rvm1 run"),
     "export": ("rvm1.scenarios.export_cli",

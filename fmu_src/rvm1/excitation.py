@@ -23,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 
 from .base_parameters import base_parameters
 from .parameters import N_JOINTS, Robot
@@ -223,6 +222,7 @@ def optimise(robot: Robot, limits: Limits, frequency: float = 0.1, harmonics: in
     # the constraint is linear in x: its Jacobian once
     eye = np.eye(N * nfree)
     jac = np.array([constraint(e) - constraint(np.zeros(N * nfree)) for e in eye]).T
+    from scipy.optimize import minimize   # here: a scenario reading a trajectory needs no scipy
     sol = minimize(objective, x0, method="SLSQP",
                    constraints=[{"type": "ineq", "fun": constraint, "jac": lambda x: jac}],
                    options={"maxiter": maxiter, "ftol": 1e-6})

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .kinematics import ALPHA
-from .parameters import LINK_NAMES, N_JOINTS, Robot, load
+from .parameters import LINK_NAMES, N_JOINTS, Robot
 
 __all__ = ["FORMATS", "VISUAL_RADIUS", "WAIST_COLUMN", "joint_placements", "to_urdf", "to_mjcf", "export",
            "register"]

@@ -1,7 +1,11 @@
-"""The runs' colours, one per run of a scenario, shared by the figures, the replay and the
-browser report (a run has the same colour everywhere)."""
+"""What the views of a results folder share: the runs' colours (a run has the same colour in
+the figures, the replay and the browser report) and the views' file names."""
 
-__all__ = ["COLOURS", "run_colour"]
+__all__ = ["ANIMATION_NAME", "PAGE_NAME", "COLOURS", "run_colour"]
+
+#: The replay (rvm1.scenarios.replay) and the browser report (rvm1.scenarios.html_report).
+ANIMATION_NAME = "replay.gif"
+PAGE_NAME = "index.html"
 
 #: Colours of the first runs, in order: matplotlib's default cycle (tab10) without its grey,
 #: which the grey reference would hide.
