@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from rvm1.atomic import write_text_atomic
+from rvm1.number_text import shown
 from rvm1.parameters import JOINT_LABELS, N_JOINTS
 
 from .views import ANIMATION_NAME, PAGE_NAME, run_colour
@@ -151,19 +152,15 @@ def _arm(tracks: list[Track], idx):
     return {"lines": lines, "centre": _r(centre, 4), "half": round(half, 4)}, frames
 
 
-def _fmt(v, scale=1.0):
-    return "-" if v is None else f"{v * scale:.4g}"
-
-
 def _table(rows) -> str:
     head = ("run", "status", "plant set", "RMS joint err [mrad]", "max joint err [mrad]",
             "RMS tool err [mm]", "max tool err [mm]", "final tool err [mm]", "settling [s]")
     cells = ["<tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
     for r in rows:
         values = (r["name"], r["status"], Path(str(r["plant_params"])).name,
-                  _fmt(r.get("rms_joint_error"), 1e3), _fmt(r.get("max_joint_error"), 1e3),
-                  _fmt(r.get("rms_tool_error"), 1e3), _fmt(r.get("max_tool_error"), 1e3),
-                  _fmt(r.get("final_tool_error"), 1e3), _fmt(r.get("settling_time")))
+                  shown(r.get("rms_joint_error"), 1e3), shown(r.get("max_joint_error"), 1e3),
+                  shown(r.get("rms_tool_error"), 1e3), shown(r.get("max_tool_error"), 1e3),
+                  shown(r.get("final_tool_error"), 1e3), shown(r.get("settling_time")))
         cells.append("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in values) + "</tr>")
     return "<table>" + "".join(cells) + "</table>"
 

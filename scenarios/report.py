@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rvm1.number_text import shown
 from rvm1.parameters import JOINT_LABELS, N_JOINTS
 
 from .views import run_colour
@@ -169,12 +170,6 @@ def summary_rows(results) -> list[dict]:
     return rows
 
 
-def _fmt(v, scale=1.0, digits=4):
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    return f"{v * scale:.{digits}g}"
-
-
 def _markdown(title, rows, source):
     lines = [f"# {title}", "", f"Scenario: `{source}`", "",
              "Joint error e = q_ref − q, tool error = |p_ref − p| with p_ref the tool point at "
@@ -185,16 +180,16 @@ def _markdown(title, rows, source):
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
-            f"| {r['name']} | {r['status']} | {_fmt(r['rms_joint_error'], 1e3)} | "
-            f"{_fmt(r['max_joint_error'], 1e3)} | {_fmt(r['final_joint_error'], 1e3)} | "
-            f"{_fmt(r['rms_tool_error'], 1e3)} | {_fmt(r['max_tool_error'], 1e3)} | "
-            f"{_fmt(r['final_tool_error'], 1e3)} | {_fmt(r['settling_time'])} |")
+            f"| {r['name']} | {r['status']} | {shown(r['rms_joint_error'], 1e3)} | "
+            f"{shown(r['max_joint_error'], 1e3)} | {shown(r['final_joint_error'], 1e3)} | "
+            f"{shown(r['rms_tool_error'], 1e3)} | {shown(r['max_tool_error'], 1e3)} | "
+            f"{shown(r['final_tool_error'], 1e3)} | {shown(r['settling_time'])} |")
     lines += ["", "Per joint (RMS / max error [mrad], peak |τ| [N·m]):", "",
               "| run | " + " | ".join(f"joint {i}" for i in range(1, 6)) + " |",
               "|---|" + "---|" * 5]
     for r in rows:
-        cells = [f"{_fmt(r[f'rms_joint_error[{i}]'], 1e3)} / {_fmt(r[f'max_joint_error[{i}]'], 1e3)}"
-                 f" / {_fmt(r[f'peak_torque[{i}]'])}" for i in range(1, 6)]
+        cells = [f"{shown(r[f'rms_joint_error[{i}]'], 1e3)} / {shown(r[f'max_joint_error[{i}]'], 1e3)}"
+                 f" / {shown(r[f'peak_torque[{i}]'])}" for i in range(1, 6)]
         lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
     notes = [f"- {r['name']}: {r['status']}: {r['message']}" for r in rows if r["message"]]
     if notes:

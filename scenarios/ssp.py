@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rvm1.number_text import exact
 from rvm1.atomic import atomic_write
 
 from .host import FMUHost
@@ -43,16 +44,12 @@ def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
 
 
-def _fmt(x: float) -> str:
-    return repr(float(x))
-
-
 def _ssv(name: str, values: dict) -> bytes:
     ssv = ET.Element(_q("ssv", "ParameterSet"), version="1.0", name=name)
     params = ET.SubElement(ssv, _q("ssv", "Parameters"))
     for pname, value in values.items():
         p = ET.SubElement(params, _q("ssv", "Parameter"), name=pname)
-        ET.SubElement(p, _q("ssv", "Real"), value=_fmt(value))
+        ET.SubElement(p, _q("ssv", "Real"), value=exact(value))
     ET.indent(ssv)
     return ET.tostring(ssv, encoding="UTF-8", xml_declaration=True)
 
@@ -108,8 +105,8 @@ def write_ssp(path, name: str, components: dict, connections, parameters: dict,
     for a, ca, b, cb in connections:
         ET.SubElement(links, _q("ssd", "Connection"), startElement=a, startConnector=ca,
                       endElement=b, endConnector=cb)
-    ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_fmt(start_time),
-                  stopTime=_fmt(stop_time))
+    ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=exact(start_time),
+                  stopTime=exact(stop_time))
     ET.indent(root)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rvm1.number_text import exact
 from rvm1 import __version__
 from rvm1.atomic import write_text_atomic
 from rvm1.parameters import SHIPPED_SETS
@@ -78,7 +79,7 @@ def canonical(obj, files: FileDigests, named: dict):
     if obj is None or isinstance(obj, (bool, int)):
         return obj
     if isinstance(obj, (float, np.floating)):
-        return ["float", repr(float(obj))]
+        return ["float", exact(obj)]
     if isinstance(obj, np.integer):
         return int(obj)
     if isinstance(obj, np.ndarray):

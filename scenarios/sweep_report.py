@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from rvm1.atomic import atomic_write, write_text_atomic
+from rvm1.number_text import shown
 
 from .report import plain_label
 from .sweep_table import INDEX, numeric_column
@@ -116,10 +117,6 @@ def display_unit(metric: str) -> tuple:
     if base == "peak_torque":
         return "N·m", 1.0
     return "", 1.0
-
-
-def _fmt(x) -> str:
-    return "—" if x is None or not math.isfinite(x) else f"{x:.4g}"
 
 
 def _fixed_margins(fig) -> None:
@@ -290,7 +287,7 @@ def _summary_blocks(sweep, rows: list, metrics: tuple, wall_time) -> list:
             stats = [col.mean(), col.std(), col.min(), p[0], p[1], p[2], col.max()]
         else:
             stats = [math.nan] * 7
-        table.append([m, unit, str(col.size)] + [_fmt(s * scale) for s in stats])
+        table.append([m, unit, str(col.size)] + [shown(s * scale, missing="—") for s in stats])
     blocks.append(("table", ["metric", "unit", "n", "mean", "std", "min", "p5", "median", "p95",
                              "max"], table))
     blocks += [("h2", "Sensitivity"),
@@ -301,21 +298,21 @@ def _summary_blocks(sweep, rows: list, metrics: tuple, wall_time) -> list:
     if not sens:
         blocks.append(("p", "No numeric input varies among the ok runs (or too few ok runs)."))
     for m, s in sens.items():
-        ranking = [[str(k), f"`{label}`", _fmt(rho), _fmt(src)]
+        ranking = [[str(k), f"`{label}`", shown(rho, missing="—"), shown(src, missing="—")]
                    for k, (label, rho, src) in enumerate(s["ranking"][:10], 1)]
         if len(s["ranking"]) > 10:
             ranking.append(["…", f"{len(s['ranking']) - 10} more", "", ""])
-        blocks += [("h3", f"{m} (linear fit R² = {_fmt(s['r2'])})"),
+        blocks += [("h3", f"{m} (linear fit R² = {shown(s['r2'], missing='—')})"),
                    ("table", ["rank", "input", "Spearman rho", "SRC"], ranking)]
     blocks.append(("h2", "Runs not ok (refused before they ran, or failed)"))
     if not failed:
         blocks.append(("p", "None."))
     else:
         grid_inputs = [c for c in inputs if c in sweep.grid or c == "sample"]
-        shown = [[str(r[INDEX]), str(r.get("status")),
+        listed = [[str(r[INDEX]), str(r.get("status")),
                   ", ".join(f"{c}={r.get(c, '')}" for c in grid_inputs) or "—",
                   r.get("message", "").replace("\n", " ")[:300]] for r in failed[:50]]
-        blocks.append(("table", ["run", "status", "inputs", "message"], shown))
+        blocks.append(("table", ["run", "status", "inputs", "message"], listed))
         if len(failed) > 50:
             blocks.append(("p", f"{len(failed) - 50} more: see the table."))
         blocks.append(("p", "Every input of such a run (including each perturbed value) is in "

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rvm1.number_text import exact
 from .durable import append_durably, drop_torn_tail
 
 __all__ = ["TABLE_NAME", "INDEX", "TAIL_COLUMNS", "TableWriter", "read_rows", "write_table",
@@ -35,7 +36,7 @@ def format_value(value) -> str:
     if isinstance(value, bool):
         return "1.0" if value else "0.0"
     if isinstance(value, (float, np.floating)):
-        return repr(float(value))
+        return exact(value)
     if isinstance(value, (int, np.integer)):
         return str(int(value))
     return str(value)

@@ -32,9 +32,10 @@ import numpy as np
 from .atomic import atomic_write
 from .fmu_interface import UNITS, VARIABLES, Variable
 from .native_build import (NativeBuildError, _CAPABILITIES, _LOG_CATEGORIES, _PLATFORM_DIR,
-                           _build_description, _c_double, _identifier, _token, c_source_dir,
+                           _build_description, _identifier, _token, c_source_dir,
                            compile_binary, generate_header)
 from .model_description import model_description
+from .number_text import exact
 
 __all__ = ["Component", "COMPONENT_SOURCES", "build_component_fmu", "plant_map", "table"]
 
@@ -129,7 +130,7 @@ def _c_array(name: str, ctype: str, array) -> str:
     a = np.asarray(array)
     if a.size == 0:
         a = np.zeros((1,) * max(a.ndim, 1), dtype=a.dtype)   # C has no empty arrays
-    fmt = _c_double if ctype == "double" else (lambda x: str(int(x)))
+    fmt = exact if ctype == "double" else (lambda x: str(int(x)))
     dims = "".join(f"[{n}]" for n in a.shape)
     if a.ndim == 1:
         body = "{" + ", ".join(fmt(x) for x in a) + "}"
@@ -149,7 +150,7 @@ def _config_header(c: Component) -> str:
 
 
 def _fmu_variables(c: Component, token: str) -> str:
-    macros = [f"#define {k} {_c_double(v) if isinstance(v, float) else int(v)}"
+    macros = [f"#define {k} {exact(v) if isinstance(v, float) else int(v)}"
               for k, v in {"CMP_PLANT_N": len(VARIABLES), **c.config}.items()]
     if not any(v.group == "qdd" for v in c.variables):
         # fmu_core.c computes a plant's qdd lazily; here no output is one (time's vr never is)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .number_text import exact
 from .atomic import write_text_atomic
 from .parameters import N_JOINTS
 
@@ -23,7 +24,7 @@ DEFAULT_QDD_DEG = (450.0,) * 5
 
 
 def _list(values):
-    return "[" + ", ".join(repr(float(v)) for v in values) + "]"
+    return "[" + ", ".join(exact(v) for v in values) + "]"
 
 
 def _short(values):

@@ -14,17 +14,13 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
+from .number_text import exact
 from .fmu_interface import DEFAULT_EXPERIMENT, UNITS, VARIABLES
 
 __all__ = ["model_description", "unit_definitions", "model_structure"]
 
 # SI base units in the order of the FMI BaseUnit attributes.
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-
-
-def _format(x: float) -> str:
-    """Shortest text that reads back as the same double."""
-    return repr(float(x))
 
 
 def unit_definitions(variables=VARIABLES, units=None) -> ET.Element:
@@ -40,8 +36,8 @@ def unit_definitions(variables=VARIABLES, units=None) -> ET.Element:
         unit = ET.SubElement(root, "Unit", name=name)
         ET.SubElement(unit, "BaseUnit", {k: str(exponents[k]) for k in _BASE_UNITS if k in exponents})
         for display, (factor, offset) in displays.items():
-            ET.SubElement(unit, "DisplayUnit", name=display, factor=_format(factor),
-                          offset=_format(offset))
+            ET.SubElement(unit, "DisplayUnit", name=display, factor=exact(factor),
+                          offset=exact(offset))
     return root
 
 
@@ -123,7 +119,7 @@ def _type_attributes(var, values: dict) -> dict:
     if var.display_unit:
         attrs["displayUnit"] = var.display_unit
     if var.causality != "output":
-        attrs["start"] = _format(values[var.name])
+        attrs["start"] = exact(values[var.name])
     return attrs
 
 
@@ -219,7 +215,7 @@ def model_description(fmi_version: int, values: dict, attributes: dict, cosimula
         ET.SubElement(categories, "Category", name=name, description=description)
     experiment = DEFAULT_EXPERIMENT if default_experiment is None else default_experiment
     ET.SubElement(root, "DefaultExperiment",
-                  {k: _format(experiment[k]) for k in ("startTime", "stopTime", "stepSize")})
+                  {k: exact(experiment[k]) for k in ("startTime", "stopTime", "stepSize")})
     root.append(model_variables(fmi_version, values, variables, states))
     root.append(model_structure(fmi_version, variables, states, dependencies))
     ET.indent(root)

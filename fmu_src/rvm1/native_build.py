@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .number_text import exact
 from .atomic import atomic_write
 from .artifacts import MODEL_NAME, build_dir, fmu_stem
 from .fmu_interface import DEFAULT_EXPERIMENT, DEFAULT_H_MAX, VARIABLES, start_values
@@ -119,10 +120,6 @@ def _c_string(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def _c_double(x: float) -> str:
-    return repr(float(x))
-
-
 def _array_groups(variables=VARIABLES):
     """``{prefix: [(index tuple, vr), ...]}`` from names like ``tau[1]`` or ``com[2,3]``
     (a structured name's dots become underscores: ``model.m[1]`` -> ``model_m``)."""
@@ -168,7 +165,7 @@ def generate_header(values: dict, token: str, set_name: str, variables=VARIABLES
         "};",
         "/* start values of inputs and parameters; outputs are computed */",
         "static const double RVM1_START[RVM1_N_VARIABLES] = {",
-        *(f"    {_c_double(values.get(v.name, 0.0))}, /* {v.name} */" for v in variables),
+        *(f"    {exact(values.get(v.name, 0.0))}, /* {v.name} */" for v in variables),
         "};",
         "",
         "/* value references by variable */",
@@ -327,7 +324,7 @@ def _reference_csv(robot) -> str:
     if key not in _REFERENCE_CACHE:
         data = reference_run(robot)
         header = ",".join(["time"] + [f"q[{i}]" for i in range(1, 6)] + [f"qd[{i}]" for i in range(1, 6)])
-        rows = (",".join(repr(float(x)) for x in row) for row in data)
+        rows = (",".join(exact(x) for x in row) for row in data)
         _REFERENCE_CACHE[key] = header + "\n" + "\n".join(rows) + "\n"
     return _REFERENCE_CACHE[key]
 

@@ -27,6 +27,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._toml import parse_toml, read_toml
+from .number_text import exact
 from .suggest import did_you_mean
 
 __all__ = [
@@ -406,10 +407,6 @@ def validate(robot: Robot) -> None:
 
 # --------------------------------------------------------------------------- writing
 
-def _fmt(x: float) -> str:
-    return repr(float(x))
-
-
 def to_toml(robot: Robot, notes: Mapping[str, str] | None = None) -> str:
     """Write a set back as TOML text that :func:`loads` reads to an equal set.
 
@@ -431,32 +428,32 @@ def to_toml(robot: Robot, notes: Mapping[str, str] | None = None) -> str:
 
     lines += ["", "[geometry]"]
     for key in _GEOMETRY_KEYS:
-        lines.append(f'{key} = {{ value = {_fmt(getattr(robot, key))}, '
+        lines.append(f'{key} = {{ value = {exact(getattr(robot, key))}, '
                      f'provenance = "{prov("geometry." + key)}" }}')
-    lines += ["", "[gravity]", f"value = [{', '.join(map(_fmt, robot.gravity))}]",
+    lines += ["", "[gravity]", f"value = [{', '.join(map(exact, robot.gravity))}]",
               f'provenance = "{prov("gravity")}"']
     for link in robot.links:
         lp = link.provenance
         lines += ["", f"[links.{link.name}]",
-                  f'mass = {{ value = {_fmt(link.mass)}, provenance = "{lp.get("mass", "user")}"'
+                  f'mass = {{ value = {exact(link.mass)}, provenance = "{lp.get("mass", "user")}"'
                   f'{n(f"links.{link.name}.mass")} }}',
-                  f"com = {{ value = [{', '.join(map(_fmt, link.com))}], "
+                  f"com = {{ value = [{', '.join(map(exact, link.com))}], "
                   f'provenance = "{lp.get("com", "user")}"{n(f"links.{link.name}.com")} }}',
                   "", f"[links.{link.name}.inertia]"]
         idx = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
         for key in _INERTIA_KEYS:
-            lines.append(f"{key} = {{ value = {_fmt(link.inertia[idx[key]])}, "
+            lines.append(f"{key} = {{ value = {exact(link.inertia[idx[key]])}, "
                          f'provenance = "{lp.get("inertia." + key, "user")}"'
                          f'{n(f"links.{link.name}.inertia.{key}")} }}')
     lines += ["", "[friction]",
-              f"viscous = {{ value = [{', '.join(map(_fmt, robot.viscous))}], "
+              f"viscous = {{ value = [{', '.join(map(exact, robot.viscous))}], "
               f'provenance = "{prov("friction.viscous", "assumed")}"{n("friction.viscous")} }}',
-              f"coulomb = {{ value = [{', '.join(map(_fmt, robot.coulomb))}], "
+              f"coulomb = {{ value = [{', '.join(map(exact, robot.coulomb))}], "
               f'provenance = "{prov("friction.coulomb", "assumed")}"{n("friction.coulomb")} }}',
-              f"coulomb_velocity = {{ value = {_fmt(robot.coulomb_velocity)}, "
+              f"coulomb_velocity = {{ value = {exact(robot.coulomb_velocity)}, "
               f'provenance = "{prov("friction.coulomb_velocity", "assumed")}" }}',
               "", "[payload]",
-              f'mass = {{ value = {_fmt(robot.payload)}, provenance = "{prov("payload.mass", "assumed")}" }}',
+              f'mass = {{ value = {exact(robot.payload)}, provenance = "{prov("payload.mass", "assumed")}" }}',
               ""]
     return "\n".join(lines)
 

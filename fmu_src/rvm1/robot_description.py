@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .kinematics import ALPHA
+from .number_text import exact
 from .parameters import LINK_NAMES, N_JOINTS, Robot
 
 __all__ = ["FORMATS", "VISUAL_RADIUS", "WAIST_COLUMN", "joint_placements", "to_urdf", "to_mjcf", "export",
@@ -73,12 +74,8 @@ def _segments(robot: Robot):
     }
 
 
-def _f(x) -> str:
-    return repr(float(x))
-
-
 def _v(xs) -> str:
-    return " ".join(_f(x) for x in xs)
+    return " ".join(exact(x) for x in xs)
 
 
 def _tensor(inertia) -> tuple:
@@ -151,36 +148,36 @@ def to_urdf(robot: Robot) -> str:
             f'  <link name="{link.name}">',
             "    <inertial>",
             f'      <origin xyz="{_v(link.com)}" rpy="0 0 0"/>',
-            f'      <mass value="{_f(link.mass)}"/>',
-            f'      <inertia ixx="{_f(ixx)}" iyy="{_f(iyy)}" izz="{_f(izz)}" '
-            f'ixy="{_f(ixy)}" ixz="{_f(ixz)}" iyz="{_f(iyz)}"/>',
+            f'      <mass value="{exact(link.mass)}"/>',
+            f'      <inertia ixx="{exact(ixx)}" iyy="{exact(iyy)}" izz="{exact(izz)}" '
+            f'ixy="{exact(ixy)}" ixz="{exact(ixz)}" iyz="{exact(iyz)}"/>',
             "    </inertial>",
             "    <visual>",
             f'      <origin xyz="{_v(mid)}" rpy="{_v(_rpy_from_axis_angle(axis, angle))}"/>',
-            f'      <geometry><cylinder radius="{_f(VISUAL_RADIUS)}" length="{_f(length)}"/>'
+            f'      <geometry><cylinder radius="{exact(VISUAL_RADIUS)}" length="{exact(length)}"/>'
             "</geometry>",
             "    </visual>",
             "  </link>",
             f'  <joint name="joint{j + 1}" type="revolute">',
             f'    <parent link="{parent}"/>',
             f'    <child link="{link.name}"/>',
-            f'    <origin xyz="{_v(xyz)}" rpy="{_f(alpha)} 0 0"/>',
+            f'    <origin xyz="{_v(xyz)}" rpy="{exact(alpha)} 0 0"/>',
             '    <axis xyz="0 0 1"/>',
-            f'    <limit lower="{_f(-_WIDE)}" upper="{_f(_WIDE)}" effort="1e6" velocity="1e6"/>',
-            f'    <dynamics damping="{_f(robot.viscous[j])}" friction="{_f(robot.coulomb[j])}"/>',
+            f'    <limit lower="{exact(-_WIDE)}" upper="{exact(_WIDE)}" effort="1e6" velocity="1e6"/>',
+            f'    <dynamics damping="{exact(robot.viscous[j])}" friction="{exact(robot.coulomb[j])}"/>',
             "  </joint>",
         ]
         parent = link.name
     lines += ['  <link name="tool"/>',
               '  <joint name="tool_mount" type="fixed">',
               '    <parent link="hand"/>', '    <child link="tool"/>',
-              f'    <origin xyz="0 0 {_f(robot.p_z)}" rpy="0 0 0"/>',
+              f'    <origin xyz="0 0 {exact(robot.p_z)}" rpy="0 0 0"/>',
               "  </joint>"]
     if robot.payload > 0:
         lines += ["  <!-- payload: a point mass at the tool point -->",
                   '  <link name="payload">', "    <inertial>",
                   '      <origin xyz="0 0 0" rpy="0 0 0"/>',
-                  f'      <mass value="{_f(robot.payload)}"/>',
+                  f'      <mass value="{exact(robot.payload)}"/>',
                   '      <inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/>',
                   "    </inertial>", "  </link>",
                   '  <joint name="payload_mount" type="fixed">',
@@ -209,7 +206,7 @@ def to_mjcf(robot: Robot, timestep: float = 1e-4, integrator: str = "RK4") -> st
     lines = [*_header(robot, "mjcf"),
              f"<mujoco model={_name_attr(robot)}>",
              '  <compiler angle="radian" inertiafromgeom="false" autolimits="false"/>',
-             f'  <option timestep="{_f(timestep)}" integrator="{integrator}" gravity="{_v(g)}"/>',
+             f'  <option timestep="{exact(timestep)}" integrator="{integrator}" gravity="{_v(g)}"/>',
              "  <!-- visual geoms only: no contacts, no mass (inertiafromgeom=false) -->",
              '  <default><geom contype="0" conaffinity="0" rgba="0.9 0.5 0.1 1"/></default>',
              "  <worldbody>"]
@@ -221,18 +218,18 @@ def to_mjcf(robot: Robot, timestep: float = 1e-4, integrator: str = "RK4") -> st
         lines += [
             f'{indent}<body name="{link.name}" pos="{_v(xyz)}" quat="{_v(_quat_x(alpha))}">',
             f'{indent}  <joint name="joint{j + 1}" type="hinge" axis="0 0 1" limited="false" '
-            f'damping="{_f(robot.viscous[j])}"/>',
-            f'{indent}  <inertial pos="{_v(link.com)}" mass="{_f(link.mass)}" '
+            f'damping="{exact(robot.viscous[j])}"/>',
+            f'{indent}  <inertial pos="{_v(link.com)}" mass="{exact(link.mass)}" '
             f'fullinertia="{_v((ixx, iyy, izz, ixy, ixz, iyz))}"/>',
             f'{indent}  <geom type="capsule" fromto="{_v(start)} {_v(end)}" '
-            f'size="{_f(VISUAL_RADIUS)}"/>',
+            f'size="{exact(VISUAL_RADIUS)}"/>',
         ]
         indent += "  "
-    lines.append(f'{indent}<site name="tool" pos="0 0 {_f(robot.p_z)}" size="0.005"/>')
+    lines.append(f'{indent}<site name="tool" pos="0 0 {exact(robot.p_z)}" size="0.005"/>')
     if robot.payload > 0:
         lines += [f"{indent}<!-- payload: a point mass at the tool point -->",
-                  f'{indent}<body name="payload" pos="0 0 {_f(robot.p_z)}">',
-                  f'{indent}  <inertial pos="0 0 0" mass="{_f(robot.payload)}" '
+                  f'{indent}<body name="payload" pos="0 0 {exact(robot.p_z)}">',
+                  f'{indent}  <inertial pos="0 0 0" mass="{exact(robot.payload)}" '
                   'diaginertia="0 0 0"/>',
                   f"{indent}</body>"]
     for _ in LINK_NAMES:
