@@ -6,7 +6,7 @@ them, :mod:`rvm1.controllers.library` for the interface and the shipped factorie
 :mod:`rvm1.controllers.sampled` for running a controller at a communication step.
 """
 
-import importlib
+from rvm1.lazy import exports
 
 # Loaded on first use (PEP 562): a module that needs only the signal layout
 # (rvm1.controllers.signals) does not import python-control with the package.
@@ -21,13 +21,4 @@ _WHERE = {**dict.fromkeys(("FACTORIES", "PAPER_KD", "PAPER_KP", "computed_torque
 __all__ = sorted(_WHERE)
 
 
-def __getattr__(name):
-    if name not in _WHERE:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_WHERE))
+__getattr__, __dir__ = exports(__name__, _WHERE)

@@ -10,7 +10,7 @@ files; :mod:`~rvm1.scenarios.report` writes CSV, figures and summaries; ``rvm1 r
 (:mod:`~rvm1.scenarios.sweep`) runs parameter studies.
 """
 
-import importlib
+from rvm1.lazy import exports
 
 # The package loads its modules on first use (PEP 562): a verb's `-h`, which imports only
 # that verb's module, then starts without python-control, scipy or fmpy.
@@ -24,13 +24,4 @@ _WHERE = {"Scenario": "config", "load_scenario": "config", "FMUError": "host",
 __all__ = sorted(_WHERE)
 
 
-def __getattr__(name):
-    if name not in _WHERE:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_WHERE))
+__getattr__, __dir__ = exports(__name__, _WHERE)

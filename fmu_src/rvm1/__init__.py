@@ -10,8 +10,8 @@ The common path is exported here (docs/api.md): :func:`load` (a parameter set),
 use, so ``import rvm1`` (and ``rvm1 --version``) loads neither numpy nor python-control.
 """
 
-import importlib
-import importlib.util
+from .lazy import exports
+
 
 __version__ = "0.1.0"
 
@@ -30,16 +30,4 @@ _EXPORTS = {
 __all__ = [*_EXPORTS, "__version__"]
 
 
-def __getattr__(name):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    elif not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}"):
-        value = importlib.import_module(f"{__name__}.{name}")    # rvm1.kinematics etc.
-    else:
-        raise AttributeError(f"module 'rvm1' has no attribute {name!r}")
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = exports(__name__, _EXPORTS, submodules=True)
