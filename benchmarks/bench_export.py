@@ -31,8 +31,8 @@ from fmpy import simulate_fmu
 
 from rvm1.component_build import build_component_fmu
 from rvm1.scenarios.config import load_scenario
-from rvm1.scenarios.export import run_stem
-from rvm1.scenarios.export_components import closed_loop_component, controller_law
+from rvm1.scenarios.exports.export import run_stem
+from rvm1.scenarios.exports.components import closed_loop_component, controller_law
 from rvm1.scenarios.host import FMUHost
 from rvm1.scenarios.loop import _prepare, run
 from rvm1.scenarios.plants import fmu_path

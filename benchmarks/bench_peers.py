@@ -327,10 +327,10 @@ def part_montecarlo(samples: int) -> None:
     from mujoco import rollout
 
     import mujoco
-    from rvm1.scenarios import sweep as sw
-    from rvm1.scenarios.sweep_backend import RunnerBackend
-    from rvm1.scenarios.sweep_design import expand, load_sweep
-    from rvm1.scenarios.sweep_exec import local_cluster
+    from rvm1.scenarios.sweeps import study as sw
+    from rvm1.scenarios.sweeps.backend import RunnerBackend
+    from rvm1.scenarios.sweeps.design import expand, load_sweep
+    from rvm1.scenarios.sweeps.execute import local_cluster
 
     sweep = dataclasses.replace(load_sweep(MONTECARLO), samples=samples)
     prepared = RunnerBackend().prepare(sweep, expand(sweep))

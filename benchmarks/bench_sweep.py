@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from rvm1.scenarios import sweep as sw
+from rvm1.scenarios.sweeps import study as sw
 from rvm1.scenarios import fmu_path
 
 PAPER = Path(sw.__file__).resolve().parent / "paper.toml"
@@ -51,7 +51,7 @@ relative = 0.1
 
 def measure(path, out: Path, workers: int, batch_size: int | None):
     """Wall time [s], per-run times [s] and cluster start-up [s] of one sweep."""
-    from rvm1.scenarios.sweep_exec import local_cluster
+    from rvm1.scenarios.sweeps.execute import local_cluster
 
     cluster, startup = None, 0.0
     if workers:

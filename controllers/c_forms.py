@@ -2,7 +2,7 @@
 and the shipped factories (and python-control ``ss`` systems) that run as them.
 
 The fast loop (:mod:`rvm1.scenarios.native_loop`) and the export
-(:mod:`rvm1.scenarios.export_components`) look a controller up here with :func:`c_form`;
+(:mod:`rvm1.scenarios.exports.components`) look a controller up here with :func:`c_form`;
 the C code includes ``fmu_src/c/rvm1_controllers.h``, generated from this table by
 :func:`c_header` (kind codes, input offsets, the gain layout of each law), so Python and
 C agree by construction (tests/test_controller_table.py checks the file is current).

@@ -5,9 +5,9 @@ One run: :mod:`~rvm1.scenarios.spec` (:class:`RunSpec`, its checks),
 :mod:`~rvm1.scenarios.loop` (:func:`run`, the sampled loop),
 :mod:`~rvm1.scenarios.metrics` (:class:`RunResult`, :data:`METRIC_NAMES`), over the FMI
 host :mod:`~rvm1.scenarios.host`. :mod:`~rvm1.scenarios.config` reads scenario TOML
-files; :mod:`~rvm1.scenarios.report` writes CSV, figures and summaries; ``rvm1 run``
+files; :mod:`~rvm1.scenarios.reports.results` writes CSV, figures and summaries; ``rvm1 run``
 (:mod:`~rvm1.scenarios.cli`) does all three. ``rvm1 sweep``
-(:mod:`~rvm1.scenarios.sweep`) runs parameter studies.
+(:mod:`~rvm1.scenarios.sweeps.study`) runs parameter studies.
 """
 
 from rvm1.lazy import exports

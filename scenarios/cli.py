@@ -28,7 +28,7 @@ def main_run(args) -> int:
     are written (atomically) as the run finishes, so Ctrl-C or a crash keeps finished runs.
     They are written by a second thread while the next run steps in C (which releases the
     GIL); after the last run the forked half of the drawing starts before its files are
-    written (:class:`~rvm1.scenarios.outputs.Drawing`). Once a run has finished, Ctrl-C
+    written (:class:`~rvm1.scenarios.reports.drawing.Drawing`). Once a run has finished, Ctrl-C
     waits until its files and the summaries are written
     (:func:`~rvm1.scenarios.interrupts.deferred_interrupt`), and the page is written only
     once the summaries it shows are.
@@ -43,8 +43,8 @@ def main_run(args) -> int:
         from .durable import prepare_results_dir
         from .loop import run
         from .interrupts import deferred_interrupt
-        from .outputs import Drawing
-        from .report import csv_name, summary_document, write_run_files, write_summaries
+        from .reports.drawing import Drawing
+        from .reports.results import csv_name, summary_document, write_run_files, write_summaries
         from .spec import ScenarioError
 
     results, runs, out, drawing = [], [], None, None

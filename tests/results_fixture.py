@@ -10,7 +10,7 @@ from pathlib import Path
 
 from rvm1.scenarios import run
 from rvm1.scenarios.config import load_scenario
-from rvm1.scenarios.report import write_results
+from rvm1.scenarios.reports.results import write_results
 
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 

@@ -104,7 +104,7 @@ def test_a_run_file_that_cannot_be_written_fails_the_command_with_the_reason(
         two_run_scenario, tmp_path, monkeypatch, capsys, failing):
     # "first" is written in the background thread beside the second run; "second" after
     # the drawing's worker started
-    from rvm1.scenarios import report
+    from rvm1.scenarios.reports import results as report
     real = report.write_csv
 
     def full_disk(result, path, record_every=1):

@@ -10,7 +10,7 @@ import pytest
 
 from rvm1.component_build import build_component_fmu
 from rvm1.scenarios import RunSpec
-from rvm1.scenarios.export_components import closed_loop_component, controller_law
+from rvm1.scenarios.exports.components import closed_loop_component, controller_law
 from rvm1.scenarios.loop import _prepare
 
 

@@ -12,7 +12,7 @@ from rvm1.controllers.c_forms import C_FORMS, C_LAWS, HEADER_NAME, c_header
 from rvm1.native import library
 from rvm1.native_build import c_source_dir
 from rvm1.scenarios import RunSpec, run
-from rvm1.scenarios.export_components import ExportError, controller_law
+from rvm1.scenarios.exports.components import ExportError, controller_law
 from rvm1.controllers import Sampled
 
 

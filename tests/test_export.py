@@ -24,12 +24,12 @@ from rvm1.controllers.signals import INPUTS, SIGNALS, TAU
 from rvm1.parameters import load
 from rvm1.scenarios.config import load_scenario
 from rvm1.scenarios.durable import LOCK
-from rvm1.scenarios.export import export_run
-from rvm1.scenarios.export_components import (ExportError, controller_component, controller_law,
+from rvm1.scenarios.exports.export import export_run
+from rvm1.scenarios.exports.components import (ExportError, controller_component, controller_law,
                                               model_component, reference_component)
 from rvm1.scenarios.host import FMUError, FMUHost
 from rvm1.scenarios.loop import _prepare, run
-from rvm1.scenarios.ssp import simulate_ssp, validate_ssp
+from rvm1.scenarios.exports.ssp import simulate_ssp, validate_ssp
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
@@ -291,7 +291,7 @@ def test_a_run_that_cannot_be_exported_is_recorded_and_the_others_are_written(tm
     scenario = tmp_path / "mixed.toml"
     scenario.write_text('duration = 0.005\nstep = 1e-4\n[[run]]\nname = "pd"\ncontroller = "pd_gravity"\n'
                         '[[run]]\nname = "user"\ncontroller = "userlaw:factory"\ncheck_step = false\n')
-    from rvm1.scenarios.export import export_scenario
+    from rvm1.scenarios.exports.export import export_scenario
     done = export_scenario(scenario, tmp_path / "out", fmi_versions=(2,))
     assert "error" not in done["pd"] and done["pd"]["ssp"].is_file()
     assert "my_tanh_law" in done["user"]["error"] and "python-control ss" in done["user"]["error"]
@@ -344,7 +344,7 @@ def _tiny(tmp_path, names, file="tiny.toml"):
 
 @pytest.mark.slow
 def test_run_names_map_to_distinct_visible_files_and_a_collision_is_refused(tmp_path):
-    from rvm1.scenarios.export import STEM_MAX, export_scenario
+    from rvm1.scenarios.exports.export import STEM_MAX, export_scenario
     long, greek = "x" * 300, "Ωμέγα"
     out = tmp_path / "out"
     done = export_scenario(_tiny(tmp_path, ["a b", "a_b", greek, long, "Ωμέγα!"]), out,
@@ -369,7 +369,7 @@ def test_run_names_map_to_distinct_visible_files_and_a_collision_is_refused(tmp_
 
 @pytest.mark.slow
 def test_reexport_replaces_only_its_own_folders_and_drops_runs_no_longer_exported(tmp_path):
-    from rvm1.scenarios.export import export_scenario
+    from rvm1.scenarios.exports.export import export_scenario
     out = tmp_path / "out"
     export_scenario(_tiny(tmp_path, ["keep", "gone", "broken"]), out, fmi_versions=(2,))
     # the exporter's own lock file (one exporter per folder) besides the runs and manifest
@@ -408,7 +408,7 @@ def test_a_killed_export_leaves_no_part_file_and_the_next_export_cleans_up(tmp_p
                 and ".rvm1-export-building" not in str(p)]
     assert (out / "first" / "first.ssp").is_file() and validate_ssp(out / "first" / "first.ssp") == []
     assert not (out / "second").exists() or (out / "second" / ".rvm1-export").is_file()
-    from rvm1.scenarios.export import export_scenario
+    from rvm1.scenarios.exports.export import export_scenario
     export_scenario(scenario, out, fmi_versions=(2,))
     assert not [p for p in out.rglob("*") if p.name.endswith((".part", ".tmp"))
                 or p.name.endswith(".rvm1-export-building")]

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from rvm1.scenarios.export import export_scenario
+from rvm1.scenarios.exports.export import export_scenario
 from rvm1.scenarios.spec import ScenarioError
 
 

@@ -187,7 +187,7 @@ def test_non_finite_controller_torque_is_reported_as_such(native_fmu_file, tmp_p
 
 
 def test_journal_torn_at_any_byte_keeps_complete_rows_and_appends_cleanly(tmp_path):
-    from rvm1.scenarios.sweep_table import TableWriter, read_rows
+    from rvm1.scenarios.sweeps.table import TableWriter, read_rows
 
     columns = ("run_index", "x", "status", "message")
     rows = [{"run_index": i, "x": 0.1 * i, "status": "ok", "message": f"m,{i}"} for i in range(3)]
@@ -235,7 +235,7 @@ def test_huge_duration_is_refused_before_allocating(tmp_path):
 
 @pytest.mark.slow
 def test_huge_sweep_samples_and_zero_batch_size_are_refused(tmp_path):
-    from rvm1.scenarios.sweep_design import MAX_RUNS, SweepError, load_sweep
+    from rvm1.scenarios.sweeps.design import MAX_RUNS, SweepError, load_sweep
 
     path = tmp_path / "sw.toml"
     path.write_text('[sweep]\nscenario = "PAPER"\nsamples = 1000000000000\nseed = 1\n'
@@ -265,7 +265,7 @@ def test_sweep_killed_mid_run_resumes_without_redoing_finished_runs(tmp_path):
     """SIGKILL while the serial sweep journals; --resume runs only what is missing."""
     import signal
     import time
-    from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows
+    from rvm1.scenarios.sweeps.table import TABLE_NAME, read_rows
 
     paper = ROOT / "scenarios" / "paper.toml"
     sweep = tmp_path / "k.toml"
@@ -298,7 +298,8 @@ def test_sweep_killed_mid_run_resumes_without_redoing_finished_runs(tmp_path):
 # signal at an exact moment, so the tests wait on that event, never on a sleep.
 DRIVER = """
 import os, signal, sys
-from rvm1.scenarios import outputs, report
+from rvm1.scenarios.reports import drawing as outputs
+from rvm1.scenarios.reports import results as report
 parent = os.getpid()
 def interrupting(fn, when):
     def patched(*args, **kwargs):

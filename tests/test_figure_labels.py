@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from rvm1.scenarios.report import FIGURE_NAMES, plain_label
+from rvm1.scenarios.reports.results import FIGURE_NAMES, plain_label
 
 CLI = "import sys; from rvm1.cli import main; sys.exit(main(sys.argv[1:]))"
 

@@ -8,7 +8,7 @@ import pytest
 
 from rvm1.scenarios import ModelPlant, RunSpec, run
 from rvm1.scenarios.cli import is_paper_scenario
-from rvm1.scenarios.report import write_results
+from rvm1.scenarios.reports.results import write_results
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def test_run_names_with_mathtext_are_drawn_literally(result, tmp_path):
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from rvm1.scenarios.report import FIGURE_NAMES, write_figures
+    from rvm1.scenarios.reports.results import FIGURE_NAMES, write_figures
     odd = [dataclasses.replace(result, name=n) for n in (r"$\frac{$", "a $x$ b")]
     labels = []
     original = FigureCanvasAgg.draw

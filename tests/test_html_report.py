@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rvm1.scenarios.html_report import ReportError, write_html_report
-from rvm1.scenarios.replay import arm_points, read_tracks
+from rvm1.scenarios.reports.page import ReportError, write_html_report
+from rvm1.scenarios.reports.replay import arm_points, read_tracks
 
 from results_fixture import shared_paper_results
 
@@ -150,7 +150,7 @@ def test_slider_moves_the_arm_to_the_runs_pose_and_the_cursor(browser, page, tmp
 
 
 def test_page_has_a_viewport_and_run_colours_stay_distinct(page):
-    from rvm1.scenarios.replay import run_colour
+    from rvm1.scenarios.reports.replay import run_colour
     assert "<meta name='viewport' content='width=device-width" in page.read_text(encoding="utf-8")
     colours = [run_colour(k) for k in range(60)]
     assert colours[:2] == ["#1f77b4", "#ff7f0e"]           # the figures' first two
@@ -232,7 +232,7 @@ def test_run_names_are_shown_as_text_never_as_markup(browser, page, tmp_path):
 
 @pytest.mark.slow
 def test_a_sweep_writes_a_page_with_its_tables_units_and_figures(tmp_path, browser):
-    from rvm1.scenarios.sweep import run_sweep
+    from rvm1.scenarios.sweeps.study import run_sweep
     (tmp_path / "s.toml").write_text(
         '[sweep]\nscenario = "' + str(Path("scenarios/paper.toml").resolve()) + '"\n'
         'run = "cad"\nduration = 0.02\n[grid]\nkp_scale = [0.5, 1.0]\nkd_scale = [1.0, 2.0]\n')

@@ -4,9 +4,9 @@ import os
 
 import pytest
 
-from rvm1.scenarios import outputs
-from rvm1.scenarios.outputs import can_fork, write_figures_and_views
-from rvm1.scenarios.report import FIGURE_NAMES
+from rvm1.scenarios.reports import drawing as outputs
+from rvm1.scenarios.reports.drawing import can_fork, write_figures_and_views
+from rvm1.scenarios.reports.results import FIGURE_NAMES
 
 from results_fixture import shared_paper_run
 
@@ -58,7 +58,7 @@ def test_a_worker_that_dies_leaves_every_file_written(paper, monkeypatch):
 
 
 def test_figures_are_selected_by_name_and_an_unknown_name_is_refused(paper, tmp_path):
-    from rvm1.scenarios.report import write_figures
+    from rvm1.scenarios.reports.results import write_figures
     _, results = paper
     written = write_figures(results, tmp_path, names=FIGURE_NAMES[1:2])
     assert [p.name for p in written] == [FIGURE_NAMES[1]]

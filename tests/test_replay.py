@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from rvm1.scenarios.replay import (ReplayError, arm_points, frame_indices, read_tracks,
+from rvm1.scenarios.reports.replay import (ReplayError, arm_points, frame_indices, read_tracks,
                                    write_animation)
 
 from results_fixture import shared_paper_results
@@ -97,7 +97,7 @@ def test_mp4_is_written_with_ffmpeg_and_refused_clearly_without(results_dir, tmp
 def test_replay_camera_is_orthographic_with_z_up_and_holds_the_view_cube():
     import math
 
-    from rvm1.scenarios.replay import projection
+    from rvm1.scenarios.reports.replay import projection
     centre, half, size = np.array([0.1, -0.2, 0.3]), 0.4, 400
     project = projection(centre, half, size)
     az, el = math.radians(-60), math.radians(30)        # matplotlib's default 3D view
@@ -121,7 +121,7 @@ def test_replay_camera_is_orthographic_with_z_up_and_holds_the_view_cube():
 def test_replay_frame_shows_each_run_in_its_colour_at_its_tool_point(results_dir, tmp_path):
     from PIL import Image
 
-    from rvm1.scenarios.replay import COLOURS, projection, view_box
+    from rvm1.scenarios.reports.replay import COLOURS, projection, view_box
     tracks = read_tracks(results_dir)
     gif = write_animation(tracks, tmp_path / "replay.gif", fps=10, size=400)
     idx = frame_indices(tracks[0].time, 10)

@@ -9,7 +9,7 @@ from rvm1.cli import main as rvm1_main
 from rvm1.scenarios import ModelPlant, RunSpec, ScenarioError, run
 from rvm1.scenarios.config import loads_scenario
 from rvm1.scenarios.metrics import metrics_from_arrays
-from rvm1.scenarios.report import (decimated_rows, default_record_every, read_csv, read_npz,
+from rvm1.scenarios.reports.results import (decimated_rows, default_record_every, read_csv, read_npz,
                                    signal_unit, write_csv, write_npz, write_results)
 
 

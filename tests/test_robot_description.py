@@ -203,7 +203,7 @@ def test_paper_scenario_in_mujoco_matches_rvm1_run(tmp_path):
     (the check can tell integrators apart)."""
     pytest.importorskip("mujoco")
     from rvm1.scenarios.config import load_scenario
-    from rvm1.scenarios.report import read_npz
+    from rvm1.scenarios.reports.results import read_npz
 
     paper = "scenarios/paper.toml"
     proc = subprocess.run([sys.executable, "-m", "rvm1.cli", "run", paper, "--out",

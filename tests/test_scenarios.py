@@ -17,7 +17,7 @@ from rvm1.parameters import to_toml
 from rvm1.scenarios import METRIC_NAMES, FMUPlant, Pose, RunSpec, ScenarioError, run
 from rvm1.scenarios.config import load_scenario
 from rvm1.scenarios.references import reference
-from rvm1.scenarios.report import read_csv, read_npz
+from rvm1.scenarios.reports.results import read_csv, read_npz
 
 PAPER = "scenarios/paper.toml"
 

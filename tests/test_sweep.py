@@ -24,11 +24,11 @@ from hypothesis import strategies as st
 
 from rvm1.fmu_interface import start_values
 from rvm1.parameters import load
-from rvm1.scenarios import sweep as sw
-from rvm1.scenarios import sweep_backend
-from rvm1.scenarios.sweep_design import GROUPS, SweepError, draw_sample, expand, load_sweep
-from rvm1.scenarios.sweep_report import sensitivity, spearman, standardized_regression
-from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows, write_table
+from rvm1.scenarios.sweeps import study as sw
+from rvm1.scenarios.sweeps import backend as sweep_backend
+from rvm1.scenarios.sweeps.design import GROUPS, SweepError, draw_sample, expand, load_sweep
+from rvm1.scenarios.sweeps.summary import sensitivity, spearman, standardized_regression
+from rvm1.scenarios.sweeps.table import TABLE_NAME, read_rows, write_table
 
 # Dask workers cannot import this test module: ship its stand-in by value.
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -280,7 +280,7 @@ def test_sensitivity_ranks_the_input_that_moves_the_metric(tmp_path):
 @pytest.fixture(scope="module")
 def local_cluster():
     """One 2-worker cluster of the sweeps' settings (processes, 1 thread each)."""
-    from rvm1.scenarios.sweep_exec import local_cluster
+    from rvm1.scenarios.sweeps.execute import local_cluster
     cluster = local_cluster(2, timeout=CLUSTER_TIMEOUT)
     yield cluster
     cluster.close(timeout=CLUSTER_TIMEOUT)
@@ -288,7 +288,7 @@ def local_cluster():
 
 @given(n_runs=st.integers(0, 3000), workers=st.integers(1, 16))
 def test_guided_batches_cover_every_run_once_shrinking_to_single_runs(n_runs, workers):
-    from rvm1.scenarios.sweep_exec import MAX_BATCH, guided_batch_sizes, make_batches
+    from rvm1.scenarios.sweeps.execute import MAX_BATCH, guided_batch_sizes, make_batches
 
     sizes = guided_batch_sizes(n_runs, workers)
     assert sum(sizes) == n_runs
@@ -307,7 +307,7 @@ def test_sweep_cluster_workers_run_without_the_profiler_one_thread_each(local_cl
     from distributed import Client
 
     import dask
-    from rvm1.scenarios.sweep_exec import CLUSTER_CONFIG
+    from rvm1.scenarios.sweeps.execute import CLUSTER_CONFIG
 
     with Client(local_cluster, timeout=CLUSTER_TIMEOUT) as client:
         seen = client.run(lambda: {k: dask.config.get(k) for k in CLUSTER_CONFIG})
@@ -323,7 +323,7 @@ def test_sweep_cluster_workers_run_without_the_profiler_one_thread_each(local_cl
 _FAULTS_OF_A_SECOND_RUN = """
 import resource, sys
 import numpy as np
-from rvm1.scenarios.sweep_exec import retain_freed_memory
+from rvm1.scenarios.sweeps.execute import retain_freed_memory
 if sys.argv[1] == "retain" and not retain_freed_memory():
     print("unsupported"); sys.exit()
 
@@ -514,7 +514,7 @@ class _Terminal(io.StringIO):
 
 
 def test_summary_shows_errors_in_mrad_and_mm_like_the_run_summary(tmp_path):
-    from rvm1.scenarios.sweep_report import write_summary
+    from rvm1.scenarios.sweeps.summary import write_summary
     sweep = sw.load_sweep(write_sweep(tmp_path, '[grid]\nrun = ["a", "b"]\nkp_scale = [1.0, 2.0]\n'))
     rows = [{"run": str(k), "kp_scale": str(k), "status": "ok", "message": "",
              "rms_joint_error": str(0.002 * (k + 1)), "max_tool_error": str(0.004 * (k + 1))}
@@ -555,7 +555,7 @@ def test_progress_on_a_terminal_shows_runs_failures_and_no_line_when_quiet():
 
 # ------------------------------------------------------------- the real scenario runner
 
-PAPER = Path(sw.__file__).resolve().parent / "paper.toml"
+PAPER = Path(sw.__file__).resolve().parents[1] / "paper.toml"
 
 
 @pytest.fixture(scope="session")
@@ -716,7 +716,7 @@ def test_pose_axis_moves_the_target_and_an_unreachable_one_is_a_recorded_error(t
 
 
 def test_shipped_sweep_files_describe_the_requested_studies():
-    folder = Path(sw.__file__).resolve().parent
+    folder = Path(sw.__file__).resolve().parents[1]
     mc = load_sweep(folder / "montecarlo_cad.toml")
     assert mc.n_runs == 200 and mc.run == "cad" and not mc.grid
     # every mass, CoM coordinate and inertia entry of the five links is perturbed
@@ -739,7 +739,7 @@ def test_heat_map_shows_each_metric_in_its_unit_named_on_the_colour_bar(tmp_path
 
     from matplotlib.figure import Figure
 
-    from rvm1.scenarios import sweep_report
+    from rvm1.scenarios.sweeps import summary as sweep_report
     drawn, save = [], Figure.savefig
     monkeypatch.setattr(Figure, "savefig", lambda fig, *a, **k: (drawn.append(fig), save(fig, *a, **k))[1])
     sweep = SimpleNamespace(grid={"kp_scale": [0.5, 1.0], "kd_scale": [1.0, 2.0]})

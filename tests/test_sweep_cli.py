@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from rvm1.scenarios import sweep as sw
-from rvm1.scenarios import sweep_exec
-from rvm1.scenarios.sweep_table import TABLE_NAME, read_rows
+from rvm1.scenarios.sweeps import study as sw
+from rvm1.scenarios.sweeps import execute as sweep_exec
+from rvm1.scenarios.sweeps.table import TABLE_NAME, read_rows
 
 from test_sweep import MC, Toy, write_sweep
 
@@ -185,7 +185,7 @@ def test_a_sweep_stopped_half_way_says_what_it_kept(fault, code, says, tmp_path,
     """Ctrl-C or a full disk after 3 runs: a message and exit 130 or 1, no traceback; the
     finished runs stay in the journal and --resume runs the rest."""
     from rvm1.cli import main
-    from rvm1.scenarios import sweep_table
+    from rvm1.scenarios.sweeps import table as sweep_table
 
     path = write_sweep(tmp_path, MC)
     real = sweep_table.append_durably

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rvm1.scenarios.sweep_backend import RunnerBackend
-from rvm1.scenarios.sweep_design import (SweepError, draw_sample, expand, loads_sweep,
+from rvm1.scenarios.sweeps.backend import RunnerBackend
+from rvm1.scenarios.sweeps.design import (SweepError, draw_sample, expand, loads_sweep,
                                          with_samples)
 
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"

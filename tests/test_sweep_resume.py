@@ -2,7 +2,7 @@
 
 Issue 26: after the sweep file or its scenario was edited (duration, gains), ``--resume``
 exited 0 and kept the runs of the old file beside runs of the new one. Every run's inputs
-are digested (:mod:`rvm1.scenarios.sweep_inputs`) and checked on resume.
+are digested (:mod:`rvm1.scenarios.sweeps.inputs`) and checked on resume.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from rvm1.scenarios.sweep_inputs import RECORD
-from rvm1.scenarios.sweep_table import TABLE_NAME
+from rvm1.scenarios.sweeps.inputs import RECORD
+from rvm1.scenarios.sweeps.table import TABLE_NAME
 
 ROOT = Path(__file__).resolve().parents[1]
 CAD = ROOT / "fmu_src" / "rvm1" / "data" / "cad.toml"

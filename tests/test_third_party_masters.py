@@ -7,7 +7,7 @@ with ``rvm1 run`` of the same spec:
 * the closed-loop FMUs have no inputs, so any master reproduces the run (1e-9 rad);
 * the SSPs go through a Jacobi master in all three tools: every torque reaches the plant
   one step late. The bound is :data:`JACOBI_BOUND` (docs/export.md states the measured
-  figures); and the same SSP under :func:`rvm1.scenarios.ssp.simulate_ssp` with
+  figures); and the same SSP under :func:`rvm1.scenarios.exports.ssp.simulate_ssp` with
   ``master="jacobi"`` must give each tool's numbers to 1e-12, which shows that the delay is
   the whole difference (nothing else, e.g. a parameter the tool did not apply).
 """
@@ -25,7 +25,7 @@ import pytest
 
 from rvm1.scenarios.config import load_scenario
 from rvm1.scenarios.loop import run
-from rvm1.scenarios.ssp import simulate_ssp, validate_ssp
+from rvm1.scenarios.exports.ssp import simulate_ssp, validate_ssp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from third_party_masters import ToolLimit, run_in  # noqa: E402

@@ -17,7 +17,7 @@ import pytest
 from rvm1.parameters import ParameterError, load
 from rvm1.scenarios.config import load_scenario
 from rvm1.scenarios.spec import ScenarioError
-from rvm1.scenarios.sweep_design import SweepError, load_sweep
+from rvm1.scenarios.sweeps.design import SweepError, load_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"

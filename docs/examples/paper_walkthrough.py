@@ -31,7 +31,7 @@ from importlib.resources import as_file, files
 
 from rvm1.scenarios import run
 from rvm1.scenarios.config import load_scenario
-from rvm1.scenarios.report import write_results
+from rvm1.scenarios.reports.results import write_results
 
 with as_file(files("rvm1.scenarios") / "paper.toml") as paper:   # shipped in the package
     scenario = load_scenario(paper)
@@ -65,7 +65,7 @@ fig.savefig(out / "joint_errors.png", dpi=100)
 # ## Animate: the 3D replay (GIF) and the browser report (index.html)
 
 # %%
-from rvm1.scenarios.html_report import write_views
+from rvm1.scenarios.reports.page import write_views
 
 views = write_views(out / "paper")
 print("replay:", views["animation"], " report:", views["page"], *views["notes"])

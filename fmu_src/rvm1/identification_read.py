@@ -4,7 +4,7 @@ Accepted files (the columns are found by name, in any order; other columns are i
 
 * rvm1's own results (``rvm1 run``): ``<run>.csv`` with headers such as ``time [s]``,
   ``q[1] [rad]``, ``qd[1] [rad/s]``, ``tau[1] [N*m]``, and the full-rate ``<run>.npz``
-  (keys ``time``, ``q[1]``...). Both are read by :mod:`rvm1.scenarios.report`'s readers,
+  (keys ``time``, ``q[1]``...). Both are read by :mod:`rvm1.scenarios.reports.results`'s readers,
   the same code that reads them everywhere else. Their ``q_ref[i]``, ``qd_ref[i]``,
   ``qdd_ref[i]`` (the tracked reference) are kept: they mark a closed-loop recording and
   give its instruments (:mod:`rvm1.identification`).
@@ -130,7 +130,7 @@ def _sniff(path: Path) -> str:
 
 
 def _read_csv_columns(path: Path):
-    from .scenarios.report import read_csv as read_table
+    from .scenarios.reports.results import read_csv as read_table
     try:
         with path.open(encoding="utf-8-sig", newline="") as fh:
             header = next(csv.reader(io.StringIO(fh.readline())), [])
@@ -181,7 +181,7 @@ def _read_csv_columns(path: Path):
 
 
 def _read_npz_columns(path: Path):
-    from .scenarios.report import read_npz
+    from .scenarios.reports.results import read_npz
     try:
         arrays, units = read_npz(path, with_units=True)
     except (OSError, ValueError, zipfile.BadZipFile, KeyError) as exc:

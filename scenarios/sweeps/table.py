@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from rvm1.number_text import exact
-from .durable import append_durably, drop_torn_tail
+from ..durable import append_durably, drop_torn_tail
 
 __all__ = ["TABLE_NAME", "INDEX", "TAIL_COLUMNS", "TableWriter", "read_rows", "write_table",
            "format_value", "numeric_column"]

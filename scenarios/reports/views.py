@@ -3,7 +3,7 @@ the figures, the replay and the browser report) and the views' file names."""
 
 __all__ = ["ANIMATION_NAME", "PAGE_NAME", "COLOURS", "run_colour"]
 
-#: The replay (rvm1.scenarios.replay) and the browser report (rvm1.scenarios.html_report).
+#: The replay (rvm1.scenarios.reports.replay) and the browser report (rvm1.scenarios.reports.page).
 ANIMATION_NAME = "replay.gif"
 PAGE_NAME = "index.html"
 

@@ -1,11 +1,11 @@
 """Parameter studies at scale: Monte Carlo perturbations and gain grids, serial or on Dask.
 
 ``rvm1 sweep FILE [--out DIR] [--workers N | --scheduler tcp://HOST:PORT] [--resume]``
-reads a sweep file (:mod:`rvm1.scenarios.sweep_design`), expands it into runs of the
+reads a sweep file (:mod:`rvm1.scenarios.sweeps.design`), expands it into runs of the
 scenario runner (:mod:`rvm1.scenarios.loop`), executes them
-(:mod:`rvm1.scenarios.sweep_exec`) and writes ``DIR/results.csv`` (one row per run:
+(:mod:`rvm1.scenarios.sweeps.execute`) and writes ``DIR/results.csv`` (one row per run:
 varied inputs, metrics, status, message, wall time), ``DIR/summary.md`` and
-``DIR/figures/`` (:mod:`rvm1.scenarios.sweep_report`).
+``DIR/figures/`` (:mod:`rvm1.scenarios.sweeps.summary`).
 
 Everything that can be wrong with the file is reported before the first run starts;
 what can only be wrong for one run is recorded in its row and the sweep goes on: status
@@ -24,14 +24,14 @@ from pathlib import Path
 
 from rvm1.cli import EXIT_FAILED, EXIT_OK
 
-from .sweep_backend import Prepared, RunnerBackend, plant_values, point_inputs
-from .sweep_design import Sweep, SweepError, expand, load_sweep, with_samples
-from .durable import lock_folder, remove_leftovers, unlock_folder
-from .sweep_exec import LOST, REFUSED, SchedulerError, check_scheduler, execute
-from .sweep_inputs import (RECORD, FileDigests, changed_runs, describe_changes, read_record,
+from .backend import Prepared, RunnerBackend, plant_values, point_inputs
+from .design import Sweep, SweepError, expand, load_sweep, with_samples
+from ..durable import lock_folder, remove_leftovers, unlock_folder
+from .execute import LOST, REFUSED, SchedulerError, check_scheduler, execute
+from .inputs import (RECORD, FileDigests, changed_runs, describe_changes, read_record,
                            run_digests, write_record)
-from .sweep_report import write_summary
-from .sweep_table import (INDEX, TABLE_NAME, TAIL_COLUMNS, TableWriter, format_value, read_rows,
+from .summary import write_summary
+from .table import (INDEX, TABLE_NAME, TAIL_COLUMNS, TableWriter, format_value, read_rows,
                           write_table)
 
 __all__ = ["SweepError", "Prepared", "SweepResult", "RunnerBackend", "plant_values",
@@ -210,7 +210,7 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int | None
     workers : int or None
         Local Dask workers (processes, one thread each); 0 runs serially in-process;
         None (default) serially while that is quicker than starting a local cluster
-        (:data:`~rvm1.scenarios.sweep_exec.AUTO_SERIAL_S`), else one worker per core.
+        (:data:`~rvm1.scenarios.sweeps.execute.AUTO_SERIAL_S`), else one worker per core.
     scheduler : str, optional
         ``tcp://HOST:PORT`` of an existing Dask scheduler (then ``workers`` is unused).
     resume : bool
@@ -220,7 +220,7 @@ def run_sweep(sweep: Sweep | str | Path, out: str | Path, *, workers: int | None
     progress : bool
         Draw the progress bar on stderr.
     batch_size : int, optional
-        Runs per Dask task (default: :func:`~rvm1.scenarios.sweep_exec.guided_batch_sizes`).
+        Runs per Dask task (default: :func:`~rvm1.scenarios.sweeps.execute.guided_batch_sizes`).
     client_hook : callable, optional
         Called with the Dask client once connected.
     summary : bool

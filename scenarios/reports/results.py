@@ -30,8 +30,8 @@ from rvm1.number_text import shown
 from rvm1.parameters import JOINT_LABELS, N_JOINTS
 
 from .views import run_colour
-from .durable import atomic_write
-from .metrics import METRIC_NAMES, RunResult
+from ..durable import atomic_write
+from ..metrics import METRIC_NAMES, RunResult
 
 __all__ = ["FIGURE_NAMES", "plain_label", "write_results", "write_run_files", "write_csv", "write_summaries",
            "write_figures", "read_csv", "write_npz", "read_npz", "csv_name", "npz_name",

@@ -21,8 +21,8 @@ import numpy as np
 from rvm1.atomic import atomic_write, write_text_atomic
 from rvm1.number_text import shown
 
-from .report import plain_label
-from .sweep_table import INDEX, numeric_column
+from ..reports.results import plain_label
+from .table import INDEX, numeric_column
 
 #: Metrics (the first kept ones) drawn in the gain heat map.
 HEATMAP_METRICS = 4

@@ -34,10 +34,10 @@ from rvm1.controllers.signals import SIGNALS, TAU, N
 from rvm1.fmu_interface import BY_NAME, start_values
 from rvm1.native_build import build_native_fmu
 
-from .durable import lock_folder
-from .export_components import (ExportError, closed_loop_component, controller_component,
+from ..durable import lock_folder
+from .components import (ExportError, closed_loop_component, controller_component,
                                 controller_law, model_component, reference_component)
-from .spec import ScenarioError
+from ..spec import ScenarioError
 from .ssp import write_ssp
 
 __all__ = ["ExportError", "MARKER", "STEM_MAX", "export_run", "export_scenario", "run_stem"]
@@ -69,7 +69,7 @@ def _prepare(spec):
     from rvm1 import dynamics
     from rvm1.controllers.signals import INPUTS
 
-    from .loop import _prepare as prepare, check_sampled_loop
+    from ..loop import _prepare as prepare, check_sampled_loop
     prepared = plant_robot, _, system, _, _, _, q0 = prepare(spec)
     if spec.check_step:
         u0 = np.zeros(len(INPUTS))
@@ -257,7 +257,7 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
         ``{run name: export_run(...) or {"error": message}}`` (a run that cannot be set up
         or exported is recorded with its message; the others are still exported).
     """
-    from .config import load_scenario
+    from ..config import load_scenario
     scenario = load_scenario(path)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

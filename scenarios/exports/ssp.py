@@ -25,7 +25,7 @@ import numpy as np
 from rvm1.number_text import exact
 from rvm1.atomic import atomic_write
 
-from .host import FMUHost
+from ..host import FMUHost
 
 __all__ = ["MASTERS", "NS", "write_ssp", "validate_ssp", "simulate_ssp", "ssv_member", "SSPError"]
 

@@ -233,7 +233,7 @@ def dask_setup(worker=None) -> None:
 #: memory monitors wake every process many times a second on cores the runs need. Workers
 #: run :func:`dask_setup` (this module's, Dask calls it on preload) as they start.
 CLUSTER_CONFIG = {
-    "distributed.worker.preload": ["rvm1.scenarios.sweep_exec"],
+    "distributed.worker.preload": ["rvm1.scenarios.sweeps.execute"],
     "distributed.worker.profile.enabled": False,
     "distributed.worker.profile.interval": "1s",
     "distributed.worker.profile.cycle": "10s",

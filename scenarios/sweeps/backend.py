@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from rvm1.fmu_interface import robot_from_values, start_values
 from rvm1.parameters import ParameterError, load
 
-from .sweep_design import MAX_ATTEMPTS, Point, Sweep, SweepError, apply_sample, draw_sample
-from .sweep_exec import REFUSED
+from .design import MAX_ATTEMPTS, Point, Sweep, SweepError, apply_sample, draw_sample
+from .execute import REFUSED
 
 __all__ = ["Prepared", "RunnerBackend", "plant_values", "point_inputs"]
 
@@ -123,14 +123,14 @@ class RunnerBackend:
     """
 
     def __init__(self):
-        from .metrics import METRIC_NAMES
+        from ..metrics import METRIC_NAMES
         self.metric_names = tuple(METRIC_NAMES)
 
     # ---------------------------------------------------------------- submitting side
     def prepare(self, sweep: Sweep, points: list) -> list:
-        from .config import load_scenario
-        from .plants import fmu_path
-        from .spec import ScenarioError
+        from ..config import load_scenario
+        from ..plants import fmu_path
+        from ..spec import ScenarioError
 
         try:
             runs = {s.name: s for s in load_scenario(sweep.scenario).runs}
@@ -227,7 +227,7 @@ class RunnerBackend:
             plant.popitem()[1].close()
 
     def run(self, job, fmu_path: str, plant):
-        from .loop import run
+        from ..loop import run
         spec = job[0].replace(fmu=fmu_path)
         result = run(spec, fmus=plant)
         status = result.status

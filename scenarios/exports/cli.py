@@ -13,7 +13,7 @@ def main_export(args) -> int:
     from rvm1.native_build import NativeBuildError
 
     from .export import export_scenario
-    from .spec import ScenarioError
+    from ..spec import ScenarioError
 
     out = Path(args.out) if args.out else Path("build") / Path(args.scenario).stem
 
@@ -37,7 +37,7 @@ def register(sub):
     """The ``export`` subcommand."""
     from rvm1.cli import add_verb
 
-    from .durable import releasing
+    from ..durable import releasing
     p = add_verb(sub, "export")
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
     p.add_argument("--out", help="output folder (default build/<scenario name>)")

@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from .durable import lock_folder, releasing
+from ..durable import lock_folder, releasing
 from .views import ANIMATION_NAME, PAGE_NAME
 
 __all__ = ["register"]
@@ -31,7 +31,7 @@ def _check_writable(path, what: str) -> None:
 def _cmd_animate(args) -> int:
     from rvm1.cli import EXIT_FAILED, UsageError
 
-    from .html_report import ReportError, write_html_report
+    from .page import ReportError, write_html_report
     from .replay import ReplayError, read_tracks, write_animation
 
     out = Path(args.out) if args.out else Path(args.results) / ANIMATION_NAME

@@ -1,4 +1,4 @@
-"""``rvm1 sweep FILE``: the command line of :func:`rvm1.scenarios.sweep.run_sweep` (its
+"""``rvm1 sweep FILE``: the command line of :func:`rvm1.scenarios.sweeps.study.run_sweep` (its
 messages, exit rule and options), apart from the sweep's modules so that ``-h`` loads none
 of them."""
 
@@ -14,7 +14,7 @@ __all__ = ["EXIT_RULE", "register"]
 
 def _print_dashboard(client) -> None:
     """Say where Dask's dashboard (task stream, worker load, progress) is, or why there is none."""
-    from .sweep_exec import dashboard_available
+    from .execute import dashboard_available
     if dashboard_available() and client.dashboard_link:
         print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr)
     else:
@@ -24,7 +24,7 @@ def _print_dashboard(client) -> None:
 
 def _kept(out) -> str:
     """What a stopped sweep kept: its journaled runs, and how to go on."""
-    from .sweep_table import TABLE_NAME, read_rows
+    from .table import TABLE_NAME, read_rows
     try:
         _, rows = read_rows(Path(out) / TABLE_NAME)
     except OSError:
@@ -36,8 +36,8 @@ def _kept(out) -> str:
 
 
 def _cmd_sweep(args) -> int:
-    from .sweep import run_sweep
-    from .sweep_design import SweepError
+    from .study import run_sweep
+    from .design import SweepError
     if args.workers is not None and args.workers < 0:
         raise UsageError(f"--workers must be >= 0, got {args.workers}")
     if args.batch_size is not None and args.batch_size < 1:

@@ -17,9 +17,9 @@ import signal
 import sys
 import threading
 
-from .html_report import write_views
+from .page import write_views
 from .replay import tracks_from_results
-from .report import FIGURE_NAMES, write_figures
+from .results import FIGURE_NAMES, write_figures
 
 __all__ = ["Drawing", "write_figures_and_views", "can_fork"]
 
@@ -184,7 +184,7 @@ class Drawing:
     ``rvm1 run`` starts it as soon as the last run is done and writes that run's files
     while the worker draws; :meth:`finish` then draws this process's half. Parameters as
     :func:`write_figures_and_views`, plus ``summary``: the summary the page shows
-    (:func:`~rvm1.scenarios.report.summary_document`), needed when ``summary.json`` is
+    (:func:`~rvm1.scenarios.reports.results.summary_document`), needed when ``summary.json`` is
     not written yet. The forked worker writes the page only once :meth:`release` (or
     :meth:`finish`) says that summary is written.
     """
@@ -231,7 +231,7 @@ class Drawing:
 
 def write_figures_and_views(results, out, paper: bool = False, animation: bool = True,
                             fps: float = 25.0, parallel: bool | None = None) -> dict:
-    """Figures (:func:`~rvm1.scenarios.report.write_figures`), replay GIF and browser page
+    """Figures (:func:`~rvm1.scenarios.reports.results.write_figures`), replay GIF and browser page
     of ``results`` in folder ``out``.
 
     Parameters

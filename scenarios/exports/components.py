@@ -31,8 +31,8 @@ from rvm1.controllers.c_forms import C_LAWS, GRAVITY_SOURCES
 from rvm1.controllers.signals import INPUTS, SIGNALS, TAU, N
 from rvm1.fmu_interface import BY_NAME, VARIABLES, start_values, vrs
 
-from .native_loop import native_twin
-from .spec import ScenarioError
+from ..native_loop import native_twin
+from ..spec import ScenarioError
 
 __all__ = ["ExportError", "ControllerLaw", "controller_law", "reference_component",
            "controller_component", "model_component", "closed_loop_component"]

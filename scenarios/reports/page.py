@@ -375,10 +375,10 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
     max_points : int
         Samples per plotted curve, at most (every ``ceil(K / max_points)``-th sample).
     tracks : list of Track, optional
-        The folder's tracks if already read (:func:`rvm1.scenarios.replay.read_tracks`).
+        The folder's tracks if already read (:func:`rvm1.scenarios.reports.replay.read_tracks`).
     summary : dict, optional
         The folder's ``summary.json`` content if already at hand
-        (:func:`rvm1.scenarios.report.summary_document`).
+        (:func:`rvm1.scenarios.reports.results.summary_document`).
 
     Raises
     ------
@@ -438,8 +438,8 @@ def write_views(results_dir, fps: float = 25.0, animation: bool = True,
                 before_page=None) -> dict:
     """The 3D replay GIF (unless ``animation`` is false) and the browser report of a results
     folder, each if it can be made; ``tracks`` are the folder's runs and ``summary`` its
-    summary if already at hand (:func:`~rvm1.scenarios.replay.tracks_from_results`,
-    :func:`~rvm1.scenarios.report.summary_document`), else they are read from it.
+    summary if already at hand (:func:`~rvm1.scenarios.reports.replay.tracks_from_results`,
+    :func:`~rvm1.scenarios.reports.results.summary_document`), else they are read from it.
     ``before_page``, if given, is called before the page is written; if it returns false
     the page is left out (the summary it would show is not written).
 

@@ -5,7 +5,7 @@ reads them back as :class:`Track` objects (joint angles over time plus the run's
 set), draws the arm from :func:`rvm1.kinematics.frames` with Pillow on a fixed
 orthographic view and writes ``replay.gif``, decimated to about ``fps`` frames per
 simulated second. ``rvm1 animate RESULTS_DIR`` does it for earlier results; the browser
-report (:mod:`rvm1.scenarios.html_report`) uses the same tracks.
+report (:mod:`rvm1.scenarios.reports.page`) uses the same tracks.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from rvm1.parameters import N_JOINTS, ParameterError, Robot, load
 from rvm1.robot_description import WAIST_COLUMN
 
 from .views import COLOURS, run_colour
-from .report import read_csv
+from .results import read_csv
 
 __all__ = ["Track", "ReplayError", "read_tracks", "tracks_from_results", "projection",
            "COLOURS", "run_colour", "arm_points", "frame_indices", "view_box",
@@ -125,7 +125,7 @@ def read_tracks(results_dir) -> list[Track]:
 
 
 def _read_run_csv(path) -> dict:
-    """:func:`~rvm1.scenarios.report.read_csv`, every way it can fail (binary, truncated,
+    """:func:`~rvm1.scenarios.reports.results.read_csv`, every way it can fail (binary, truncated,
     header only) a :class:`ReplayError` naming the file."""
     import warnings
     try:
