@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from rvm1.cli import EXIT_FAILED, EXIT_OK, UsageError, add_verb, heavy_imports
+from rvm1.verbs import EXIT_FAILED, EXIT_OK, UsageError, add_verb, heavy_imports
 
 from .durable import releasing
 

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from rvm1.cli import COMMANDS, build_parser
+from rvm1.cli import build_parser
+from rvm1.verbs import COMMANDS
 
 HEAVY = ("control", "scipy", "matplotlib", "fmpy", "distributed")
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"

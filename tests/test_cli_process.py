@@ -17,7 +17,8 @@ import textwrap
 
 import pytest
 
-from rvm1 import cli
+from rvm1 import verbs
+from rvm1.cli import main
 
 
 def console(code: str, *args, **kwargs) -> subprocess.CompletedProcess:
@@ -69,21 +70,21 @@ def test_a_thread_still_running_is_waited_for(tmp_path):
 def test_heavy_imports_pause_the_collector_and_freeze_only_in_the_executable():
     frozen = gc.get_freeze_count()
     assert gc.isenabled()
-    with cli.heavy_imports():
+    with verbs.heavy_imports():
         assert not gc.isenabled()
     assert gc.isenabled() and gc.get_freeze_count() == frozen
     gc.disable()
     try:
-        with cli.heavy_imports():
+        with verbs.heavy_imports():
             pass
         assert not gc.isenabled()                  # a caller's own pause is kept
     finally:
         gc.enable()
     proc = subprocess.run([sys.executable, "-c", textwrap.dedent("""
         import gc
-        from rvm1 import cli
-        cli._EXECUTABLE = True
-        with cli.heavy_imports():
+        from rvm1 import verbs
+        verbs.EXECUTABLE = True
+        with verbs.heavy_imports():
             import json, fractions
         print(gc.isenabled(), gc.get_freeze_count() > 0)
     """)], capture_output=True, text=True, timeout=60)
@@ -114,7 +115,7 @@ def test_a_run_file_that_cannot_be_written_fails_the_command_with_the_reason(
 
     monkeypatch.setattr(report, "write_csv", full_disk)
     out = tmp_path / "out"
-    code = cli.main(["run", str(two_run_scenario), "--out", str(out), "--quiet"])
+    code = main(["run", str(two_run_scenario), "--out", str(out), "--quiet"])
     err = capsys.readouterr().err
     assert code == 1
     assert "No space left on device" in err and f"{failing}.csv" in err and str(out) in err

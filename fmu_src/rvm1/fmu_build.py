@@ -183,7 +183,7 @@ def build_python_fmu(params: str | Path = "cad", out_dir: str | Path | None = No
 
 def _cmd_build(args) -> int:
     """Build every requested kind for every ``--params`` set; 2 for a bad set, 1 if a build fails."""
-    from .cli import EXIT_FAILED, UsageError
+    from .verbs import EXIT_FAILED, UsageError
     kinds = {"python": ["python"], "native": ["native"], "all": ["python", "native"]}[args.kind]
     try:
         for params in args.params:
@@ -210,7 +210,7 @@ def _cmd_build(args) -> int:
 
 def register(sub) -> None:
     """The ``rvm1 build`` command (by default what ``make fmu`` builds)."""
-    from .cli import add_verb
+    from .verbs import add_verb
     from .parameters import SHIPPED_SETS
     p = add_verb(sub, "build")
     p.add_argument("--params", nargs="+", default=list(SHIPPED_SETS), metavar="SET",

@@ -169,14 +169,14 @@ def identification_report(result, data) -> str:
 
 
 def _cmd_excite(args) -> int:
-    from .cli import UsageError, _deg_vector, _finite, _load_robot
+    from .verbs import UsageError, deg_vector, finite, load_robot
     from .excitation import Limits, optimise
     from .identification import MAX_CONDITION
 
     if not 2 <= args.harmonics <= MAX_HARMONICS:
         raise UsageError(f"--harmonics: expected a whole number from 2 to {MAX_HARMONICS}, "
                          f"got {args.harmonics}")
-    frequency = float(_finite([args.frequency], "frequency", "Hz")[0])
+    frequency = float(finite([args.frequency], "frequency", "Hz")[0])
     if not frequency > 0:
         raise UsageError(f"--frequency: expected a number > 0 [Hz], got {args.frequency!r}")
     if not 1 <= args.periods <= MAX_PERIODS:
@@ -184,8 +184,8 @@ def _cmd_excite(args) -> int:
                          f"got {args.periods}")
     if args.maxiter < 1:
         raise UsageError(f"--maxiter: expected a whole number >= 1, got {args.maxiter}")
-    robot = _load_robot(args.params)
-    limits = Limits(*(_deg_vector(getattr(args, name), name.replace("_", "-"))
+    robot = load_robot(args.params)
+    limits = Limits(*(deg_vector(getattr(args, name), name.replace("_", "-"))
                       for name in ("centre_deg", "range_deg", "qd_max_deg", "qdd_max_deg")))
     for name, option in (("half_range", "range-deg"), ("qd_max", "qd-max-deg"),
                          ("qdd_max", "qdd-max-deg")):
@@ -209,7 +209,7 @@ def _cmd_excite(args) -> int:
 
 
 def _cmd_identify(args) -> int:
-    from .cli import UsageError
+    from .verbs import UsageError
     from .identification import identify
     from .identification_data import DataError
     from .identification_read import read_data
@@ -268,7 +268,7 @@ def _cmd_identify(args) -> int:
 
 def register(sub):
     """The ``excite`` and ``identify`` subcommands."""
-    from rvm1.cli import add_verb
+    from rvm1.verbs import add_verb
     p = add_verb(sub, "excite")
     p.add_argument("--out", required=True, help="scenario TOML to write, e.g. excite.toml")
     p.add_argument("--params", default="cad", help="parameter set (geometry; plant of the run)")

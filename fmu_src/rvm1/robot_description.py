@@ -254,8 +254,8 @@ def export(robot: Robot, fmt: str) -> str:
 
 def _cmd_export(args):
     from .atomic import write_text_atomic
-    from .cli import UsageError, _load_robot
-    robot = _load_robot(args.params)         # a bad set: its message, exit 2
+    from .verbs import UsageError, load_robot
+    robot = load_robot(args.params)         # a bad set: its message, exit 2
     text = export(robot, args.format)
     if args.out in (None, "-"):
         print(text, end="")
@@ -274,7 +274,7 @@ def _cmd_export(args):
 
 def register(sub):
     """The ``export-model`` subcommand."""
-    from rvm1.cli import add_verb
+    from rvm1.verbs import add_verb
     p = add_verb(sub, "export-model")
     p.add_argument("--params", default="cad",
                    help="parameter set: a shipped name (cad, solid) or a TOML file")

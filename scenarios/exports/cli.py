@@ -9,7 +9,7 @@ __all__ = ["register", "main_export"]
 
 def main_export(args) -> int:
     """Export every run; exit 0 if all were exported, 1 if some were refused, 2 on a bad file."""
-    from rvm1.cli import UsageError
+    from rvm1.verbs import UsageError
     from rvm1.native_build import NativeBuildError
 
     from .export import export_scenario
@@ -35,7 +35,7 @@ def main_export(args) -> int:
 
 def register(sub):
     """The ``export`` subcommand."""
-    from rvm1.cli import add_verb
+    from rvm1.verbs import add_verb
 
     from ..durable import releasing
     p = add_verb(sub, "export")

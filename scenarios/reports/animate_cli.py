@@ -29,7 +29,7 @@ def _check_writable(path, what: str) -> None:
 
 
 def _cmd_animate(args) -> int:
-    from rvm1.cli import EXIT_FAILED, UsageError
+    from rvm1.verbs import EXIT_FAILED, UsageError
 
     from .page import ReportError, write_html_report
     from .replay import ReplayError, read_tracks, write_animation
@@ -74,7 +74,7 @@ def _frame_rate(text: str) -> float:
 
 def register(sub):
     """The ``animate`` subcommand."""
-    from rvm1.cli import add_verb
+    from rvm1.verbs import add_verb
     p = add_verb(sub, "animate")
     p.add_argument("results", help="results folder, e.g. results/paper")
     p.add_argument("--out", help=f"GIF file, or MP4 where ffmpeg is installed "

@@ -7,7 +7,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from rvm1.cli import EXIT_FAILED, UsageError, add_verb
+from rvm1.verbs import EXIT_FAILED, UsageError, add_verb
 
 __all__ = ["EXIT_RULE", "register"]
 

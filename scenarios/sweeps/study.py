@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rvm1.cli import EXIT_FAILED, EXIT_OK
+from rvm1.verbs import EXIT_FAILED, EXIT_OK
 
 from .backend import Prepared, RunnerBackend, plant_values, point_inputs
 from .design import Sweep, SweepError, expand, load_sweep, with_samples
