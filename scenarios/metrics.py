@@ -18,6 +18,7 @@ import numpy as np
 from rvm1.controllers.signals import N
 from rvm1.kinematics import tool_position_closed_form
 from rvm1.parameters import Robot
+from rvm1.units import SIGNAL_UNITS, readable
 
 from .references import Pose
 from .spec import RunSpec
@@ -37,12 +38,6 @@ METRIC_NAMES = (
     + tuple(f"peak_torque[{i + 1}]" for i in range(N))
     + ("diverged",)
 )
-
-
-#: SI units of the signal groups (:meth:`RunResult.plot` labels its panels with them).
-_UNITS = {"q": "rad", "q_ref": "rad", "e": "rad", "rpy": "rad", "qd": "rad/s",
-          "qd_ref": "rad/s", "qdd_ref": "rad/s²", "tau": "N·m", "G": "N·m", "p": "m",
-          "p_ref": "m", "e_p": "m"}
 
 
 @dataclass
@@ -130,7 +125,7 @@ class RunResult:
             raise ValueError(f"RunResult.plot: {len(groups)} signal groups need as many axes, "
                              f"got {len(ax)}")
         for axis, group in zip(ax, groups):
-            unit, scale = _UNITS.get(group, ""), 1.0
+            unit, scale = readable(SIGNAL_UNITS.get(group, "")), 1.0
             if degrees and unit.startswith("rad"):
                 unit, scale = "deg" + unit[3:], 180 / math.pi
             count = sum(1 for n in self.signals if n.split("[")[0] == group)

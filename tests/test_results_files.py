@@ -9,8 +9,9 @@ from rvm1.cli import main as rvm1_main
 from rvm1.scenarios import ModelPlant, RunSpec, ScenarioError, run
 from rvm1.scenarios.config import loads_scenario
 from rvm1.scenarios.metrics import metrics_from_arrays
-from rvm1.scenarios.reports.results import (decimated_rows, default_record_every, read_csv, read_npz,
-                                   signal_unit, write_csv, write_npz, write_results)
+from rvm1.scenarios.reports.results import (decimated_rows, default_record_every, read_csv,
+                                            read_npz, write_csv, write_npz, write_results)
+from rvm1.units import signal_unit
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +37,8 @@ def test_decimated_csv_equals_the_full_rate_data_at_its_samples(result, tmp_path
 def test_every_csv_column_names_its_si_unit(result, tmp_path):
     path = write_csv(result, tmp_path / "r.csv", record_every=10)
     header = path.read_text(encoding="utf-8").splitlines()[0].split(",")
-    expected = {"time": "s", "q[1]": "rad", "qd[2]": "rad/s", "qdd_ref[3]": "rad/s^2",
-                "tau[4]": "N*m", "G[5]": "N*m", "p[1]": "m", "e_p[2]": "m", "rpy[3]": "rad",
+    expected = {"time": "s", "q[1]": "rad", "qd[2]": "rad/s", "qdd_ref[3]": "rad/s2",
+                "tau[4]": "N.m", "G[5]": "N.m", "p[1]": "m", "e_p[2]": "m", "rpy[3]": "rad",
                 "e[1]": "rad", "q_ref[5]": "rad", "p_ref[3]": "m"}
     for name, unit in expected.items():
         assert f"{name} [{unit}]" in header

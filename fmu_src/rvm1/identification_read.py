@@ -3,7 +3,7 @@
 Accepted files (the columns are found by name, in any order; other columns are ignored):
 
 * rvm1's own results (``rvm1 run``): ``<run>.csv`` with headers such as ``time [s]``,
-  ``q[1] [rad]``, ``qd[1] [rad/s]``, ``tau[1] [N*m]``, and the full-rate ``<run>.npz``
+  ``q[1] [rad]``, ``qd[1] [rad/s]``, ``tau[1] [N.m]``, and the full-rate ``<run>.npz``
   (keys ``time``, ``q[1]``...). Both are read by :mod:`rvm1.scenarios.reports.results`'s readers,
   the same code that reads them everywhere else. Their ``q_ref[i]``, ``qd_ref[i]``,
   ``qdd_ref[i]`` (the tracked reference) are kept: they mark a closed-loop recording and
@@ -104,7 +104,7 @@ def _missing(found, columns, path):
         hints.append(f"{name} (found {close[0]!r}?)" if close else name)
     raise DataError(f"{path}: missing column(s) {', '.join(hints)}; expected t, q1..q5, "
                     "tau1..tau5 and optionally qd1..qd5 (SI units), or rvm1's own "
-                    f"`time [s]`, `q[1] [rad]`, `tau[1] [N*m]`; header is {columns}")
+                    f"`time [s]`, `q[1] [rad]`, `tau[1] [N.m]`; header is {columns}")
 
 
 def _sniff(path: Path) -> str:

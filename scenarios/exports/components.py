@@ -30,6 +30,7 @@ from rvm1.controllers import ControllerError
 from rvm1.controllers.c_forms import C_LAWS, GRAVITY_SOURCES
 from rvm1.controllers.signals import INPUTS, SIGNALS, TAU, N
 from rvm1.fmu_interface import BY_NAME, VARIABLES, start_values, vrs
+from rvm1.units import signal_unit
 
 from ..native_loop import native_twin
 from ..spec import ScenarioError
@@ -41,8 +42,6 @@ _LTI, _PID, _CT = (C_LAWS[name].code for name in ("LTI", "PID_GRAVITY", "COMPUTE
 #: Plant parameters that are a parameter set's (not the run's q0, qd0, h_max).
 _SET_PARAMETERS = tuple(v for v in VARIABLES if v.causality == "parameter"
                         and v.group not in ("q0", "qd0", "h_max"))
-_UNITS = {"q_ref": "rad", "qd_ref": "rad/s", "qdd_ref": "rad/s2", "q": "rad", "qd": "rad/s",
-          "G": "N.m"}
 _WHAT = {"q_ref": "Reference angle", "qd_ref": "Reference velocity",
          "qdd_ref": "Reference acceleration", "q": "Measured angle", "qd": "Measured velocity",
          "G": "Gravity torque G(q) of the plant (or the model FMU)"}
@@ -269,7 +268,7 @@ _SAMPLE_DOC = ("<p>Sample-and-hold at the sample period h = {step} s: the output
 
 def reference_component(name: str, ref, step: float, duration: float, set_name: str) -> Component:
     """The scenario's joint reference on the grid, outputs ``q_ref``, ``qd_ref``, ``qdd_ref``."""
-    variables = table([(n, "output", _UNITS[n.split("[")[0]], f"{_WHAT[n.split('[')[0]]} of joint "
+    variables = table([(n, "output", signal_unit(n), f"{_WHAT[n.split('[')[0]]} of joint "
                         f"{n.split('[')[1][:-1]} (sample held over the step)") for n in _REF_NAMES])
     config, tables = _defaults(variables, step, len(ref.q))
     config["CMP_REFERENCE"] = 1
@@ -289,7 +288,7 @@ def _plant_start_values(robot=None) -> dict:
 def controller_component(name: str, law: ControllerLaw, step: float, duration: float,
                          set_name: str) -> Component:
     """The controller alone: inputs its own signals, outputs ``tau[1..5]``."""
-    rows = [(s, "input", _UNITS[s.split("[")[0]], f"{_WHAT[s.split('[')[0]]}, joint "
+    rows = [(s, "input", signal_unit(s), f"{_WHAT[s.split('[')[0]]}, joint "
              f"{s.split('[')[1][:-1]}") for s in law.inputs]
     rows += [(t, "output", "N.m", f"Joint torque {t}, held over the step", True) for t in TAU]
     rows += _law_rows(law)
@@ -346,7 +345,7 @@ def closed_loop_component(name: str, law: ControllerLaw, ref, plant_robot, q0, h
                          f"Controller torque of sample k, held over [t_k, t_k + h): {v.description}"))
         else:
             rows.append((v.name, v.causality, v.unit, v.description))
-    rows += [(n, "output", _UNITS[n.split("[")[0]], f"{_WHAT[n.split('[')[0]]} of joint "
+    rows += [(n, "output", signal_unit(n), f"{_WHAT[n.split('[')[0]]} of joint "
               f"{n.split('[')[1][:-1]}") for n in _REF_NAMES]
     rows += [(f"e[{i + 1}]", "output", "rad", f"Joint error q_ref - q of joint {i + 1}")
              for i in range(N)]

@@ -5,8 +5,9 @@ Files written into ``out``:
 * ``<run>.npz`` - every signal of :class:`RunResult` at every sample (full rate), plus
   ``time``; read it back with :func:`read_npz`;
 * ``<run>.csv`` - the same columns for people, decimated: every ``record_every``-th sample
-  and the last one; the header gives each column's unit, ``q[1] [rad]`` (SI: rad, rad/s,
-  rad/s^2, m, N*m); :func:`read_csv` returns the columns by name without the unit;
+  and the last one; the header gives each column's SI unit as FMI spells it, ``q[1] [rad]``,
+  ``tau[1] [N.m]`` (:mod:`rvm1.units`); :func:`read_csv` returns the columns by name
+  without the unit;
 * ``fig10_joint_angles.png``, ``fig12_joint_errors_234.png``, ``fig12_joint_errors_all.png``,
   ``fig13_tool_error.png`` - every run overlaid and labelled (degrees and millimetres);
 * ``summary.json`` (machine-readable, NaN written as null) and ``summary.md``; their
@@ -28,6 +29,7 @@ import numpy as np
 
 from rvm1.number_text import shown
 from rvm1.parameters import JOINT_LABELS, N_JOINTS
+from rvm1.units import signal_unit
 
 from .views import run_colour
 from ..durable import atomic_write
@@ -35,20 +37,12 @@ from ..metrics import METRIC_NAMES, RunResult
 
 __all__ = ["FIGURE_NAMES", "plain_label", "write_results", "write_run_files", "write_csv", "write_summaries",
            "write_figures", "read_csv", "write_npz", "read_npz", "csv_name", "npz_name",
-           "signal_unit", "default_record_every", "summary_rows", "summary_document"]
+           "default_record_every", "summary_rows", "summary_document"]
 
 _JOINT_LABEL = tuple(label.replace(" ", " (", 1) + ")" for label in JOINT_LABELS)   # "φ1 (waist)"
 
-#: Unit of each signal group of :class:`RunResult` (SI, ASCII so any CSV reader shows it).
-_UNITS = {"time": "s", "q_ref": "rad", "qd_ref": "rad/s", "qdd_ref": "rad/s^2", "q": "rad",
-          "qd": "rad/s", "e": "rad", "tau": "N*m", "G": "N*m", "p_ref": "m", "p": "m",
-          "e_p": "m", "rpy": "rad"}
 _UNIT_SUFFIX = re.compile(r"^(.*?) \[[^\]]*\]$")
 
-
-def signal_unit(name: str) -> str:
-    """SI unit of a recorded signal, e.g. ``"q[1]"`` -> ``"rad"``; ``""`` if unknown."""
-    return _UNITS.get(name.split("[", 1)[0], "")
 
 
 def default_record_every(step: float) -> int:
