@@ -28,7 +28,6 @@ from fmpy.validation import validate_fmu
 import rvm1
 from pinocchio_oracle import build
 from rvm1.fmu_interface import VARIABLES, start_values
-from rvm1.native_build import build_native_fmu
 
 WORKER = Path(__file__).resolve().parent / "fmu_me_worker.py"
 VERSIONS = (2, 3)
@@ -42,10 +41,12 @@ PAYLOAD = 0.5
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("me_fmus")
-    return {(s, v): build_native_fmu(params=s, out_dir=out, fmi_version=v)
-            for s in ("cad", "solid") for v in VERSIONS}
+def fmus(plant_fmus):
+    """``fmus[set, version]``: the session's native plant FMU (read-only)."""
+    class Built(dict):
+        def __missing__(self, key):
+            return plant_fmus("native", *key)
+    return Built()
 
 
 def run(tmp_path, **request) -> dict:
