@@ -39,8 +39,9 @@ def test_report_without_plotly_says_how_to_install(page, monkeypatch):
         write_html_report(page.parent, out=page.parent / "other.html")
 
 
-@pytest.fixture(scope="module")
-def browser():
+def chromium(logs=("browser",)):
+    """A headless Chromium driven by selenium, logging ``logs`` (``"performance"``: the CDP
+    network events), closed when the generator resumes; skips without Chromium."""
     if not (Path(CHROMIUM).is_file() and Path(CHROMEDRIVER).is_file()):
         pytest.skip(f"no Chromium: {CHROMIUM} / {CHROMEDRIVER} not found "
                     "(Debian: apt-get install chromium chromium-driver)")
@@ -54,12 +55,17 @@ def browser():
                 "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader",
                 f"--user-data-dir={profile}", "--window-size=1200,1600"):
         opts.add_argument(arg)
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    opts.set_capability("goog:loggingPrefs", {name: "ALL" for name in logs})
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
     driver.set_page_load_timeout(60)
     yield driver
     driver.quit()
     shutil.rmtree(profile, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    yield from chromium()
 
 
 def drawn_arm(driver):

@@ -34,7 +34,8 @@ def test_wheel_ships_c_sources_slave_parameter_sets_and_scenarios_and_builds_bot
               "rvm1/native_c/fmi2_glue.c", "rvm1/native_c/fmi3_glue.c",
               "rvm1/slave/RVM1Plant.py", "rvm1/data/cad.toml", "rvm1/data/solid.toml",
               "rvm1/scenarios/paper.toml", "rvm1/scenarios/cross.toml",
-              "rvm1/controllers/library.py"}
+              "rvm1/controllers/library.py", "rvm1/native_c/web_api.c",
+              "rvm1/scenarios/reports/live.js"}
     assert needed <= names, sorted(needed - names)
     # installed from the wheel (not this checkout), rvm1 finds its package data and builds both FMUs
     target = tmp_path / "site"

@@ -43,6 +43,14 @@ typedef struct {
     int q_col, qd_col, g_col;
 } Rvm1LoopPlant;
 
+/* One closed loop's state between calls of rvm1_loop_run (native_api.c; caller-allocated;
+ * the controller's arrays and the plant's context stay caller-owned). Here, not in
+ * native_api.c, because the page's loop (web_api.c) gives it another plant. */
+typedef struct {
+    Rvm1LoopPlant plant;
+    Rvm1Controller ctrl;
+} Rvm1Loop;
+
 /* One sample: y (the plant's output row) and tau (RVM1_NJ) are written; ref_row has
  * RVM1_REF_COLS entries; last: record only, no step. */
 RVM1_INTERNAL int rvm1_loop_sample(Rvm1Controller *c, const Rvm1LoopPlant *plant, const double *ref_row,

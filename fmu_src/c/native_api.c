@@ -76,13 +76,7 @@ RVM1_API void rvm1_inverse_dynamics_one(const Rvm1OneSample *s)
 
 /* ------------------------------------------------------------------ closed loop */
 
-/* One closed loop's state between calls of rvm1_loop_run (caller-allocated,
- * rvm1_loop_size() bytes; the controller's arrays and the FMU exchange stay caller-owned). */
-typedef struct {
-    Rvm1LoopPlant plant;
-    Rvm1Controller ctrl;
-} Rvm1Loop;
-
+/* Rvm1Loop (loop.h): rvm1_loop_size() bytes, caller-allocated. */
 RVM1_API size_t rvm1_loop_size(void) { return sizeof(Rvm1Loop); }
 
 /* The plant: the FMU instance of exchange (an Rvm1Fmi2Exchange for fmi_version 2, an

@@ -59,26 +59,38 @@ def values_array(robot: Robot, **start) -> np.ndarray:
     return values
 
 
-def _source_digest() -> str:
+def source_digest(extra=(), flags=CFLAGS) -> str:
+    """Digest of what a build of the library's sources (and ``extra``) with ``flags`` reads."""
     src = c_source_dir()
-    h = hashlib.sha256(repr(CFLAGS).encode())
-    for name in LIB_SOURCES + _HEADERS:
+    h = hashlib.sha256(repr(tuple(flags)).encode())
+    for name in LIB_SOURCES + _HEADERS + tuple(extra):
         h.update((src / name).read_bytes())
     h.update(repr([(v.name, v.vr, v.causality) for v in VARIABLES]).encode())
     return h.hexdigest()[:16]
 
 
+def write_library_sources(folder: Path, extra=()) -> None:
+    """The library's C files and headers, the ``extra`` ones of ``fmu_src/c`` and the
+    generated ``rvm1_variables.h`` (value references only: the parameter values come at
+    run time, so one build serves every set) into ``folder``."""
+    src = c_source_dir()
+    for name in LIB_SOURCES + _HEADERS + tuple(extra):
+        (folder / name).write_bytes((src / name).read_bytes())
+    (folder / "rvm1_variables.h").write_text(
+        generate_header(start_values(load("cad")), "{native-library}", "any"))
+
+
 def library_path(out_dir=None) -> Path:
     """Where the library of the current sources is (or would be) built."""
     out_dir = build_dir() if out_dir is None else Path(out_dir)
-    return out_dir / f"librvm1_native_{_source_digest()}.so"
+    return out_dir / f"librvm1_native_{source_digest()}.so"
 
 
 def build_library(out_dir=None) -> Path:
     """Compile the native library (if not built yet) and return its path.
 
-    The header of value references is generated from :data:`VARIABLES` (the parameter
-    values come at run time, so one library serves every set). Written to a temporary
+    The header of value references is generated from :data:`VARIABLES`
+    (:func:`write_library_sources`). Written to a temporary
     file and renamed, so concurrent builds (sweep workers) never see a partial file.
 
     Raises
@@ -93,13 +105,9 @@ def build_library(out_dir=None) -> Path:
     if shutil.which(compiler) is None:
         raise NativeError(f"C compiler {compiler!r} not found (set CC)")
     path.parent.mkdir(parents=True, exist_ok=True)
-    src = c_source_dir()
     with tempfile.TemporaryDirectory(prefix="rvm1_lib_") as tmp:
         tmp = Path(tmp)
-        for name in LIB_SOURCES + _HEADERS:
-            (tmp / name).write_bytes((src / name).read_bytes())
-        (tmp / "rvm1_variables.h").write_text(
-            generate_header(start_values(load("cad")), "{native-library}", "any"))
+        write_library_sources(tmp)
         binary = tmp / path.name
         cmd = [compiler, *CFLAGS, f"-I{tmp}", *(str(tmp / f) for f in LIB_SOURCES),
                "-o", str(binary), "-lm"]

@@ -8,7 +8,8 @@ inlined so that the page needs no network, gzip-compressed and base64-encoded (1
 instead of 4.8 MB; the page unpacks it with the browser's DecompressionStream, in every
 current browser); the data are decimated (about ``max_points`` samples per curve, the
 arm at about ``fps`` frames per second) and rounded far below what a screen shows, so the
-page stays mailable: about 2.3 MB for the paper scenario.
+page stays mailable: about 2.3 MB for the paper scenario. Where the WebAssembly toolchain
+is installed, the page is live (:mod:`~rvm1.scenarios.reports.live`, docs/live_page.md).
 
 Once plotly.js is unpacked the page exposes ``window.rvm1Report`` (``times``: the frame
 times [s], ``frame``: the frame shown, ``show(k)``: show frame k, ``shown``: frames shown
@@ -36,8 +37,9 @@ from rvm1.atomic import write_text_atomic
 from rvm1.number_text import shown
 from rvm1.parameters import JOINT_LABELS, N_JOINTS
 
-from .views import ANIMATION_NAME, PAGE_NAME, run_colour
+from .views import ANIMATION_NAME, PAGE_NAME, asset, run_colour
 from .replay import Track, arm_points, frame_indices, read_tracks, view_box
+from .live import live_parts, page_parts
 
 __all__ = ["ReportError", "write_html_report", "write_views", "PAGE_NAME"]
 
@@ -165,22 +167,6 @@ def _table(rows) -> str:
     return "<table>" + "".join(cells) + "</table>"
 
 
-_LOADER = """
-(async function () {
-  if (typeof DecompressionStream === 'undefined') {
-    document.getElementById('unsupported').hidden = false;
-    return;
-  }
-  const packed = atob(document.getElementById('plotly-gz').textContent);
-  const bytes = new Uint8Array(packed.length);
-  for (let i = 0; i < packed.length; i++) bytes[i] = packed.charCodeAt(i);
-  const stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream('gzip'));
-  const library = document.createElement('script');
-  library.textContent = await new Response(stream).text();
-  document.head.appendChild(library);
-  rvm1Main();
-})();
-"""
 
 _SCRIPT = """
 function rvm1Main() {
@@ -253,7 +239,7 @@ canvas.addEventListener('pointermove', ev => {
 canvas.addEventListener('wheel', ev => { ev.preventDefault(); view.zoom *= Math.exp(-ev.deltaY * 0.001); drawArm(); }, {passive: false});
 canvas.addEventListener('dblclick', () => { Object.assign(view, home); drawArm(); });
 window.addEventListener('resize', drawArm);
-for (const line of R.arm.lines) {
+function addLegend(line) {
   const entry = document.createElement('button');
   entry.className = 'entry';
   entry.dataset.name = line.name;
@@ -263,6 +249,7 @@ for (const line of R.arm.lines) {
   entry.addEventListener('click', () => report.toggle(line.name));
   legend.appendChild(entry);
 }
+R.arm.lines.forEach(addLegend);
 // The time cursor of a plot is a line laid over it, moved without a plotly redraw (a
 // relayout of the three plots cost ~0.3 s a frame); placed from the plot's own x axis.
 const cursors = plotIds.map(id => {
@@ -337,27 +324,11 @@ play.addEventListener('click', () => {
   requestAnimationFrame(step);
 });
 report.show(0);
+if (typeof rvm1Live === 'function')   // the live page (live.js)
+  rvm1Live(R, report, {drawArm, addLegend}).catch(err => { byId('live-status').textContent = String(err); });
 }
 """
 
-_STYLE = """
-body { font-family: system-ui, sans-serif; margin: 0 auto; padding: 0 1em 1.5em; max-width: 1100px; color: #222; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; display: block; overflow-x: auto; }
-th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; }
-th:first-child, td:first-child { text-align: left; }
-#controls { display: flex; flex-wrap: wrap; gap: 0.4em 1em; align-items: center; padding: 0.5em 0; position: sticky;
-            top: 0; z-index: 20; background: #fff; border-bottom: 1px solid #ddd; }
-#slider { flex: 1; min-width: 0; }
-.plot { position: relative; }
-.cursor { position: absolute; left: 0; width: 0; border-left: 1px solid #444; pointer-events: none;
-          z-index: 10; will-change: transform; }
-.note { color: #555; font-size: 0.9em; }
-#arm { height: 440px; touch-action: none; cursor: grab; }
-#arm-legend { display: flex; flex-wrap: wrap; gap: 0.3em 1em; font-size: 0.85em; flex-basis: 100%; }
-#arm-legend .entry { border: none; background: none; padding: 0; cursor: pointer; font: inherit; }
-#arm-legend .entry.off { opacity: 0.35; }
-#arm-legend .swatch { display: inline-block; width: 1.6em; height: 0.3em; margin: 0 0.4em 0.2em 0; vertical-align: middle; }
-"""
 
 
 def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int = 600,
@@ -410,24 +381,25 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
     title = html.escape(summary.get("title", "rvm1 run"))
     body = "".join(f"<h2>{titles[k]}</h2><div id='{k}' class='plot'></div>" for k in plots)
     data = _inline_json(payload)
+    live_section, live_data, live_js = page_parts(live_parts(tracks, summary["runs"]), _inline_json)
     page = (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
         "<meta name='viewport' content='width=device-width, initial-scale=1'>"
-        f"<title>{title}</title><style>{_STYLE}</style></head><body>"
+        f"<title>{title}</title><style>{asset('page.css')}</style></head><body>"
         "<p id='unsupported' hidden>This browser cannot unpack the page's plotting library "
         "(it lacks DecompressionStream); open the page in a current browser.</p>"
         f"<h1>{title}</h1><p class='note'>Scenario <code>{html.escape(summary.get('scenario', ''))}"
         "</code>. Zoom by dragging, double-click to reset; click a legend entry to hide or "
         "show that run in every panel. The slider moves the arm and the time cursor.</p>"
-        f"{_table(summary['runs'])}"
+        f"{_table(summary['runs'])}{live_section}"
         "<h2>The arm (reference as the grey ghost)</h2>"
         "<div id='controls'><button id='play'>▶ play</button>"
         f"<input id='slider' type='range' min='0' max='{len(idx) - 1}' value='0' step='1'>"
         "<span id='time'></span><div id='arm-legend'></div></div><div id='arm'></div>"
         f"{body}"
         f"<script type='application/json' id='rvm1-data'>{data}</script>"
-        f"<script type='application/gzip+base64' id='plotly-gz'>{packed}</script>"
-        f"<script>{_SCRIPT}{_LOADER}</script></body></html>")
+        f"<script type='application/gzip+base64' id='plotly-gz'>{packed}</script>{live_data}"
+        f"<script>{_SCRIPT}{live_js}{asset('loader.js')}</script></body></html>")
     path = Path(out) if out else folder / PAGE_NAME
     write_text_atomic(path, page)
     return path

@@ -48,11 +48,14 @@ class Track:
         The run's plant parameter set (its geometry places the links).
     table : dict[str, ndarray (K,)]
         The run's CSV columns (``time``, ``q[i]``, ``q_ref[i]``, ``e[i]``, ``e_p[k]`` ...).
+    spec : RunSpec or None
+        The run's settings where at hand (a run just made; the live page repeats it).
     """
 
     name: str
     robot: Robot
     table: dict
+    spec: object = None
 
     @property
     def time(self) -> np.ndarray:
@@ -151,7 +154,7 @@ def tracks_from_results(results) -> list[Track]:
         if r.time.size:
             params = r.spec.plant_params
             robot = params if isinstance(params, Robot) else load(params)
-            tracks.append(Track(r.name, robot, r.table()))
+            tracks.append(Track(r.name, robot, r.table(), r.spec))
     return tracks
 
 

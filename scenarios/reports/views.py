@@ -1,7 +1,10 @@
 """What the views of a results folder share: the runs' colours (a run has the same colour in
-the figures, the replay and the browser report) and the views' file names."""
+the figures, the replay and the browser report), the views' file names and the browser
+report's static files."""
 
-__all__ = ["ANIMATION_NAME", "PAGE_NAME", "COLOURS", "run_colour"]
+from importlib import resources
+
+__all__ = ["ANIMATION_NAME", "PAGE_NAME", "COLOURS", "asset", "run_colour"]
 
 #: The replay (rvm1.scenarios.reports.replay) and the browser report (rvm1.scenarios.reports.page).
 ANIMATION_NAME = "replay.gif"
@@ -26,3 +29,9 @@ def run_colour(k: int) -> str:
     hue = (j * _GOLDEN_ANGLE / 360.0 + 0.62) % 1.0
     r, g, b = colorsys.hls_to_rgb(hue, (0.30, 0.50, 0.70)[j % 3], 1.0)
     return "#" + "".join(f"{round(c * 255):02x}" for c in (r, g, b))
+
+
+def asset(name: str) -> str:
+    """Text of a static file of the browser report (package data beside this module:
+    ``page.css``, ``loader.js``, ``live.js``)."""
+    return (resources.files(__package__) / name).read_text(encoding="utf-8")
