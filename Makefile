@@ -4,7 +4,8 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 # `make run` installs what running needs (runtime + the report page's plotly); `make test`
-# adds the test extras (Pinocchio, MuJoCo, selenium, Dask: about 1 GB more).
+# adds the test extras (Pinocchio, MuJoCo, selenium, Dask: about 1 GB more) and the live
+# page's WebAssembly toolchain (web: ziglang, ~100 MB), whose page tests/test_live_page.py runs.
 RUN_STAMP := $(VENV)/.installed-run
 STAMP := $(VENV)/.installed
 # setuptools' notice that an editable install imports from the checkout (it is the point
@@ -22,7 +23,7 @@ $(RUN_STAMP): pyproject.toml
 	touch $(RUN_STAMP)
 
 $(STAMP): $(RUN_STAMP)
-	$(PIP) install -e ".[test,sweep,report]"
+	$(PIP) install -e ".[test,sweep,report,web]"
 	touch $(STAMP)
 
 test: $(STAMP)

@@ -112,7 +112,9 @@ def test_changed_kp1_gives_rvm1_runs_numbers_with_no_network_request(browser, pa
     text = text[:text.index('[[run]]\nname = "solid"')]
     (tmp_path / "kp.toml").write_text(text)
     expected = read_npz(rvm1_run(tmp_path / "kp.toml", tmp_path / "kp") / "cad.npz")
-    set_field(browser, "live-Kp-1", 30)
+    kp1 = browser.find_element("id", "live-Kp-1")          # typed, as a person would
+    kp1.clear()
+    kp1.send_keys("30")
     last, q, _ = press_run(browser)
     assert np.abs(q - joint_columns(expected, "q")).max() < 1e-12
     assert np.abs(q - joint_columns(cad, "q")).max() > 1e-3        # the gain did change the run
@@ -154,6 +156,7 @@ def test_page_inverse_kinematics_is_rvm1s(browser, paper_page, rng):
             assert np.abs(np.array(page_q) - pose_joints(robot, pose, elbow)).max() < 1e-12
 
 
+@pytest.mark.slow
 def test_a_bad_field_is_named_on_the_page(browser, paper_page):
     open_live(browser, paper_page)
     set_field(browser, "live-payload", "-1")
@@ -173,3 +176,17 @@ def test_without_the_toolchain_the_page_is_static_and_says_how(tmp_path, monkeyp
     folder, _ = paper_results(tmp_path / "paper", step=1e-3 / 2)
     text = write_html_report(folder).read_text(encoding="utf-8")
     assert "pip install &#x27;rvm1[web]&#x27;" in text and "rvm1-wasm" not in text
+
+
+def test_a_failed_compile_names_the_command_and_the_page_stays_static(tmp_path, monkeypatch):
+    import rvm1.wasm_build
+    from rvm1.scenarios.reports.live import live_parts
+    from rvm1.scenarios.reports.replay import tracks_from_results
+    from results_fixture import paper_results
+    monkeypatch.setattr(rvm1.wasm_build, "toolchain", lambda: [sys.executable, "-c", "raise SystemExit(3)"])
+    with pytest.raises(rvm1.wasm_build.WasmBuildError, match="compiling the WebAssembly module failed"):
+        rvm1.wasm_build.build_wasm(tmp_path / "build")
+    monkeypatch.setattr(rvm1.wasm_build, "wasm_path", lambda out_dir=None: tmp_path / "absent.wasm")
+    _, results = paper_results(tmp_path / "paper", step=5e-4)
+    parts = live_parts(tracks_from_results(results), [])
+    assert parts["data"] is None and "could not be made" in parts["note"]

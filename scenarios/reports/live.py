@@ -83,7 +83,7 @@ def _set_label(robot, sets: dict) -> str:
 
 def live_runs(tracks) -> tuple[list, dict, list]:
     """The runs the page can repeat, the parameter sets by label and the notes on the others."""
-    from rvm1.scenarios.loop import _prepare
+    from rvm1.scenarios.loop import _prepare     # the run's setup, as rvm1 run makes it
 
     sets = {name: values_array(load(name)).tolist() for name in SHIPPED_SETS}
     runs, notes = [], []
