@@ -275,5 +275,8 @@ live.run = function () {
 byId('live-go').addEventListener('click', live.run);
 form.addEventListener('submit', ev => { ev.preventDefault(); live.run(); });
 report.live = live;
+// A short run first: V8 runs new WebAssembly code unoptimised and compiles the functions
+// that turn out hot again, optimised; so the first press is not the slow one.
+try { run(Object.assign(setup(), {duration: 0.2})); } catch (err) { /* the press will say */ }
 status.textContent = 'ready';
 }
