@@ -190,3 +190,31 @@ def test_a_failed_compile_names_the_command_and_the_page_stays_static(tmp_path, 
     _, results = paper_results(tmp_path / "paper", step=5e-4)
     parts = live_parts(tracks_from_results(results), [])
     assert parts["data"] is None and "could not be made" in parts["note"]
+
+
+@pytest.mark.slow
+def test_every_law_with_a_gain_vector_runs_in_the_page_as_in_rvm1_run(browser, tmp_path):
+    """PID + G (integral state, G of the controller's model), computed torque with another
+    set's model (inverse dynamics in C) and LQR, each against its npz to 1e-12 rad."""
+    needs_toolchain()
+    text = PAPER.read_text()
+    text = text[:text.index("[[run]]")].replace("duration = 1.5", "duration = 0.3")
+    text = text[:text.index("[controller_params]")] + text[text.index("[initial]"):]   # each law's defaults
+    text += ('[[run]]\nname = "pid"\ncontroller = "pid_gravity"\nplant_params = "cad"\n'
+             'controller_model = "solid"\n[run.controller_params]\nKi = [5, 5, 5, 5, 1]\n\n'
+             '[[run]]\nname = "ct"\ncontroller = "computed_torque"\nplant_params = "solid"\n'
+             'controller_model = "cad"\n\n'
+             '[[run]]\nname = "lqr"\ncontroller = "lqr"\nplant_params = "cad"\n')
+    (tmp_path / "laws.toml").write_text(text)
+    folder = rvm1_run(tmp_path / "laws.toml", tmp_path / "laws")
+    page = folder / "index.html"
+    open_live(browser, page)
+    assert browser.execute_script("return Array.from(document.getElementById('live-run').options)"
+                                  ".map(o => o.text);") == ["pid", "ct", "lqr"]
+    for k, name in enumerate(("pid", "ct", "lqr")):
+        browser.execute_script("const s = document.getElementById('live-run'); s.value = arguments[0];"
+                               "s.dispatchEvent(new Event('change'));", str(k))
+        last, q, _ = press_run(browser)
+        expected = joint_columns(read_npz(folder / f"{name}.npz"), "q")
+        assert last["rc"] == 0 and q.shape == expected.shape, name
+        assert np.abs(q - expected).max() < 1e-12, name
