@@ -20,7 +20,6 @@ from __future__ import annotations
 import base64
 import html
 
-from rvm1.controllers.c_forms import GRAVITY_SOURCES, c_form, gain_vector
 from rvm1.controllers.signals import N
 from rvm1.fmu_interface import BY_NAME
 from rvm1.native import values_array
@@ -54,6 +53,7 @@ def _why_not(spec) -> str:
 
 def _controller(spec, system, sampled) -> dict | str:
     """The page's controller entry, or why there is none."""
+    from rvm1.controllers.c_forms import GRAVITY_SOURCES, c_form, gain_vector   # python-control
     form = c_form(system, sampled.discrete)
     if form is None or not form.law.gains:
         return f"controller {spec.controller!r} has no C law with a gain vector"
