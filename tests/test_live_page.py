@@ -195,7 +195,8 @@ def test_a_failed_compile_names_the_command_and_the_page_stays_static(tmp_path, 
 @pytest.mark.slow
 def test_every_law_with_a_gain_vector_runs_in_the_page_as_in_rvm1_run(browser, tmp_path):
     """PID + G (integral state, G of the controller's model), computed torque with another
-    set's model (inverse dynamics in C) and LQR, each against its npz to 1e-12 rad."""
+    set's model (inverse dynamics in C), LQR and PD + G, each against its npz to 1e-12 rad;
+    PD + G on another plant than its model set takes the model's G."""
     needs_toolchain()
     text = PAPER.read_text()
     text = text[:text.index("[[run]]")].replace("duration = 1.5", "duration = 0.3")
@@ -204,17 +205,29 @@ def test_every_law_with_a_gain_vector_runs_in_the_page_as_in_rvm1_run(browser, t
              'controller_model = "solid"\n[run.controller_params]\nKi = [5, 5, 5, 5, 1]\n\n'
              '[[run]]\nname = "ct"\ncontroller = "computed_torque"\nplant_params = "solid"\n'
              'controller_model = "cad"\n\n'
-             '[[run]]\nname = "lqr"\ncontroller = "lqr"\nplant_params = "cad"\n')
+             '[[run]]\nname = "lqr"\ncontroller = "lqr"\nplant_params = "cad"\n\n'
+             '[[run]]\nname = "pd"\ncontroller = "pd_gravity"\nplant_params = "cad"\ncontroller_model = "cad"\n')
     (tmp_path / "laws.toml").write_text(text)
     folder = rvm1_run(tmp_path / "laws.toml", tmp_path / "laws")
     page = folder / "index.html"
     open_live(browser, page)
     assert browser.execute_script("return Array.from(document.getElementById('live-run').options)"
-                                  ".map(o => o.text);") == ["pid", "ct", "lqr"]
-    for k, name in enumerate(("pid", "ct", "lqr")):
+                                  ".map(o => o.text);") == ["pid", "ct", "lqr", "pd"]
+    for k, name in enumerate(("pid", "ct", "lqr", "pd")):
         browser.execute_script("const s = document.getElementById('live-run'); s.value = arguments[0];"
                                "s.dispatchEvent(new Event('change'));", str(k))
         last, q, _ = press_run(browser)
         expected = joint_columns(read_npz(folder / f"{name}.npz"), "q")
         assert last["rc"] == 0 and q.shape == expected.shape, name
         assert np.abs(q - expected).max() < 1e-12, name
+    # pd's G came from the plant (the same set as its model); on another plant (solid with
+    # a payload: another G) it is the cad model's, as rvm1 run sets the controller up
+    browser.execute_script("const s = document.getElementById('live-set'); s.value = 'solid';"
+                           "s.dispatchEvent(new Event('change'));")
+    set_field(browser, "live-payload", 0.5)
+    _, q, _ = press_run(browser)
+    spec = load_scenario(tmp_path / "laws.toml").runs[3].replace(plant_params=load("solid").replace(payload=0.5))
+    expected, plant_g = run(spec), run(spec.replace(controller_model=None))
+    assert expected.status == "ok" and plant_g.status == "ok"
+    assert np.abs(q - joint_columns(expected.signals, "q")).max() < 1e-12
+    assert np.abs(q - joint_columns(plant_g.signals, "q")).max() > 1e-6

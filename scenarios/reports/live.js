@@ -102,6 +102,16 @@ function run(setup) {
   const q0 = base.q0 || R1.qi;
   for (let j = 0; j < N; j++) { values[vr.q0[j]] = q0[j]; values[vr.qd0[j]] = 0.0; }
   const ctrl = base.controller, nv = values.length;
+  // A law that takes the plant's G takes its model's G once the plant is another set (as
+  // rvm1 run sets the controller up: gravity from the plant only for the same set).
+  const modelValues = ctrl.model_set === null ? values : L.sets[ctrl.model_set];
+  const plantValues = L.sets[setup.set].slice();
+  plantValues[vr.m_payload] = setup.payload;
+  let gravity = ctrl.gravity, usesModel = ctrl.uses_model;
+  if (gravity === L.gravity_sources.input && !plantValues.every((x, i) => x === modelValues[i])) {
+    gravity = L.gravity_sources.model;
+    usesModel = true;
+  }
   const lay = W.malloc(5 * 4);
   W.rvm1_web_layout(lay);
   const [nOut, qCol, , pCol] = heap(Int32Array, lay, 5);
@@ -117,13 +127,12 @@ function run(setup) {
     heap(Float64Array, P.ref, R1.ref.length).set(R1.ref);
     if (W.rvm1_web_set_plant(P.loop, P.plant, P.values, P.msg, 1024) !== 0) throw new Error('plant: ' + text());
     let model = 0;
-    if (ctrl.uses_model) {
-      const mv = ctrl.model_set === null ? values : L.sets[ctrl.model_set];
-      heap(Float64Array, P.modelValues, nv).set(mv);
+    if (usesModel) {
+      heap(Float64Array, P.modelValues, nv).set(modelValues);
       if (W.rvm1_params_init(P.model, P.modelValues, P.msg, 1024) !== 0) throw new Error('controller model: ' + text());
       model = P.model;
     }
-    if (W.rvm1_loop_set_gains(P.loop, ctrl.law, P.gains, ctrl.vector.length, ctrl.integral, ctrl.gravity,
+    if (W.rvm1_loop_set_gains(P.loop, ctrl.law, P.gains, ctrl.vector.length, ctrl.integral, gravity,
                               model, R1.h) !== 0) throw new Error('controller: refused by the C law');
     const t0 = performance.now();
     const rc = W.rvm1_loop_run(P.loop, P.ref, n, 0, n + 1, L.block, R1.h, base.divergence_limit, nOut,

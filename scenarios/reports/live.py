@@ -138,8 +138,9 @@ def live_parts(tracks, summary_rows) -> dict:
     except WasmBuildError as exc:
         return {"data": None, "wasm": None, "note": f"The live page could not be made: {exc}"}
     recorded = {r["name"]: {k: r.get(k) for k in _METRICS} for r in summary_rows}
+    from rvm1.controllers.c_forms import GRAVITY_SOURCES
     data = {"runs": runs, "sets": sets, "vr": _vrs(), "recorded": recorded, "block": BLOCK,
-            "waist_column": WAIST_COLUMN}
+            "waist_column": WAIST_COLUMN, "gravity_sources": GRAVITY_SOURCES}
     return {"data": data, "wasm": wasm, "note": "; ".join(notes)}
 
 
