@@ -220,6 +220,14 @@ def test_every_law_with_a_gain_vector_runs_in_the_page_as_in_rvm1_run(browser, t
         expected = joint_columns(read_npz(folder / f"{name}.npz"), "q")
         assert last["rc"] == 0 and q.shape == expected.shape, name
         assert np.abs(q - expected).max() < 1e-12, name
+    # lqr's gain is designed from its plant's set: another plant is refused, naming why
+    browser.execute_script("const s = document.getElementById('live-run'); s.value = '2';"
+                           "s.dispatchEvent(new Event('change'));"
+                           "document.getElementById('live-set').value = 'solid';")
+    browser.find_element("id", "live-go").click()
+    assert "designed from its plant's set" in browser.find_element("id", "live-status").text
+    browser.execute_script("const s = document.getElementById('live-run'); s.value = '3';"
+                           "s.dispatchEvent(new Event('change'));")
     # pd's G came from the plant (the same set as its model); on another plant (solid with
     # a payload: another G) it is the cad model's, as rvm1 run sets the controller up
     browser.execute_script("const s = document.getElementById('live-set'); s.value = 'solid';"

@@ -252,6 +252,9 @@ function setup() {
     for (let j = 0; j < g.n; j++) gains[g.offset + j] = num('live-' + g.name + '-' + (j + 1));
   const payload = num('live-payload'), move = num('live-move');
   if (!(payload >= 0)) throw new Error('payload mass: expected a number >= 0 kg');
+  if (r.controller.designed_on_plant && (setSel.value !== r.plant_set || payload !== L.sets[r.plant_set][L.vr.m_payload]))
+    throw new Error('parameter set and payload: run ' + r.name + "'s gain is designed from its plant's set, " +
+                    'which rvm1 run would design again for another plant; the page cannot');
   if (!(move > 0)) throw new Error('move duration: expected a number > 0 s');
   return {run: +runSel.value, set: setSel.value, payload, gains, move_time: move, duration: r.duration,
           final: {position: [0, 1, 2].map(i => num('live-end-' + i)), rpy_deg: r.final.rpy_deg}};

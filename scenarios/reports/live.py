@@ -83,6 +83,7 @@ def _set_label(robot, sets: dict) -> str:
 
 def live_runs(tracks) -> tuple[list, dict, list]:
     """The runs the page can repeat, the parameter sets by label and the notes on the others."""
+    from rvm1.controllers.c_forms import C_LAWS
     from rvm1.scenarios.loop import _prepare     # the run's setup, as rvm1 run makes it
 
     sets = {name: values_array(load(name)).tolist() for name in SHIPPED_SETS}
@@ -98,6 +99,9 @@ def live_runs(tracks) -> tuple[list, dict, list]:
             notes.append(f"run {track.name!r}: {why}")
             continue
         ctrl["model_set"] = None if spec.controller_model is None else _set_label(model, sets)
+        # lqr's gain is designed from its model set: with the plant's set as its model, the
+        # page cannot change the plant without the design rvm1 run would make again
+        ctrl["designed_on_plant"] = ctrl["law"] == C_LAWS["STATE_FEEDBACK"].code and ctrl["model_set"] is None
         runs.append({
             "name": track.name, "plant_set": _set_label(plant, sets), "controller": ctrl,
             "q0": None if spec.q0 is None else [float(x) for x in q0],
