@@ -8,8 +8,9 @@ inlined so that the page needs no network, gzip-compressed and base64-encoded (1
 instead of 4.8 MB; the page unpacks it with the browser's DecompressionStream, in every
 current browser); the data are decimated (about ``max_points`` samples per curve, the
 arm at about ``fps`` frames per second) and rounded far below what a screen shows, so the
-page stays mailable: about 2.3 MB for the paper scenario (2.4 MB live). Where the WebAssembly toolchain
-is installed, the page is live (:mod:`~rvm1.scenarios.reports.live`, docs/live_page.md).
+page stays mailable: about 2.3 MB for the paper scenario (2.4 MB live). Where the
+WebAssembly toolchain is installed, the page is live (:mod:`~rvm1.scenarios.reports.live`,
+docs/live_page.md).
 
 Once plotly.js is unpacked the page exposes ``window.rvm1Report`` (``times``: the frame
 times [s], ``frame``: the frame shown, ``show(k)``: show frame k, ``shown``: frames shown
