@@ -27,7 +27,7 @@ $(STAMP): $(RUN_STAMP)
 	touch $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 fmu: $(RUN_STAMP)
 	$(PY) build/build_fmus.py
