@@ -77,6 +77,7 @@ def test_instrumental_variables_remove_the_closed_loop_bias(closed_loop):
     assert np.max(np.abs(r.iv.value - true_base)) < 0.015 * scale
 
 
+@pytest.mark.slow          # its fixture simulates the closed-loop recording
 def test_closed_loop_needs_the_reference(closed_loop):
     _, data = closed_loop
     plain = JointData(data.t, data.q, data.tau, None, "plain.csv")

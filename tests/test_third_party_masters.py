@@ -42,9 +42,10 @@ AS_MASTER = {"libcosim": {"master": "jacobi"}, "ecos": {"master": "jacobi"},
              "fmpy": {"master": "jacobi", "zero_start": True}}
 
 needs = {"libcosim": "libcosimpy", "ecos": "ecospy", "fmpy": "fmpy"}
-pytestmark = pytest.mark.skipif(
+# every test here exports a scenario and starts other people's masters in subprocesses
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(
     any(importlib.util.find_spec(m) is None for m in needs.values()),
-    reason="needs libcosimpy, ecospy (+tbb) and fmpy (pip install -e '.[test]')")
+    reason="needs libcosimpy, ecospy (+tbb) and fmpy (pip install -e '.[test]')")]
 
 
 def _run_q(spec):
@@ -106,7 +107,6 @@ def test_short_ssp_runs_as_exported_within_the_one_step_delay(short, tool):
         assert 0 < diff <= JACOBI_BOUND, (name, diff)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("tool", ["libcosim", "ecos", "fmpy"])
 def test_paper_ssps_run_as_exported_within_the_documented_figure(paper, tool):
     specs, out = paper
@@ -121,7 +121,6 @@ def test_paper_ssps_run_as_exported_within_the_documented_figure(paper, tool):
         assert np.abs(q - expected[_at_points(time, spec.step, expected)]).max() <= EXACT
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("tool, version", [("libcosim", 2), ("ecos", 2), ("ecos", 3)])
 def test_paper_closed_loop_fmus_reproduce_rvm1_run_in_other_masters(paper, tool, version):
     specs, out = paper
@@ -174,7 +173,6 @@ def test_libcosim_applies_the_component_binding_by_itself(short, tmp_path):
     assert diff <= JACOBI_BOUND
 
 
-@pytest.mark.slow
 def test_plant_fmus_fall_like_the_python_model_in_libcosim_and_ecos(tmp_path):
     """The native plant FMU alone (FMI 2.0 in libcosim, 2.0 and 3.0 in ecos), built as the
     exporter builds it (defaults: the paper cad run's start pose, at rest), tau = 0: the
