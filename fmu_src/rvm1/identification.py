@@ -1,11 +1,14 @@
 """Identification of a parameter set from joint data: base parameters, then a consistent set.
 
 1. **Base parameters** (:mod:`rvm1.base_parameters`) by least squares on the stacked base
-   regressor ``W pi_base = tau`` of filtered data (:mod:`rvm1.identification_data`):
-   ordinary (OLS), then weighted (WLS, Gautier's scheme: each joint's rows divided by
-   that joint's residual standard deviation from OLS). Standard deviations from the
-   covariance ``sigma² (WᵀW)⁻¹``, inflated by the residuals' integrated autocorrelation
-   time (the smoothing filter correlates neighbouring samples).
+   regressor ``W pi_base = tau`` of filtered data (:mod:`rvm1.identification_data`: the
+   regressor from Savitzky-Golay derivatives, then it and the torques through the same
+   parallel low-pass and decimation): ordinary (OLS), then weighted (WLS, Gautier's
+   scheme: each joint's rows divided by that joint's residual standard deviation from
+   OLS). Standard deviations from the covariance ``sigma² (WᵀW)⁻¹``, inflated by the
+   residuals' integrated autocorrelation time (the parallel filter correlates
+   neighbouring samples). The regressor is computed once; the validation's predictions
+   are its products with each set's base parameters.
 2. **Excitation check**: the condition number of W with unit-norm columns; above
    ``max_condition`` the data are refused, naming the base parameters that span the
    weak directions (the right singular vectors of the small singular values).
@@ -29,7 +32,10 @@ import scipy.linalg
 
 from .base_parameters import BaseParameters, base_parameters
 from .identification_consistent import SolveResult, solve
-from .identification_data import DataError, Filtered, JointData, auto_window, filtered
+from .identification_estimators import BaseEstimate, estimate_base, estimate_base_iv
+from .identification_terms import Terms, check_identifiable
+from .identification_data import (PARALLEL_FACTOR, DataError, Filtered, JointData, auto_window,
+                                  filtered, parallel, spectrum)
 from .parameters import LINK_NAMES, N_JOINTS, Robot
 from .regressor import (N_LINK_PARAMS, link_from_block, parameters_from_robot,
                         regressor, robot_from_parameters)
@@ -48,126 +54,17 @@ MIN_HELD_OUT = 20
 _SCALE_FLOOR = {"m": 0.1, "mc": 0.01, "I": 1e-3, "f": 0.01}
 
 
-@dataclass
-class BaseEstimate:
-    """A least-squares estimate of the base parameters.
-
-    Attributes
-    ----------
-    value, sd : ndarray, shape (r,)
-        Estimate and standard deviation (units of :data:`rvm1.regressor.PARAMETER_UNITS`).
-    cov : ndarray, shape (r, r)
-    method : str
-        ``"ols"`` or ``"wls"``.
-    residual_rms : ndarray, shape (5,)
-        RMS torque residual per joint [N·m].
-    """
-
-    value: np.ndarray
-    sd: np.ndarray
-    cov: np.ndarray
-    method: str
-    residual_rms: np.ndarray
-
-
 def stack(robot: Robot, base: BaseParameters, f: Filtered, coulomb_velocity=None):
     """Base regressor and torques of filtered data: W (5K, r), y (5K,) (joint-major rows)."""
     Y = base.reduce(regressor(robot, f.q, f.qd, f.qdd, coulomb_velocity))
     return Y.transpose(1, 0, 2).reshape(-1, base.n_base), f.tau.T.reshape(-1)
 
 
-def _autocorrelation_time(r, max_lag):
-    """1 + 2 sum of the autocorrelation of r up to max_lag (>= 1)."""
-    r = r - r.mean()
-    var = r @ r
-    if var == 0:
-        return 1.0
-    rho = [r[:-k] @ r[k:] / var for k in range(1, min(max_lag, len(r) - 1) + 1)]
-    return max(1.0, 1.0 + 2.0 * float(np.sum(rho)))
-
-
-def estimate_base(W, y, method: str = "wls", correlation_lag: int = 0) -> BaseEstimate:
-    """OLS or WLS estimate of the base parameters (module doc).
-
-    Parameters
-    ----------
-    W : ndarray, shape (5K, r)
-        Stacked base regressor, joint-major rows (joint 1's K rows first).
-    y : ndarray, shape (5K,)
-        Torques in the same order [N·m].
-    method : {"ols", "wls"}
-    correlation_lag : int
-        Largest lag [samples] over which residuals are taken as correlated (the filter
-        window); 0 treats them as independent.
-    """
-    if method not in ("ols", "wls"):
-        raise ValueError(f"method: expected 'ols' or 'wls', got {method!r}")
-    rows, r = W.shape
-    K = rows // N
-    pi, *_ = np.linalg.lstsq(W, y, rcond=None)
-    res = (y - W @ pi).reshape(N, K)
-    weights = np.ones(N)
-    if method == "wls":
-        sigma_j = np.sqrt(np.sum(res ** 2, axis=1) / max(K - r / N, 1.0))
-        weights = 1.0 / np.where(sigma_j > 0, sigma_j, sigma_j[sigma_j > 0].min()
-                                 if np.any(sigma_j > 0) else 1.0)
-        w = np.repeat(weights, K)
-        pi, *_ = np.linalg.lstsq(W * w[:, None], y * w, rcond=None)
-        res = (y - W @ pi).reshape(N, K)
-    wres = res * weights[:, None]
-    s2 = float(np.sum(wres ** 2) / max(rows - r, 1))
-    if not s2 > 0:
-        raise DataError("the torques are fitted exactly (residual 0: all-zero or constant "
-                        "torques?); no uncertainty can be estimated from them")
-    inflation = max(_autocorrelation_time(wres[j], correlation_lag) for j in range(N)) \
-        if correlation_lag else 1.0
-    Ww = W * np.repeat(weights, K)[:, None]
-    cov = s2 * inflation * np.linalg.pinv(Ww.T @ Ww)
-    return BaseEstimate(pi, np.sqrt(np.diag(cov)), cov, method,
-                        np.sqrt(np.mean(res ** 2, axis=1)))
-
-
-def estimate_base_iv(W, Z, y, correlation_lag: int = 0) -> BaseEstimate:
-    """Instrumental-variable estimate of the base parameters (closed-loop data).
-
-    In a closed loop the torque is computed from the *measured* angles, so the noise of
-    the regressor W (built from them) is correlated with the torque and least squares is
-    biased. ``Z`` is the same regressor built from signals that follow the motion but
-    carry none of its measurement noise (here the tracked reference, which the loop does
-    not feed back into): ``pi = (Zᵀ W)⁻¹ Zᵀ y`` (Janot, Vandanjon & Gautier's IDIM-IV uses
-    a simulated model output as Z; the reference is the simplest such instrument). Rows
-    are weighted per joint by the inverse residual standard deviation of a first IV pass,
-    as WLS does. Covariance ``s² (ZᵀW)⁻¹ ZᵀZ (WᵀZ)⁻¹`` (weighted), inflated like
-    :func:`estimate_base`'s.
-    """
-    rows, r = W.shape
-    K = rows // N
-    weights = np.ones(N)
-    for _ in range(2):
-        w = np.repeat(weights, K)
-        Ww, Zw, yw = W * w[:, None], Z * w[:, None], y * w
-        A = Zw.T @ Ww
-        pi = np.linalg.solve(A, Zw.T @ yw)
-        res = (y - W @ pi).reshape(N, K)
-        sigma_j = np.sqrt(np.sum(res ** 2, axis=1) / max(K - r / N, 1.0))
-        if not np.all(sigma_j > 0):
-            raise DataError("the torques are fitted exactly (residual 0: all-zero or constant "
-                            "torques?); no uncertainty can be estimated from them")
-        new = 1.0 / sigma_j
-        if np.allclose(new, weights):
-            break
-        weights = new
-    wres = res * weights[:, None]
-    s2 = float(np.sum(wres ** 2) / max(rows - r, 1))
-    inflation = max(_autocorrelation_time(wres[j], correlation_lag) for j in range(N)) \
-        if correlation_lag else 1.0
-    A_inv = np.linalg.inv(A)
-    cov = s2 * inflation * A_inv @ (Zw.T @ Zw) @ A_inv.T
-    return BaseEstimate(pi, np.sqrt(np.diag(cov)), cov, "iv", np.sqrt(np.mean(res ** 2, axis=1)))
-
-
-def excitation(W, base: BaseParameters, max_condition: float = MAX_CONDITION):
+def excitation(W, base: BaseParameters, max_condition: float = MAX_CONDITION, extra=()):
     """Condition number of W with unit columns, and the base parameters of weak directions.
+
+    ``extra`` names W's columns beyond the base parameters (optional model terms,
+    :mod:`rvm1.identification_terms`).
 
     Returns
     -------
@@ -176,10 +73,10 @@ def excitation(W, base: BaseParameters, max_condition: float = MAX_CONDITION):
         Base parameters (``"b7 = YZ2"``) with a large share (> 0.3 in magnitude) in a
         right singular vector whose singular value is below ``s_max / max_condition``.
     """
+    labels = [f"b{k + 1} = {name}" for k, name in enumerate(base.names)] + list(extra)
     norms = np.linalg.norm(W, axis=0)
     if np.any(norms == 0):
-        return np.inf, [f"b{k + 1} = {base.names[k]} (never excited)"
-                        for k in np.flatnonzero(norms == 0)]
+        return np.inf, [f"{labels[k]} (never excited)" for k in np.flatnonzero(norms == 0)]
     Wn = W / norms
     ev, V = np.linalg.eigh(Wn.T @ Wn)           # squared singular values, ascending
     s = np.sqrt(np.maximum(ev, 0.0))[::-1]
@@ -188,7 +85,7 @@ def excitation(W, base: BaseParameters, max_condition: float = MAX_CONDITION):
     weak = []
     for k in np.flatnonzero(s < s[0] / max_condition):
         for j in np.flatnonzero(np.abs(Vt[k]) > 0.3):
-            label = f"b{j + 1} = {base.names[j]}"
+            label = labels[j]
             if label not in weak:
                 weak.append(label)
     return cond, weak
@@ -257,10 +154,16 @@ class Identification:
     prior: Robot | None = None
     #: The instrumental-variable estimate (closed-loop data), else None.
     iv: BaseEstimate | None = None
+    #: Optional model terms identified beside the set (:mod:`rvm1.identification_terms`).
+    terms: Terms = field(default_factory=Terms)
+    #: Their values given the written set, and standard deviations, shapes (len(terms),).
+    term_values: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    term_sd: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def estimate(self) -> BaseEstimate:
-        """The base estimate the full set was fitted to: IV for closed loop, else WLS."""
+        """The estimate the full set was fitted to: IV for closed loop, else WLS (base
+        parameters, then the optional terms)."""
         return self.iv or self.wls
 
     @property
@@ -270,10 +173,11 @@ class Identification:
 
 
 def identify(data: JointData, prior: Robot, *, window: float | None = None, polyorder: int = 4,
-             torque_hold: bool = False, max_condition: float = MAX_CONDITION,
+             torque_hold: float = 0.0, max_condition: float = MAX_CONDITION,
              prior_weight: float = 1e-3, coulomb_velocity: float | None = None,
              name: str = "identified", checks: bool = True,
-             holdout: float = HOLDOUT, closed_loop: bool = False) -> Identification:
+             holdout: float = HOLDOUT, closed_loop: bool = False,
+             cutoff: float | None = None, terms: Terms | None = None) -> Identification:
     """Identify a physically consistent parameter set from joint data.
 
     Parameters
@@ -284,8 +188,11 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
         Geometry, gravity and Coulomb velocity scale of the arm, and the prior for the
         directions the torques do not determine.
     window, polyorder, torque_hold
-        Filter settings (:func:`rvm1.identification_data.filtered`); window None chooses it
-        from the motion's bandwidth (:func:`rvm1.identification_data.auto_window`).
+        Derivative filter settings (:func:`rvm1.identification_data.filtered`); window None
+        chooses it from the spectrum (:func:`rvm1.identification_data.auto_window`).
+    cutoff : float, optional
+        Cut-off of the parallel filter [Hz] (:func:`rvm1.identification_data.parallel`);
+        default :data:`~rvm1.identification_data.PARALLEL_FACTOR` x the motion's bandwidth.
     max_condition : float
         Refuse data whose column-normalised base regressor is worse conditioned.
     prior_weight : float
@@ -302,6 +209,9 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
         The torques were computed by a controller from the measured angles: estimate the
         base parameters by instrumental variables (:func:`estimate_base_iv`) with the
         recording's tracked reference as instruments (``data.reference`` required).
+    terms : Terms, optional
+        Rotor inertias and torque offsets to identify beside the set
+        (:mod:`rvm1.identification_terms`); refused if the torques cannot tell them apart.
 
     Raises
     ------
@@ -311,94 +221,142 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
         unidentifiable).
     """
     from .identification_checks import check_recording
-    base = base_parameters(prior)
-    window_from = "given"
-    if window is None:
-        window, window_from = auto_window(data, polyorder), "from the bandwidth"
-    f = filtered(data, window, polyorder, torque_hold)
-    if checks:
-        check_recording(data, f, predict(prior, f), prior.name)
+    if not 0 <= holdout < 1:
+        raise ValueError(f"holdout: expected a share from 0 to below 1, got {holdout!r}")
     if closed_loop and data.reference is None:
         raise DataError(f"{data.source}: closed-loop identification needs the tracked "
                         "reference (columns q_ref, qd_ref, qdd_ref, as rvm1's recordings have) "
                         "for its instruments")
-    f_ref = None
+    base = base_parameters(prior)
+    terms = terms or Terms()
+    check_identifiable(terms, prior, base)
+    v_c = prior.coulomb_velocity if coulomb_velocity is None else coulomb_velocity
+    template = prior if coulomb_velocity is None else prior.replace(coulomb_velocity=v_c)
+    spec = spectrum(data)
+    window_from = "given"
+    if window is None:
+        window, window_from = auto_window(data, polyorder, spec), "from the spectrum"
+    cutoff_from = "given"
+    if cutoff is None:
+        cutoff, cutoff_from = PARALLEL_FACTOR * spec.bandwidth, "from the bandwidth"
+    f = filtered(data, window, polyorder, torque_hold)
+    Wf = _base_regressor(template, base, f)
+    pi_prior = base.K @ parameters_from_robot(template)
+    if checks:
+        check_recording(data, f, Wf @ pi_prior, prior.name)
+    Wf = np.concatenate([Wf, terms.columns(f.qdd)], axis=2)
+    Zf = None
     if closed_loop:
         keep = np.searchsorted(data.t, f.t)
-        f_ref = Filtered(f.t, *(x[keep] for x in data.reference), f.tau)
-    if not 0 <= holdout < 1:
-        raise ValueError(f"holdout: expected a share from 0 to below 1, got {holdout!r}")
+        ref = Filtered(f.t, *(x[keep] for x in data.reference), f.tau)
+        Zf = np.concatenate([_base_regressor(template, base, ref), terms.columns(ref.qdd)],
+                            axis=2)
     lag = int(round(window / data.dt))
-    f_all = f
-    f, f_test = _split(f, holdout, lag)
-    W, y = stack(prior, base, f, coulomb_velocity)
-    if f_ref is not None:
-        f_ref, _ = _split(f_ref, holdout, lag)
-        Z, _ = stack(prior, base, f_ref, coulomb_velocity)
-    if len(f.t) < 3 * base.n_base:
-        raise DataError(f"{data.source}: too short: {len(f.t)} filtered samples for "
-                        f"{base.n_base} base parameters (need at least {3 * base.n_base})")
-    cond, weak = excitation(W, base, max_condition)
+    fs = 1.0 / data.dt
+    train, test = _split(len(f.t), holdout, lag)
+
+    def part(sl):
+        """Parallel-filtered, decimated regressor (K', 5, r), torques (K', 5), instruments."""
+        out = parallel(fs, cutoff, Wf[sl], f.tau[sl], *(() if Zf is None else (Zf[sl],)))
+        return out[0], out[1], (out[2] if Zf is not None else None), out[-1]
+
+    Wt, taut, Zt, decimation = part(train)
+    n_est = base.n_base + len(terms)
+    if len(taut) < 3 * n_est:
+        raise DataError(f"{data.source}: too short: {len(taut)} samples after filtering and "
+                        f"decimation by {decimation} for {n_est} parameters (need at least "
+                        f"{3 * n_est}); record longer")
+    W, y = _joint_major(Wt), taut.T.reshape(-1)
+    cond, weak = excitation(W, base, max_condition, [f"{name} ({text})" for name, text in
+                                                     zip(terms.names, terms.descriptions)])
     if not cond <= max_condition:
         raise DataError(
             f"{data.source}: weak excitation: the base regressor's condition number is "
             f"{cond:.4g} (limit {max_condition:g}); left unidentifiable: {', '.join(weak)}. "
             "Record a richer motion (e.g. `rvm1 excite`) moving every joint")
+    # residuals stay correlated over the parallel filter's impulse response
+    corr_lag = max(1, int(round(2 * fs / (cutoff * decimation))))
     try:
-        ols = estimate_base(W, y, "ols", lag)
-        wls = estimate_base(W, y, "wls", lag)
-        iv = estimate_base_iv(W, Z, y, lag) if f_ref is not None else None
+        ols = estimate_base(W, y, "ols", corr_lag)
+        wls = estimate_base(W, y, "wls", corr_lag)
+        iv = estimate_base_iv(W, _joint_major(Zt), y, corr_lag) if Zt is not None else None
     except DataError as exc:
         raise DataError(f"{data.source}: {exc}") from None
-    v_c = prior.coulomb_velocity if coulomb_velocity is None else coulomb_velocity
-    template = prior if coulomb_velocity is None else prior.replace(coulomb_velocity=v_c)
-    pi, cov, share, solve_result = consistent_parameters(base, iv or wls, template,
-                                                         prior_weight)
+    est = iv or wls
+    r = base.n_base
+    pi, cov, share, solve_result = consistent_parameters(
+        base, BaseEstimate(est.value[:r], est.sd[:r], est.cov[:r, :r], est.method,
+                           est.residual_rms), template, prior_weight)
+    # the terms given the written set: their conditional mean under the estimate's
+    # covariance (the consistent fit minimised over them in closed form)
+    C = est.cov
+    term_values = est.value[r:] + C[r:, :r] @ np.linalg.lstsq(C[:r, :r], base.K @ pi
+                                                               - est.value[:r], rcond=None)[0]
     robot = robot_from_parameters(
         pi, template, name=name, provenance="identified",
         description=f"identified from {data.source} ({len(data.t)} samples); base parameters "
                     f"by {'IV (closed loop)' if iv else 'WLS'}, full set physically consistent, "
                     f"prior set {prior.name}")
-    validation = {"training": _fit_errors(f, robot, template)}
-    if f_test is not None:
-        validation["held-out"] = _fit_errors(f_test, robot, template)
-    validation["samples"] = {"training": len(f.t), "held-out": 0 if f_test is None
-                             else len(f_test.t), "filtered": len(f_all.t)}
+    sets = {"identified": np.concatenate([base.K @ pi, term_values]),
+            "prior": np.concatenate([pi_prior, np.zeros(len(terms))])}
+    validation = {"training": _fit_errors(Wt, taut, sets)}
+    n_test = 0
+    if test is not None:
+        We, taue, _, _ = part(test)
+        validation["held-out"] = _fit_errors(We, taue, sets)
+        n_test = len(taue)
+    validation["samples"] = {"training": len(taut), "held-out": n_test, "filtered": len(f.t)}
     return Identification(base, ols, wls, cond, pi, cov, share, robot, len(data.t), solve_result,
                           {"window": window, "window_from": window_from,
                            "polyorder": polyorder, "torque_hold": torque_hold,
+                           "cutoff": cutoff, "cutoff_from": cutoff_from,
+                           "decimation": decimation, "bandwidth": spec.bandwidth,
                            "prior": prior.name, "prior_weight": prior_weight,
                            "coulomb_velocity": v_c, "holdout": holdout,
-                           "closed_loop": closed_loop}, validation, template, iv)
+                           "closed_loop": closed_loop}, validation, template, iv,
+                          terms, term_values, est.sd[r:])
 
 
+#: Samples per block of the regressor (bounds its memory: about 100 kB a sample).
+_CHUNK = 4096
 
 
-def _split(f: Filtered, holdout: float, gap: int):
-    """Training and held-out parts of filtered samples (the end held out), ``gap`` samples
-    apart so that no filter window spans both; the held-out part None for holdout 0."""
-    if holdout == 0:
-        return f, None
-    k = int(round(len(f.t) * (1 - holdout)))
-
-    def part(sl):
-        return Filtered(f.t[sl], f.q[sl], f.qd[sl], f.qdd[sl], f.tau[sl])
-    if len(f.t) - k - gap < MIN_HELD_OUT:
-        raise DataError(f"too short to hold out {holdout:g} of the recording for validation "
-                        f"({max(len(f.t) - k - gap, 0)} samples after the filter's gap, need "
-                        f"{MIN_HELD_OUT}); record longer or pass --holdout 0")
-    return part(slice(0, k)), part(slice(k + gap, len(f.t)))
-
-
-def _fit_errors(f: Filtered, robot: Robot, prior: Robot) -> dict:
-    """Relative RMS torque error per joint (RMS of predicted minus measured over RMS of
-    measured, filtered torques) of the identified and of the prior set."""
-    rms = np.sqrt(np.mean(f.tau ** 2, axis=0))
-    out = {}
-    for label, r in (("identified", robot), ("prior", prior)):
-        err = np.sqrt(np.mean((predict(r, f) - f.tau) ** 2, axis=0))
-        out[label] = err / np.where(rms > 0, rms, 1.0)
+def _base_regressor(robot: Robot, base: BaseParameters, f: Filtered) -> np.ndarray:
+    """Base regressor of filtered samples, (K, 5, r), computed in blocks of samples."""
+    out = np.empty((len(f.t), N, base.n_base))
+    for k in range(0, len(f.t), _CHUNK):
+        sl = slice(k, k + _CHUNK)
+        out[sl] = base.reduce(regressor(robot, f.q[sl], f.qd[sl], f.qdd[sl]))
     return out
+
+
+def _joint_major(Y):
+    """(K, 5, r) -> (5K, r), joint 1's K rows first (the order of :func:`stack`)."""
+    return Y.transpose(1, 0, 2).reshape(-1, Y.shape[2])
+
+
+def _split(n: int, holdout: float, gap: int):
+    """Training and held-out slices of ``n`` filtered samples (the end held out), ``gap``
+    samples apart so that no derivative window spans both; the held-out one None for
+    holdout 0. Each part is parallel-filtered on its own, so that filter mixes none."""
+    if holdout == 0:
+        return slice(0, n), None
+    k = int(round(n * (1 - holdout)))
+    if n - k - gap < MIN_HELD_OUT:
+        raise DataError(f"too short to hold out {holdout:g} of the recording for validation "
+                        f"({max(n - k - gap, 0)} samples after the filter's gap, need "
+                        f"{MIN_HELD_OUT}); record longer or pass --holdout 0")
+    return slice(0, k), slice(k + gap, n)
+
+
+def _fit_errors(W, tau, sets: dict) -> dict:
+    """Relative RMS torque error per joint (RMS of predicted minus measured over RMS of
+    measured torques, both parallel-filtered) of each set's base parameters.
+
+    W (K, 5, r), tau (K, 5); sets ``{label: pi_base}``."""
+    rms = np.sqrt(np.mean(tau ** 2, axis=0))
+    return {label: np.sqrt(np.mean((W @ pb - tau) ** 2, axis=0)) / np.where(rms > 0, rms, 1.0)
+            for label, pb in sets.items()}
 
 
 def predict(robot: Robot, f: Filtered) -> np.ndarray:

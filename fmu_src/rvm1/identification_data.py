@@ -9,17 +9,25 @@ The signals (read from a file by :mod:`rvm1.identification_read`; SI units):
 ``tau1`` .. ``tau5``        joint torques [N·m] (motor torque at the joint, after gearing)
 ==========================  ================================================
 
-Derivatives are taken with a Savitzky-Golay filter (``scipy.signal.savgol_filter``, a
-local polynomial fit of ``polyorder`` over ``window`` samples): qd and qdd from q, or
-qdd from qd when velocities are recorded. The torques are passed through the same
-smoothing filter ("parallel filtering"), so the filter's lag and gain act alike on both
-sides of ``tau = Y pi`` and the torque noise is reduced in the same band. The first and
-last half-windows are dropped (the filter is not centred there).
+Two filters, as Gautier (1997) prescribes:
 
-``torque_hold=True`` is for a torque *command* held constant from ``t_k`` to ``t_k+1``
-(a zero-order hold, as in the project's co-simulation): the acceleration a centred
-filter sees at ``t_k`` is the mean of the accelerations just before and after ``t_k``,
-which the mean of the two held torques ``(tau_{k-1} + tau_k) / 2`` produces.
+1. **Derivatives** by a Savitzky-Golay filter (``scipy.signal.savgol_filter``, a local
+   polynomial fit of ``polyorder`` over ``window`` samples): qd and qdd from q, or qdd
+   from qd when velocities are recorded. Its cut-off is wide (at least
+   :data:`CUTOFF_FACTOR` x the motion's bandwidth) so that it hardly distorts the motion:
+   the regressor is non-linear in q, qd, so no filter on q commutes with it. The first and
+   last half-windows are dropped (the filter is not centred there).
+2. **Parallel filter and decimation** (:func:`parallel`): the columns of the regressor and
+   the torques pass through the same narrow zero-phase low-pass (:data:`PARALLEL_FACTOR` x
+   the bandwidth) and are then decimated. ``tau = Y pi`` is linear, so this filter keeps
+   it exact while it removes the noise of the derivatives and the torques above the
+   motion's band; decimation drops the samples that the narrow band made redundant.
+
+``torque_hold`` is for a torque *command* held constant for ``h`` seconds from each
+sample (a zero-order hold, as in the project's co-simulation, where ``h`` is the
+simulation step): the smooth torque the motion follows lags the held one by ``h / 2``, so
+the torques are interpolated ``h / 2`` back (linearly between samples; for ``h`` = one
+sample interval this is the mean ``(tau_{k-1} + tau_k) / 2``).
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ from .parameters import N_JOINTS
 from scipy.signal import savgol_filter
 
 __all__ = ["DataError", "JointData", "Filtered", "check", "filtered", "resample", "bandwidth",
-           "auto_window"]
+           "auto_window", "parallel", "Spectrum"]
 
 N = N_JOINTS
 #: Relative deviation of any sample interval from the median that counts as non-uniform.
@@ -133,7 +141,11 @@ def resample(data: JointData) -> JointData:
 
 @dataclass
 class Filtered:
-    """Filtered samples ready for the regressor: t (K,); q, qd, qdd, tau (K, 5)."""
+    """Filtered samples ready for the regressor: t (K,); q, qd, qdd, tau (K, 5).
+
+    ``tau`` is the recorded torque (after the hold correction), not smoothed: the parallel
+    filter (:func:`parallel`) smooths it together with the regressor.
+    """
 
     t: np.ndarray
     q: np.ndarray
@@ -141,10 +153,14 @@ class Filtered:
     qdd: np.ndarray
     tau: np.ndarray
 
+    def part(self, sl) -> "Filtered":
+        """The samples of a slice."""
+        return Filtered(self.t[sl], self.q[sl], self.qd[sl], self.qdd[sl], self.tau[sl])
+
 
 def filtered(data: JointData, window: float = 0.05, polyorder: int = 4,
-             torque_hold: bool = False) -> Filtered:
-    """Savitzky-Golay smoothing and derivatives (module doc).
+             torque_hold: float = 0.0) -> Filtered:
+    """Savitzky-Golay derivatives and the hold correction of the torques (module doc).
 
     Parameters
     ----------
@@ -153,8 +169,9 @@ def filtered(data: JointData, window: float = 0.05, polyorder: int = 4,
         Filter window [s]; rounded to an odd number of samples (at least polyorder + 2).
     polyorder : int
         Degree of the local polynomial.
-    torque_hold : bool
-        Torques are commands held over each sample interval (module doc).
+    torque_hold : float or bool
+        Duration [s] each torque sample was held (zero-order hold); True means one sample
+        interval, 0 or False a measured torque.
     """
     dt = data.dt
     n = max(int(round(window / dt)), polyorder + 2)
@@ -167,34 +184,61 @@ def filtered(data: JointData, window: float = 0.05, polyorder: int = 4,
     def sg(x, deriv=0):
         return savgol_filter(x, n, polyorder, deriv=deriv, delta=dt, axis=0, mode="interp")
 
+    hold = dt if torque_hold is True else float(torque_hold)
     tau = data.tau
-    if torque_hold:
+    if hold:
+        back = min(hold / (2 * dt), 1.0)         # share of an interval to go back
         tau = tau.copy()
-        tau[1:] = 0.5 * (data.tau[1:] + data.tau[:-1])
+        tau[1:] = data.tau[1:] - back * (data.tau[1:] - data.tau[:-1])
     if data.qd is None:
         q, qd, qdd = sg(data.q), sg(data.q, 1), sg(data.q, 2)
     else:
         q, qd, qdd = sg(data.q), sg(data.qd), sg(data.qd, 1)
     keep = slice(n // 2 + 1, len(data.t) - n // 2)
-    return Filtered(data.t[keep], q[keep], qd[keep], qdd[keep], sg(tau)[keep])
+    return Filtered(data.t[keep], q[keep], qd[keep], qdd[keep], tau[keep])
 
 
-#: Cut-off over motion bandwidth (Gautier's rule of thumb: 5 to 10; the upper end recovered
-#: the base parameters best on the synthetic recordings of docs/identification.md).
+#: Least derivative-filter cut-off over motion bandwidth (Gautier's rule: 5 to 10).
 CUTOFF_FACTOR = 10.0
+#: Parallel-filter cut-off over motion bandwidth: passes the whole motion, little above.
+PARALLEL_FACTOR = 2.0
+#: Samples per period of the parallel filter's cut-off kept by the decimation.
+SAMPLES_PER_CUTOFF = 20.0
+#: Order of the parallel filter (Butterworth, applied forwards and backwards).
+PARALLEL_ORDER = 8
 #: A spectral line counts as motion where its power exceeds the noise floor this much ...
 SIGNAL_OVER_FLOOR = 1e3
 #: ... and this share of the strongest line (noise-free data have no floor).
 DYNAMIC_RANGE = 1e-10
+#: The signal stands out of the noise where its power exceeds the floor this much.
+SIGNAL_OVER_NOISE = 10.0
 
 
-def bandwidth(data: JointData) -> float:
-    """Highest frequency of the recorded motion [Hz], over the joints.
+@dataclass(frozen=True)
+class Spectrum:
+    """What the recording's spectrum says about filtering.
 
-    Per joint, the power spectrum of the angles (mean and trend removed, a Blackman-Harris
-    window, whose sidelobes sit 92 dB down); the noise floor is the median power above a
-    quarter of the sampling rate, and the bandwidth the highest frequency whose power
-    exceeds :data:`SIGNAL_OVER_FLOOR` times it and :data:`DYNAMIC_RANGE` of the peak.
+    Attributes
+    ----------
+    bandwidth : float
+        Highest frequency of the motion [Hz] (:func:`bandwidth`).
+    clean_to : float
+        Highest frequency at which the differentiated signal (q, or qd if recorded) still
+        stands :data:`SIGNAL_OVER_NOISE` above its noise floor [Hz]: below it a wider
+        derivative band adds more signal than noise.
+    """
+
+    bandwidth: float
+    clean_to: float
+
+
+def spectrum(data: JointData) -> Spectrum:
+    """Bandwidth and clean band of a recording (see :class:`Spectrum`).
+
+    Per joint, the power spectrum of the differentiated signal (mean and trend removed, a
+    Blackman-Harris window, whose sidelobes sit 92 dB down); the noise floor is the median
+    power above a quarter of the sampling rate; the bandwidth the highest frequency whose
+    power exceeds :data:`SIGNAL_OVER_FLOOR` times it and :data:`DYNAMIC_RANGE` of the peak.
     """
     from scipy.signal import detrend, get_window
     fs = 1.0 / data.dt
@@ -202,30 +246,63 @@ def bandwidth(data: JointData) -> float:
     win = get_window("blackmanharris", n)
     freq = np.fft.rfftfreq(n, data.dt)
     high = freq > fs / 4
-    best = 0.0
-    for j in range(data.q.shape[1]):
-        P = np.abs(np.fft.rfft(detrend(data.q[:, j]) * win)) ** 2
+    x = data.q if data.qd is None else data.qd
+    band, clean = 0.0, 0.0
+    for j in range(x.shape[1]):
+        P = np.abs(np.fft.rfft(detrend(x[:, j]) * win)) ** 2
         floor = float(np.median(P[high])) if np.any(high) else 0.0
         level = max(SIGNAL_OVER_FLOOR * floor, DYNAMIC_RANGE * float(P.max()), 1e-300)
         above = np.flatnonzero(P[1:] > level) + 1
         if above.size:
-            best = max(best, float(freq[above[-1]]))
-    if best == 0.0:
+            band = max(band, float(freq[above[-1]]))
+            clear = np.flatnonzero(P[1:] <= SIGNAL_OVER_NOISE * floor)
+            clean = max(clean, float(freq[clear[0]]) if clear.size else fs / 2)
+    if band == 0.0:
         raise DataError(f"{data.source}: no motion found in the angles' spectrum (every "
                         "joint at rest or noise only); cannot choose a filter window")
-    return best
+    return Spectrum(band, max(clean, band))
 
 
-def auto_window(data: JointData, polyorder: int) -> float:
-    """Savitzky-Golay window [s] whose -3 dB cut-off is CUTOFF_FACTOR x the bandwidth.
+def bandwidth(data: JointData) -> float:
+    """Highest frequency of the recorded motion [Hz], over the joints (:func:`spectrum`)."""
+    return spectrum(data).bandwidth
 
-    Schafer (2011, "What is a Savitzky-Golay filter?"): a window of 2M + 1 samples and
-    degree N has its -3 dB point near ``(N + 1) / (3.2 M - 4.6)`` of the Nyquist
-    frequency; solved for M at ``f_c = CUTOFF_FACTOR x bandwidth(data)``. At least
-    ``polyorder + 2`` samples, at most a quarter of the record.
+
+def auto_window(data: JointData, polyorder: int, spec: Spectrum | None = None) -> float:
+    """Savitzky-Golay window [s] of the derivative filter, chosen from the spectrum.
+
+    Its -3 dB cut-off is the wider of :data:`CUTOFF_FACTOR` x the bandwidth (Gautier's
+    rule: the filter must not distort the motion) and the band where the signal stands
+    out of its noise (:attr:`Spectrum.clean_to`; on clean data a wider band only removes
+    distortion). Schafer (2011, "What is a Savitzky-Golay filter?"): a window of
+    2M + 1 samples and degree N has its -3 dB point near ``(N + 1) / (3.2 M - 4.6)`` of
+    the Nyquist frequency, solved for M. At least ``polyorder + 2`` samples, at most a
+    quarter of the record.
     """
+    spec = spec or spectrum(data)
     fs = 1.0 / data.dt
-    fc = min(CUTOFF_FACTOR * bandwidth(data), 0.45 * fs)
+    fc = min(max(CUTOFF_FACTOR * spec.bandwidth, spec.clean_to), 0.45 * fs)
     M = ((polyorder + 1) * fs / (2 * fc) + 4.6) / 3.2
     n = min(max(2 * int(round(M)) + 1, polyorder + 2), len(data.t) // 4)
     return n / fs
+
+
+def parallel(fs: float, cutoff: float, *signals):
+    """Parallel filter and decimation (module doc) of arrays sampled at ``fs`` [Hz].
+
+    Each array (time on axis 0) passes through the same zero-phase Butterworth low-pass
+    of order :data:`PARALLEL_ORDER` at ``cutoff`` [Hz] (``scipy.signal.sosfiltfilt``,
+    odd extension at the ends: a linear map, so a linear relation between the arrays
+    holds after it exactly), then every d-th sample is kept, d the largest whole number
+    with :data:`SAMPLES_PER_CUTOFF` samples per cut-off period. Returns the arrays and d.
+    A cut-off at or above 0.45 fs filters nothing.
+    """
+    from scipy.signal import butter, sosfiltfilt
+    if cutoff >= 0.45 * fs:
+        return (*signals, 1)
+    sos = butter(PARALLEL_ORDER, cutoff, fs=fs, output="sos")
+    d = max(1, int(fs / (SAMPLES_PER_CUTOFF * cutoff)))
+    n = len(signals[0])
+    pad = min(3 * (2 * len(sos) + 1) * 10, n - 1)
+    out = [sosfiltfilt(sos, x, axis=0, padlen=pad)[::d] for x in signals]
+    return (*out, d)

@@ -5,10 +5,17 @@ The commands' output files are written atomically (temporary file, then rename).
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
-import numpy as np
+# The identification's linear algebra is small (a few thousand rows by 39 to 60 columns):
+# OpenBLAS's threads cost more than they give, 25x on a loaded 2-core machine (a 200 x 60 QR:
+# 0.5 ms on one thread, 12 ms on two). Set before numpy loads, i.e. when the verb runs
+# from the command line; a caller that imported numpy first keeps its own setting.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 from .number_text import exact
 from .atomic import write_text_atomic
@@ -100,7 +107,19 @@ def identified_toml(result) -> str:
     for k, formula in enumerate(result.base.formulas()):
         unit = PARAMETER_UNITS[PARAMETER_NAMES.index(result.base.names[k])]
         lines.append(f"#   {formula}  =  {w.value[k]:.6g} ± {w.sd[k]:.2g} {unit}")
+    lines += _term_lines(result, "#   ")
     return text + "\n".join(lines) + "\n"
+
+
+def _term_lines(result, indent) -> list:
+    """The optional model terms (rotor inertia, offsets) with their uncertainty."""
+    t = result.terms
+    if not len(t):
+        return []
+    return ([f"{indent[:-2]}model terms beside the set (the parameter format and the plant "
+             "carry none of them; given the set above, ± 1 sigma):"]
+            + [f"{indent}{name} ({text}) = {v:.6g} ± {sd:.2g} {unit}" for name, text, v, sd, unit
+               in zip(t.names, t.descriptions, result.term_values, result.term_sd, t.units)])
 
 
 #: Most harmonics ``rvm1 excite`` optimises: the optimiser's grid (120 samples a period)
@@ -124,16 +143,21 @@ def identification_report(result, data) -> str:
     lines = [f"# Identification of {result.robot.name}", "",
              f"- recording: {data.source}, {len(data.t)} samples at {1 / data.dt:.6g} Hz",
              f"- columns: {data.columns or 't, q, tau' + (', qd' if data.qd is not None else '')}",
-             f"- filter: Savitzky-Golay window {st['window']:.4g} s ({st['window_from']}), "
-             f"degree {st['polyorder']}"
-             + (", torque held (zero-order hold)" if st["torque_hold"] else ""),
-             f"- samples after filtering: {v['samples']['filtered']}; training "
+             f"- motion bandwidth {st['bandwidth']:.4g} Hz; derivatives: Savitzky-Golay window "
+             f"{st['window']:.4g} s ({st['window_from']}), degree {st['polyorder']}"
+             + (f", torque held {_hold_text(st['torque_hold'], data.dt)}"
+                if st["torque_hold"] else ""),
+             f"- parallel filter (regressor and torques): Butterworth cut-off {st['cutoff']:.4g} Hz "
+             f"({st['cutoff_from']}), zero phase; decimated by {st['decimation']}",
+             f"- samples after the derivative filter: {v['samples']['filtered']}; after "
+             f"decimation training "
              f"{v['samples']['training']}, held out (the end of the recording) "
              f"{v['samples']['held-out']}",
              f"- condition number of the base regressor: {result.condition_number:.4g}",
              f"- base parameters by {result.estimate.method.upper()}"
              + (" (closed loop: instruments from the tracked reference)" if result.iv else ""),
-             "", "## Torque fit (relative RMS error per joint, filtered torques)", "",
+             *_term_lines(result, "  - "),
+             "", "## Torque fit (relative RMS error per joint, parallel-filtered torques)", "",
              "| part | set | " + " | ".join(f"joint {j + 1}" for j in range(N_JOINTS)) + " |",
              "|---|---|" + "---|" * 5]
     for part in ("training", "held-out"):
@@ -166,6 +190,11 @@ def identification_report(result, data) -> str:
             lines.append(f"| {link.name}.{key} | {old:.6g} | {new:.6g} | {change} | {s} | {by} |")
     lines.append("")
     return "\n".join(lines)
+
+
+def _hold_text(hold, dt) -> str:
+    """How long the torques were held, for the report."""
+    return f"one sample ({dt:.4g} s)" if hold is True else f"{float(hold):.4g} s"
 
 
 def _cmd_excite(args) -> int:
@@ -216,16 +245,23 @@ def _cmd_identify(args) -> int:
     from .parameters import ParameterError, load, loads
 
     import math
-    window = None
-    if args.window != "auto":
-        try:
-            window = float(args.window)
-        except ValueError:
-            raise UsageError(f"--window: expected auto or a duration > 0 [s], got "
-                             f"{args.window!r}") from None
+    auto = {}
+    for option, text, unit in (("--window", args.window, "a duration > 0 [s]"),
+                               ("--cutoff", args.cutoff, "a frequency > 0 [Hz]")):
+        auto[option] = None
+        if text != "auto":
+            try:
+                auto[option] = float(text)
+            except ValueError:
+                raise UsageError(f"{option}: expected auto or {unit}, got {text!r}") from None
+            if not (math.isfinite(auto[option]) and auto[option] > 0):
+                raise UsageError(f"{option}: expected auto or {unit}, got {auto[option]!r}")
+    window = auto["--window"]
+    hold = args.torque_held
+    if hold is not True and hold is not False and not (math.isfinite(hold) and hold > 0):
+        raise UsageError(f"--torque-held: expected a hold time > 0 [s] or nothing (one sample "
+                         f"interval), got {hold!r}")
     for option, value, ok, want in (
-            ("--window", 1.0 if window is None else window, lambda v: math.isfinite(v) and v > 0,
-             "auto or a duration > 0 [s]"),
             ("--polyorder", args.polyorder, lambda v: 1 <= v <= 10, "a whole number from 1 to 10"),
             ("--max-condition", args.max_condition, lambda v: v >= 1, "a number >= 1"),
             ("--prior-weight", args.prior_weight, lambda v: math.isfinite(v) and v > 0,
@@ -237,13 +273,20 @@ def _cmd_identify(args) -> int:
                                                   and args.coulomb_velocity > 0):
         raise UsageError(f"--coulomb-velocity: expected a velocity > 0 [rad/s], got "
                          f"{args.coulomb_velocity!r}")
+    from .identification_terms import Terms
+    try:
+        terms = Terms(tuple(args.rotor_inertia or ()), tuple(args.torque_offset or ()))
+    except ValueError as exc:
+        raise UsageError(f"--rotor-inertia / --torque-offset: {str(exc).split(': ', 1)[1]}") \
+            from None
     try:
         prior = load(args.prior)
         data = read_data(args.data, resample=args.resample)
         print(f"{args.data}: {len(data.t)} samples at {1 / data.dt:.6g} Hz; columns "
               f"{data.columns}", file=sys.stderr)
         result = identify(data, prior, window=window, polyorder=args.polyorder,
-                          torque_hold=args.torque_held, max_condition=args.max_condition,
+                          torque_hold=hold, max_condition=args.max_condition,
+                          cutoff=auto["--cutoff"], terms=terms,
                           prior_weight=args.prior_weight, coulomb_velocity=args.coulomb_velocity,
                           name=args.name or Path(args.out).stem, checks=not args.skip_checks,
                           holdout=args.holdout, closed_loop=args.closed_loop)
@@ -295,11 +338,18 @@ def register(sub):
     p.add_argument("--prior", default="cad",
                    help="geometry and prior for what torques cannot determine (cad, solid, TOML)")
     p.add_argument("--window", default="auto",
-                   help="Savitzky-Golay window [s], or auto: its cut-off 10x the motion's "
-                        "bandwidth (default)")
+                   help="Savitzky-Golay window of the derivatives [s], or auto: its cut-off at "
+                        "least 10x the motion's bandwidth, wider where the signal stands out "
+                        "of its noise (default)")
+    p.add_argument("--cutoff", default="auto",
+                   help="cut-off of the parallel filter on regressor and torques [Hz], or "
+                        "auto: 2x the motion's bandwidth (default)")
     p.add_argument("--polyorder", type=int, default=4, help="Savitzky-Golay degree")
-    p.add_argument("--torque-held", action="store_true",
-                   help="tau is a command held from each sample to the next (zero-order hold)")
+    p.add_argument("--torque-held", nargs="?", type=float, const=True, default=False,
+                   metavar="SECONDS",
+                   help="tau is a command held for SECONDS from each sample (zero-order hold; "
+                        "default one sample interval); rvm1's own runs hold it for the "
+                        "simulation step")
     p.add_argument("--max-condition", type=float, default=1e3,
                    help="refuse data whose base regressor is worse conditioned")
     p.add_argument("--prior-weight", type=float, default=1e-3, help="weight of the prior term")
@@ -309,6 +359,12 @@ def register(sub):
                    help="torques computed by a controller from the measured angles: "
                         "instrumental variables with the recorded reference (q_ref, qd_ref, "
                         "qdd_ref) as instruments")
+    p.add_argument("--rotor-inertia", nargs="+", type=int, metavar="J",
+                   help="also identify the rotor (armature) inertia seen at these joints "
+                        "(3..5; the waist's and shoulder's act like ZZ1, ZZ2 and are refused); "
+                        "written to the report and the file's record, not into the set")
+    p.add_argument("--torque-offset", nargs="+", type=int, metavar="J",
+                   help="also identify a constant torque offset of these joints (1..5)")
     p.add_argument("--resample", action="store_true",
                    help="interpolate jittered time stamps onto a uniform grid (cubic splines)")
     p.add_argument("--skip-checks", action="store_true",

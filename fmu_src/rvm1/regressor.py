@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import frames
+from .kinematics import ALPHA
 from .parameters import LINK_NAMES, N_JOINTS, Link, Robot, validate
 
 __all__ = [
@@ -84,11 +84,31 @@ def _inertia_map(v):
 
 
 def _stack_frames(robot, q):
-    R = np.empty((len(q), N, 3, 3))
-    o = np.empty((len(q), N, 3))
-    for k, qk in enumerate(q):
-        fr = frames(robot, qk)
-        R[k], o[k] = fr.R, fr.o
+    """Link rotations (K, 5, 3, 3) and origins (K, 5, 3) in F of K samples.
+
+    The modified-DH chain ``R_x(alpha_j) T_x(a_j) R_z(q_j) T_z(S_j)`` (paper eq. 2) composed
+    for all samples at once (the per-sample :func:`rvm1.kinematics.frames` cost a Python
+    call per sample; ``tests/test_regressor.py`` checks ``Y pi`` against
+    :func:`rvm1.dynamics.inverse_dynamics`, which uses them, and against Pinocchio).
+    """
+    K = len(q)
+    a = (0.0, 0.0, robot.a23, robot.a34, 0.0)
+    S = (0.0, 0.0, 0.0, 0.0, robot.S5)
+    R = np.empty((K, N, 3, 3))
+    o = np.empty((K, N, 3))
+    c, s = np.cos(q), np.sin(q)
+    R_prev, o_prev = np.broadcast_to(np.eye(3), (K, 3, 3)), np.zeros((K, 3))
+    for j in range(N):
+        ca, sa = np.cos(ALPHA[j]), np.sin(ALPHA[j])
+        Rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
+        Rz = np.zeros((K, 3, 3))
+        Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = c[:, j], -s[:, j], s[:, j], c[:, j]
+        Rz[:, 2, 2] = 1.0
+        base = R_prev @ Rx
+        o_prev = o_prev + base[:, :, 0] * a[j]
+        R_prev = base @ Rz
+        o_prev = o_prev + R_prev[:, :, 2] * S[j]
+        R[:, j], o[:, j] = R_prev, o_prev
     return R, o
 
 
