@@ -60,11 +60,11 @@ def stack(robot: Robot, base: BaseParameters, f: Filtered, coulomb_velocity=None
     return Y.transpose(1, 0, 2).reshape(-1, base.n_base), f.tau.T.reshape(-1)
 
 
-def excitation(W, base: BaseParameters, max_condition: float = MAX_CONDITION, extra=()):
+def excitation(W, base: BaseParameters | None, max_condition: float = MAX_CONDITION, extra=()):
     """Condition number of W with unit columns, and the base parameters of weak directions.
 
     ``extra`` names W's columns beyond the base parameters (optional model terms,
-    :mod:`rvm1.identification_terms`).
+    :mod:`rvm1.identification_terms`); ``base`` None: ``extra`` names them all.
 
     Returns
     -------
@@ -73,7 +73,8 @@ def excitation(W, base: BaseParameters, max_condition: float = MAX_CONDITION, ex
         Base parameters (``"b7 = YZ2"``) with a large share (> 0.3 in magnitude) in a
         right singular vector whose singular value is below ``s_max / max_condition``.
     """
-    labels = [f"b{k + 1} = {name}" for k, name in enumerate(base.names)] + list(extra)
+    labels = ([f"b{k + 1} = {name}" for k, name in enumerate(base.names)] if base else []) \
+        + list(extra)
     norms = np.linalg.norm(W, axis=0)
     if np.any(norms == 0):
         return np.inf, [f"{labels[k]} (never excited)" for k in np.flatnonzero(norms == 0)]

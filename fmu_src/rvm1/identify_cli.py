@@ -274,6 +274,9 @@ def _cmd_identify(args) -> int:
         raise UsageError(f"--coulomb-velocity: expected a velocity > 0 [rad/s], got "
                          f"{args.coulomb_velocity!r}")
     from .identification_terms import Terms
+    if args.payload and (args.closed_loop or args.rotor_inertia or args.torque_offset):
+        raise UsageError("--payload fits the payload on the known arm alone: it does not take "
+                         "--closed-loop, --rotor-inertia or --torque-offset")
     try:
         terms = Terms(tuple(args.rotor_inertia or ()), tuple(args.torque_offset or ()))
     except ValueError as exc:
@@ -284,6 +287,8 @@ def _cmd_identify(args) -> int:
         data = read_data(args.data, resample=args.resample)
         print(f"{args.data}: {len(data.t)} samples at {1 / data.dt:.6g} Hz; columns "
               f"{data.columns}", file=sys.stderr)
+        if args.payload:
+            return _identify_payload(args, data, prior, window, hold, auto["--cutoff"])
         result = identify(data, prior, window=window, polyorder=args.polyorder,
                           torque_hold=hold, max_condition=args.max_condition,
                           cutoff=auto["--cutoff"], terms=terms,
@@ -294,18 +299,40 @@ def _cmd_identify(args) -> int:
         load_check = loads(text, str(args.out))      # the file must load as it will be read
     except (DataError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
-    report = Path(args.out).with_suffix(".report.md")
-    write_text_atomic(args.out, text)
-    write_text_atomic(report, identification_report(result, data))
-    held = result.validation.get("held-out")
-    if held is not None:
-        print("held-out torque error per joint: "
-              + ", ".join(f"{100 * e:.3g} %" for e in held["identified"])
-              + f" ({result.settings['prior']}: "
-              + ", ".join(f"{100 * e:.3g} %" for e in held["prior"]) + f"); report {report}")
+    _write(args.out, text, identification_report(result, data),
+           result.validation.get("held-out"), "prior", result.settings["prior"])
     print(f"wrote {args.out} ({load_check.name}): condition number "
           f"{result.condition_number:.4g}, {result.base.n_base} base parameters, torque "
           "residual RMS " + ", ".join(f"{x:.3g}" for x in result.estimate.residual_rms) + " N·m")
+    return 0
+
+
+def _write(out, text, report_text, held, other, other_label) -> None:
+    """Write the set and ``<out>.report.md``; print the held-out errors beside ``other``'s."""
+    report = Path(out).with_suffix(".report.md")
+    write_text_atomic(out, text)
+    write_text_atomic(report, report_text)
+    if held is not None:
+        print("held-out torque error per joint: "
+              + ", ".join(f"{100 * e:.3g} %" for e in held["identified"])
+              + f" ({other_label}: " + ", ".join(f"{100 * e:.3g} %" for e in held[other])
+              + f"); report {report}")
+
+
+def _identify_payload(args, data, arm, window, hold, cutoff) -> int:
+    """``rvm1 identify --payload``: the payload on the known arm, its set and report."""
+    from .identification_payload import identify_payload, payload_report, payload_toml
+    from .parameters import loads
+    result = identify_payload(data, arm, window=window, polyorder=args.polyorder,
+                              torque_hold=hold, cutoff=cutoff, max_condition=args.max_condition,
+                              holdout=args.holdout, checks=not args.skip_checks,
+                              name=args.name or Path(args.out).stem)
+    text = payload_toml(result)
+    loads(text, str(args.out))                       # the file must load as it will be read
+    _write(args.out, text, payload_report(result, data), result.validation.get("held-out"),
+           "arm", f"{arm.name} alone")
+    print(f"wrote {args.out}: {arm.name} with a payload of {result.mass:.4g} ± "
+          f"{result.sd[0]:.2g} kg at {_short(result.com)} m (frame 5)")
     return 0
 
 
@@ -365,6 +392,9 @@ def register(sub):
                         "written to the report and the file's record, not into the set")
     p.add_argument("--torque-offset", nargs="+", type=int, metavar="J",
                    help="also identify a constant torque offset of these joints (1..5)")
+    p.add_argument("--payload", action="store_true",
+                   help="the arm is the --prior set, known: identify only the payload on the "
+                        "hand (mass, CoM, inertia) and write the arm with it merged")
     p.add_argument("--resample", action="store_true",
                    help="interpolate jittered time stamps onto a uniform grid (cubic splines)")
     p.add_argument("--skip-checks", action="store_true",
