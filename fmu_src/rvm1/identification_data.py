@@ -223,9 +223,10 @@ class Spectrum:
     bandwidth : float
         Highest frequency of the motion [Hz] (:func:`bandwidth`).
     clean_to : float
-        Highest frequency at which the differentiated signal (q, or qd if recorded) still
-        stands :data:`SIGNAL_OVER_NOISE` above its noise floor [Hz]: below it a wider
-        derivative band adds more signal than noise.
+        Lowest frequency at which the differentiated signal (q, or qd if recorded) no longer
+        stands :data:`SIGNAL_OVER_NOISE` above its white noise [Hz] (the noise's variance
+        from the signal's 4th differences, var / 70): below it a wider derivative band
+        adds more signal than noise.
     """
 
     bandwidth: float
@@ -255,7 +256,11 @@ def spectrum(data: JointData) -> Spectrum:
         above = np.flatnonzero(P[1:] > level) + 1
         if above.size:
             band = max(band, float(freq[above[-1]]))
-            clear = np.flatnonzero(P[1:] <= SIGNAL_OVER_NOISE * floor)
+            # white noise's level from 4th differences (a smooth signal's are of order
+            # dt^4 times its 4th derivative), not from the high band, where the window's
+            # leakage can stand above clean data's noise
+            noise = float(np.mean(np.diff(x[:, j], 4) ** 2)) / 70.0 * float(win @ win)
+            clear = np.flatnonzero(P[1:] <= SIGNAL_OVER_NOISE * noise)
             clean = max(clean, float(freq[clear[0]]) if clear.size else fs / 2)
     if band == 0.0:
         raise DataError(f"{data.source}: no motion found in the angles' spectrum (every "
