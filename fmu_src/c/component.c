@@ -152,7 +152,8 @@ static int arm_read(void *ctx, double *y, char *msg, size_t len)
     (void)len;
     memcpy(y + ARM_Q, d->plant.q, RVM1_NJ * sizeof *y);
     memcpy(y + ARM_QD, d->plant.qd, RVM1_NJ * sizeof *y);
-    if (CMP_READS_G) model_gravity(CMP_G_FROM_MODEL ? &d->model : &d->plant.p, d->plant.q, y + ARM_G);
+    if (CMP_READS_G && CMP_G_FROM_MODEL) model_gravity(&d->model, d->plant.q, y + ARM_G);
+    if (CMP_READS_G && !CMP_G_FROM_MODEL) memcpy(y + ARM_G, d->plant.at.G, RVM1_NJ * sizeof *y);
     return MODEL_OK;
 }
 
@@ -253,16 +254,17 @@ int component_outputs(const ComponentData *d, double *values, char *msg, size_t 
     return MODEL_OK;
 }
 
-/* The arm's qdd (a forward dynamics) only when it is read, as in the plant FMU; called
- * after component_outputs, so values holds this sample's tau. */
-int component_qdd(const ComponentData *d, double *values, char *msg, size_t len)
+/* The lazy outputs (RVM1_LAZY of the table): the arm's qdd (a forward dynamics) only when
+ * it is read, as in the plant FMU; called after component_outputs, so values holds this
+ * sample's tau. */
+int component_lazy_outputs(const ComponentData *d, double *values, char *msg, size_t len)
 {
     double pv[CMP_PLANT_N];
     int i;
     if (!CMP_PLANT) return MODEL_OK;
     memcpy(pv, d->pv, sizeof pv);
     for (i = 0; i < RVM1_NJ; i++) pv[CMP_PLANT_TAU[i]] = values[CMP_TAU_VR[i]];
-    if (model_qdd(&d->plant, pv, msg, len)) return MODEL_BAD_INPUT;
+    if (model_lazy_outputs(&d->plant, pv, msg, len)) return MODEL_BAD_INPUT;
     for (i = 0; i < RVM1_NJ; i++) values[CMP_QDD_VR[i]] = pv[CMP_PLANT_QDD[i]];
     return MODEL_OK;
 }

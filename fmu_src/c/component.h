@@ -35,8 +35,8 @@ typedef struct {
 
 RVM1_INTERNAL int component_setup(ComponentData *d, const double *values, char *msg, size_t len);
 RVM1_INTERNAL int component_outputs(const ComponentData *d, double *values, char *msg, size_t len);
-/* The closed loop's qdd, computed only when read (fmu_core.c's lazy qdd). */
-RVM1_INTERNAL int component_qdd(const ComponentData *d, double *values, char *msg, size_t len);
+/* The closed loop's qdd, computed only when read (the table's RVM1_LAZY, fmu_core.h). */
+RVM1_INTERNAL int component_lazy_outputs(const ComponentData *d, double *values, char *msg, size_t len);
 RVM1_INTERNAL int component_step(ComponentData *d, const double *values, double h, char *msg, size_t len);
 
 #endif

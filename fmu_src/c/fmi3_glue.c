@@ -407,7 +407,7 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
     if (!FMU_HAS_MODEL_EXCHANGE) return STATUS(fmu_unsupported(INST, "fmi3GetNumberOfContinuousStates"));
     if (fmu_check(INST, "fmi3GetNumberOfContinuousStates", CALL_GET_NOMINALS)) return fmi3Error;
     if (nContinuousStates == NULL) return fmi3Error;
-    *nContinuousStates = RVM1_NX;
+    *nContinuousStates = FMU_NX;
     return fmi3OK;
 }
 

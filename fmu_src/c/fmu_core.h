@@ -1,16 +1,22 @@
 /* FMI-version-independent core of the native FMU: one instance, its call-sequence state
- * machine, value access by value reference, logging and FMU states. fmi2_glue.c and
- * fmi3_glue.c map the FMI 2.0 and FMI 3.0 entry points onto these functions; the model
- * itself is behind the hooks of model.h. No global mutable state: everything lives in
- * the instance, so instances are independent and may run in different threads.
+ * machine, value access by value reference, logging (fmu_core.c), FMU states
+ * (fmu_state.c), model exchange and derivatives (fmu_me.c). fmi2_glue.c and fmi3_glue.c
+ * map the FMI 2.0 and FMI 3.0 entry points onto these functions. The model is its
+ * variable table and its hooks (model_setup, model_outputs, model_lazy_outputs,
+ * model_step; for model exchange model_set_states and model_directional), both from
+ * fmu_variables.h: the plant's (model.h) or a component's (component.h) alike. No global
+ * mutable state: everything lives in the instance, so instances are independent and may
+ * run in different threads.
  */
 #ifndef RVM1_FMU_CORE_H
 #define RVM1_FMU_CORE_H
 
 #include <stddef.h>
 
-/* Generated per FMU: the variable table and the model hooks. For the plant it includes
- * model.h and rvm1_variables.h; a component FMU (reference, controller, model, closed
+/* Generated per FMU: the variable table (RVM1_N_VARIABLES, RVM1_NAMES, RVM1_CAUSALITY,
+ * RVM1_START, RVM1_LAZY: the outputs model_lazy_outputs computes, only when one of them
+ * is read) and the model hooks. For the plant it includes model.h and rvm1_variables.h
+ * and lists the continuous states; a component FMU (reference, controller, model, closed
  * loop; component.h) maps ModelData and the model_* hooks onto its own. */
 #include "fmu_variables.h"
 
@@ -29,13 +35,16 @@ enum {
     ST_ANY = (1 << 7) - 1
 };
 
-/* The plant (fmu_variables.h defines RVM1_MODEL_EXCHANGE) also offers model exchange with
- * the states x = (q, qd) and exact directional derivatives; for the other FMUs the ME
- * and derivative functions below refuse as unsupported. */
+/* A model whose fmu_variables.h defines RVM1_MODEL_EXCHANGE (the plant) also offers model
+ * exchange and directional derivatives: its fmu_variables.h lists the FMU_NX continuous
+ * states (FMU_STATE_VR), their derivatives (FMU_DERIVATIVE_VR, outputs) and the FMU_NU
+ * inputs (FMU_INPUT_VR) by value reference. For the other FMUs the ME and derivative
+ * functions below refuse as unsupported. */
 #ifdef RVM1_MODEL_EXCHANGE
 #define FMU_HAS_MODEL_EXCHANGE 1
 #else
 #define FMU_HAS_MODEL_EXCHANGE 0
+#define FMU_NX 0
 #endif
 
 /* The core's FMI calls, each with one entry in the call-sequence table of fmu_core.c
@@ -98,11 +107,17 @@ enum { LOG_ERROR = 1 << 0, LOG_WARNING = 1 << 1, LOG_CALLS = 1 << 2, LOG_ALL = (
 #define fmu_get_nominals RVM1_NAME(fmu_get_nominals)
 #define fmu_get_event_indicators RVM1_NAME(fmu_get_event_indicators)
 #define fmu_get_derivative RVM1_NAME(fmu_get_derivative)
+#define fmu_fail RVM1_NAME(fmu_fail)
+#define fmu_update_outputs RVM1_NAME(fmu_update_outputs)
+#define fmu_free_states RVM1_NAME(fmu_free_states)
 
 struct FmuInstance;
 /* Hands a formatted message to the importer's logger (written per FMI version). */
 typedef void FmuEmit(const struct FmuInstance *inst, FmuStatus status, const char *category,
                      const char *message);
+
+#define FMU_STATE_MAGIC 0x524d3153u /* "RM1S": first word of every FmuData */
+#define FMU_MESSAGE_SIZE 1024
 
 /* Everything an FMU state must capture; plain data, copied and serialised as bytes. */
 typedef struct {
@@ -169,18 +184,19 @@ RVM1_INTERNAL FmuStatus fmu_do_step(FmuInstance *inst, const char *fn, double t,
  * CALL_ENTER_CONTINUOUS, CALL_ENTER_EVENT, CALL_COMPLETED_STEP. */
 RVM1_INTERNAL FmuStatus fmu_me_call(FmuInstance *inst, const char *fn, FmuCall call);
 RVM1_INTERNAL FmuStatus fmu_set_time(FmuInstance *inst, const char *fn, double t);
-/* x = (q[1..5] [rad], qd[1..5] [rad/s]); nx must be the number of states. */
+/* x: the FMU_STATE_VR variables (the plant's q[1..5] [rad], qd[1..5] [rad/s]); nx must be
+ * FMU_NX. */
 RVM1_INTERNAL FmuStatus fmu_set_states(FmuInstance *inst, const char *fn, const double x[], size_t nx);
 RVM1_INTERNAL FmuStatus fmu_get_states(FmuInstance *inst, const char *fn, double x[], size_t nx);
-/* dx = (qd [rad/s], qdd [rad/s2]) at the current state and inputs. */
+/* dx: the FMU_DERIVATIVE_VR outputs at the current state and inputs (the plant's qd, qdd). */
 RVM1_INTERNAL FmuStatus fmu_get_state_derivatives(FmuInstance *inst, const char *fn, double dx[], size_t nx);
 RVM1_INTERNAL FmuStatus fmu_get_nominals(FmuInstance *inst, const char *fn, double x[], size_t nx);
 /* The FMU has no event indicators: only n = 0 is accepted. */
 RVM1_INTERNAL FmuStatus fmu_get_event_indicators(FmuInstance *inst, const char *fn, size_t n);
 /* Directional (adjoint = 0: sens = J seed, nseed = nknowns, nsens = nunknowns) or adjoint
  * (adjoint = 1: sens = J^T seed, nseed = nunknowns, nsens = nknowns) derivative of the
- * outputs `unknowns` with respect to the states and inputs `knowns` (value references;
- * a known q[i] or qd[i] is the state, tau[i] the input). Exact (model_directional). */
+ * outputs `unknowns` with respect to the states and inputs `knowns` (value references of
+ * FMU_STATE_VR or FMU_INPUT_VR). As exact as model_directional. */
 RVM1_INTERNAL FmuStatus fmu_get_derivative(FmuInstance *inst, const char *fn, const unsigned int unknowns[],
                                            size_t nunknowns, const unsigned int knowns[], size_t nknowns,
                                            const double seed[], size_t nseed, double sens[], size_t nsens,
@@ -194,5 +210,14 @@ RVM1_INTERNAL FmuStatus fmu_serialize(FmuInstance *inst, const char *fn, const v
                         size_t size);
 RVM1_INTERNAL FmuStatus fmu_deserialize(FmuInstance *inst, const char *fn, const unsigned char *bytes, size_t size,
                           void **state);
+
+/* Shared by the core's files. */
+/* Logs "fn: message" as an error; returns FMU_ERROR. */
+RVM1_INTERNAL FmuStatus fmu_fail(const FmuInstance *inst, const char *fn, const char *message);
+/* Bring the outputs up to date with the state and inputs (only when read); lazy = 1:
+ * also those of model_lazy_outputs. FMU_ERROR (logged) if the model fails. */
+RVM1_INTERNAL FmuStatus fmu_update_outputs(FmuInstance *inst, const char *fn, int lazy);
+/* Frees every FMU state inst handed out (fmu_free). */
+RVM1_INTERNAL void fmu_free_states(FmuInstance *inst);
 
 #endif

@@ -2,8 +2,10 @@
  *
  * The FMI glue (fmu_core.c, fmi2_glue.c, fmi3_glue.c) knows nothing about the arm: it
  * keeps one value per variable of the table in rvm1_variables.h (generated from
- * rvm1.fmu_interface.VARIABLES) and calls the four hooks below. All quantities are SI
- * (m, kg, kg.m2, s, rad); the model mirrors rvm1.dynamics / rvm1.integrate.
+ * rvm1.fmu_interface.VARIABLES) and calls the hooks below (model.c). The parameters are
+ * model_params.c's, the dynamics model_dynamics.c's, the directional derivatives
+ * model_deriv.c's. All quantities are SI (m, kg, kg.m2, s, rad); the model mirrors
+ * rvm1.dynamics / rvm1.integrate.
  */
 #ifndef RVM1_MODEL_H
 #define RVM1_MODEL_H
@@ -36,12 +38,16 @@
 #define model_setup RVM1_NAME(model_setup)
 #define model_outputs RVM1_NAME(model_outputs)
 #define model_step RVM1_NAME(model_step)
-#define model_qdd RVM1_NAME(model_qdd)
+#define model_lazy_outputs RVM1_NAME(model_lazy_outputs)
+#define model_set_states RVM1_NAME(model_set_states)
 #define model_params RVM1_NAME(model_params)
 #define model_gravity RVM1_NAME(model_gravity)
 #define model_mass_matrix RVM1_NAME(model_mass_matrix)
 #define model_inverse_dynamics RVM1_NAME(model_inverse_dynamics)
-#define model_solve_mass RVM1_NAME(model_solve_mass)
+#define model_terms_at RVM1_NAME(model_terms_at)
+#define model_forward RVM1_NAME(model_forward)
+#define model_rk4 RVM1_NAME(model_rk4)
+#define model_solve_terms RVM1_NAME(model_solve_terms)
 #define model_directional RVM1_NAME(model_directional)
 
 #define RVM1_NJ 5
@@ -66,11 +72,29 @@ typedef struct {
     double h_max;                    /* longest RK4 substep [s] */
 } Rvm1Params;
 
+/* The link frames at q, in the fixed frame F. */
+typedef struct {
+    double R[RVM1_NJ][3][3]; /* link rotations */
+    double o[RVM1_NJ][3];    /* link frame origins [m] */
+    double c[RVM1_NJ][3];    /* link CoMs [m] */
+} Rvm1Frames;
+
+/* What the dynamics know at a state (q, qd) before a torque enters: computed once per
+ * state (model_terms_at) and read by the outputs, qdd, RK4's first stage and the
+ * derivatives, instead of each computing the kinematics again. */
+typedef struct {
+    Rvm1Frames f;
+    double M[RVM1_NJ][RVM1_NJ]; /* M(q) [kg.m2] */
+    double Cqd[RVM1_NJ];        /* C(q, qd) qd [N.m] */
+    double G[RVM1_NJ];          /* G(q) [N.m] */
+} Rvm1Terms;
+
 /* Everything the model owns of an instance; plain data, so an FMU state is a copy. */
 typedef struct {
     Rvm1Params p;
     double q[RVM1_NJ];   /* joint angles [rad] */
     double qd[RVM1_NJ];  /* joint velocities [rad/s] */
+    Rvm1Terms at;        /* the terms at (q, qd): every hook that changes q or qd renews them */
 } ModelData;
 
 /* Hooks used by the FMI glue. Each returns MODEL_OK on success; on failure it writes a
@@ -84,8 +108,11 @@ RVM1_INTERNAL int model_setup(ModelData *m, const double *values, char *msg, siz
 
 /* Write the outputs q, qd, p, rpy, G into values, from the state. */
 RVM1_INTERNAL int model_outputs(const ModelData *m, double *values, char *msg, size_t len);
-/* Write the output qdd into values, from the state and the inputs (a forward dynamics). */
-RVM1_INTERNAL int model_qdd(const ModelData *m, double *values, char *msg, size_t len);
+/* Write the outputs computed only when one of them is read (RVM1_LAZY of the table) into
+ * values: qdd, from the state and the inputs (a forward dynamics). */
+RVM1_INTERNAL int model_lazy_outputs(const ModelData *m, double *values, char *msg, size_t len);
+/* Model exchange: set the continuous states x = (q [rad], qd [rad/s]) (finite). */
+RVM1_INTERNAL void model_set_states(ModelData *m, const double x[RVM1_NX]);
 
 /* Advance the state over one communication step h [s] with the inputs held. */
 RVM1_INTERNAL int model_step(ModelData *m, const double *values, double h, char *msg, size_t len);
@@ -101,19 +128,33 @@ RVM1_INTERNAL void model_mass_matrix(const Rvm1Params *p, const double q[RVM1_NJ
 /* tau = M(q) qdd + C(q, qd) qd + G(q) + friction(qd) [N.m]. */
 RVM1_INTERNAL void model_inverse_dynamics(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],
                             const double qdd[RVM1_NJ], double tau[RVM1_NJ]);
-/* x = M(q)^-1 b [rad/s2 for b in N.m] by the Cholesky factor of the forward dynamics;
- * MODEL_BAD_INPUT if M(q) is not positive definite. */
-RVM1_INTERNAL int model_solve_mass(const Rvm1Params *p, const double q[RVM1_NJ], const double b[RVM1_NJ],
-                                   double x[RVM1_NJ]);
+
+/* The dynamics on the terms of a state (model_dynamics.c). */
+/* *at = the frames, M, C qd and G at (q, qd). */
+RVM1_INTERNAL void model_terms_at(const Rvm1Params *p, const double q[RVM1_NJ], const double qd[RVM1_NJ],
+                                  Rvm1Terms *at);
+/* qdd [rad/s2] = M^-1 (tau - C qd - G - friction(qd)) at the state of at; MODEL_BAD_INPUT
+ * if M is not positive definite. */
+RVM1_INTERNAL int model_forward(const Rvm1Params *p, const Rvm1Terms *at, const double qd[RVM1_NJ],
+                                const double tau[RVM1_NJ], double qdd[RVM1_NJ]);
+/* One RK4 step of length h [s] with tau held, from (q, qd) whose terms are *at: on return
+ * q, qd and *at are those of the new state. MODEL_DIVERGED if a stage's M is not
+ * positive definite (q, qd and *at are then partly updated: work on copies). */
+RVM1_INTERNAL int model_rk4(const Rvm1Params *p, double q[RVM1_NJ], double qd[RVM1_NJ], Rvm1Terms *at,
+                            const double tau[RVM1_NJ], double h);
+/* x = M^-1 b [rad/s2 for b in N.m] at the state of at, by the Cholesky factor of the
+ * forward dynamics; MODEL_BAD_INPUT if M is not positive definite. */
+RVM1_INTERNAL int model_solve_terms(const Rvm1Terms *at, const double b[RVM1_NJ], double x[RVM1_NJ]);
 
 /* Directional derivative of every output at the state of m and the inputs in values
- * (model_deriv.c): dvalues[vr] = sum_k d(output vr)/d(known k) seed_k for the seed
- * (dq, dqd, dtau), for every output vr (other entries untouched). Exact to rounding:
- * forward-mode dual numbers through the kinematics and a Newton-Euler inverse dynamics
- * ID, and dqdd = M^-1 (dtau - dID) with qdd held at the forward dynamics' value. Returns
- * MODEL_OK, or MODEL_BAD_INPUT with msg (non-finite input or seed, M not positive definite). */
-RVM1_INTERNAL int model_directional(const ModelData *m, const double *values, const double dq[RVM1_NJ],
-                                    const double dqd[RVM1_NJ], const double dtau[RVM1_NJ],
+ * (model_deriv.c): dvalues[vr] = sum_k d(output vr)/d(known k) seed_k for the seed over
+ * the states and then the inputs, (dq, dqd, dtau) (3 RVM1_NJ entries), for every output
+ * vr (other entries untouched; non-finite where the derivative is undefined: roll and yaw
+ * at pitch +-90 deg). Exact to rounding: forward-mode dual numbers through the
+ * kinematics and a Newton-Euler inverse dynamics ID, and dqdd = M^-1 (dtau - dID) with
+ * qdd held at the forward dynamics' value. Returns MODEL_OK, or MODEL_BAD_INPUT with msg
+ * (non-finite input or seed, M not positive definite). */
+RVM1_INTERNAL int model_directional(const ModelData *m, const double *values, const double *seed,
                                     double *dvalues, char *msg, size_t len);
 
 #endif

@@ -5,9 +5,10 @@
  * ID(q, qd, qdd) = M qdd + C qd + G + friction are evaluated on duals; since
  * M(q) qdd = tau - h(q, qd), the derivative of the forward dynamics is
  *   dqdd = M^-1 (dtau - dID(q, qd; qdd held)),
- * with M^-1 the Cholesky solve of model.c. ID here is a Newton-Euler recursion in the
- * fixed frame F (link velocities and accelerations outwards, forces and moments about the
- * joint origins inwards), not model.c's Jacobian projection: the two agree only if both
+ * with M^-1 the Cholesky solve on the terms at the state (ModelData.at, model_dynamics.c).
+ * ID here is a Newton-Euler recursion in the fixed frame F (link velocities and
+ * accelerations outwards, forces and moments about the joint origins inwards), not
+ * model_dynamics.c's Jacobian projection: the two agree only if both
  * are right (tests/test_model_exchange.py checks the derivatives against Pinocchio and
  * finite differences). No finite differences here: the result is exact to rounding.
  */
@@ -207,10 +208,10 @@ static void dual_inverse_dynamics(const Rvm1Params *p, const DualFrames *f, cons
 
 #define FAIL(...) do { snprintf(msg, len, __VA_ARGS__); return MODEL_BAD_INPUT; } while (0)
 
-int model_directional(const ModelData *m, const double *values, const double dq[RVM1_NJ],
-                      const double dqd[RVM1_NJ], const double dtau[RVM1_NJ], double *dvalues, char *msg,
-                      size_t len)
+int model_directional(const ModelData *m, const double *values, const double *seed, double *dvalues,
+                      char *msg, size_t len)
 {
+    const double *dq = seed, *dqd = seed + RVM1_NJ, *dtau = seed + 2 * RVM1_NJ;
     const Rvm1Params *p = &m->p;
     const double zero[RVM1_NJ] = {0.0, 0.0, 0.0, 0.0, 0.0};
     double v[RVM1_N_VARIABLES], qdd[RVM1_NJ], b[RVM1_NJ], dqdd[RVM1_NJ];
@@ -222,7 +223,7 @@ int model_directional(const ModelData *m, const double *values, const double dq[
         if (!isfinite(dq[i]) || !isfinite(dqd[i]) || !isfinite(dtau[i]))
             FAIL("the seed of q[%d], qd[%d] or tau[%d] is not finite", i + 1, i + 1, i + 1);
     memcpy(v, values, sizeof v);
-    if (model_qdd(m, v, msg, len) != MODEL_OK) return MODEL_BAD_INPUT;
+    if (model_lazy_outputs(m, v, msg, len) != MODEL_OK) return MODEL_BAD_INPUT;
     for (i = 0; i < RVM1_NJ; i++) {
         qdd[i] = v[VR_qdd[i]];
         qd[i] = dual(m->qd[i], dqd[i]);
@@ -231,7 +232,7 @@ int model_directional(const ModelData *m, const double *values, const double dq[
     dual_frames(p, m->q, dq, &f);
     dual_inverse_dynamics(p, &f, qd, qdd, 1, tau);
     for (i = 0; i < RVM1_NJ; i++) b[i] = dtau[i] - tau[i].d;
-    if (model_solve_mass(p, m->q, b, dqdd) != MODEL_OK)
+    if (model_solve_terms(&m->at, b, dqdd) != MODEL_OK)
         FAIL("dqdd: the mass matrix is not positive definite at the current state");
     /* G(q) = ID(q, 0, 0) without friction */
     dual_inverse_dynamics(p, &f, still, zero, 0, G);

@@ -31,17 +31,18 @@ import numpy as np
 
 from .atomic import atomic_write
 from .fmu_interface import UNITS, VARIABLES, Variable
-from .native_build import (NativeBuildError, _CAPABILITIES, _LOG_CATEGORIES, _PLATFORM_DIR,
-                           _build_description, _identifier, _token, c_source_dir,
-                           compile_binary, generate_header)
+from .native_build import (CORE_SOURCES, LAZY_OUTPUTS, MODEL_SOURCES, NativeBuildError, _CAPABILITIES,
+                           _LOG_CATEGORIES, _PLATFORM_DIR, _build_description, _identifier, _token,
+                           c_source_dir, compile_binary, generate_header)
 from .model_description import model_description
 from .number_text import exact
 
 __all__ = ["Component", "COMPONENT_SOURCES", "build_component_fmu", "plant_map", "table"]
 
-_COMMON = ("model.c", "control.c", "loop.c", "component.c", "fmu_core.c")
-#: C files compiled per FMI version.
-COMPONENT_SOURCES = {2: _COMMON + ("fmi2_glue.c",), 3: _COMMON + ("fmi3_glue.c",)}
+#: C files compiled per FMI version: the arm's and the core's (rvm1.native_build) and the
+#: component hooks with the controllers and the loop step they take.
+COMPONENT_SOURCES = {v: MODEL_SOURCES + ("control.c", "loop.c", "component.c") + CORE_SOURCES
+                     + (f"fmi{v}_glue.c",) for v in (2, 3)}
 _HEADERS = ("model.h", "rvm1_controllers.h", "control.h", "loop.h", "component.h", "fmu_core.h")
 #: The plant's units and those of controller gains.
 COMPONENT_UNITS = {
@@ -58,12 +59,12 @@ _HOOKS = """
 #ifndef RVM1_COMPONENT_IMPL
 #undef model_setup
 #undef model_outputs
-#undef model_qdd
+#undef model_lazy_outputs
 #undef model_step
 #define ModelData ComponentData
 #define model_setup component_setup
 #define model_outputs component_outputs
-#define model_qdd component_qdd
+#define model_lazy_outputs component_lazy_outputs
 #define model_step component_step
 #endif
 """
@@ -152,13 +153,13 @@ def _config_header(c: Component) -> str:
 def _fmu_variables(c: Component, token: str) -> str:
     macros = [f"#define {k} {exact(v) if isinstance(v, float) else int(v)}"
               for k, v in {"CMP_PLANT_N": len(VARIABLES), **c.config}.items()]
-    if not any(v.group == "qdd" for v in c.variables):
-        # fmu_core.c computes a plant's qdd lazily; here no output is one (time's vr never is)
-        macros.append(f"static const unsigned int VR_qdd[5] = {{{', '.join([str(len(c.variables))] * 5)}}};")
+    # the arm's lazy outputs (qdd), where the component has the arm and they are its outputs
+    outputs = {v.name for v in c.variables if v.causality == "output"}
+    lazy = [n for n in LAZY_OUTPUTS if n in outputs] if c.config.get("CMP_PLANT") else []
     return generate_header(c.values, token, c.set_name, variables=c.variables,
                            guard="RVM1_FMU_VARIABLES_H", source=f"the {c.name} component's table",
                            extra_lines=["/* component switches and sizes (component.h) */", *macros,
-                                        _HOOKS])
+                                        _HOOKS], lazy=lazy)
 
 
 def _digest(c: Component) -> str:

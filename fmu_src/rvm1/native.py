@@ -1,6 +1,6 @@
 """Native model terms: G(q), M(q) and inverse dynamics of any parameter set, in C.
 
-The library is compiled from the FMU's own C sources (``model.c``, ``control.c``, the
+The library is compiled from the FMU's own C sources (the model's, ``control.c``, the
 exported API ``native_api.c`` and the Python loop's FMI helper ``fmi_exchange.c``; see
 ``fmu_src/c/README.md``) by the system compiler into
 the build folder (:func:`rvm1.artifacts.build_dir`), once per version of the sources, and
@@ -28,7 +28,7 @@ import numpy as np
 from . import dynamics
 from .artifacts import build_dir
 from .fmu_interface import BY_NAME, VARIABLES, start_values
-from .native_build import CFLAGS, c_source_dir, generate_header
+from .native_build import CFLAGS, MODEL_SOURCES, c_source_dir, generate_header
 from .parameters import Robot, load
 
 __all__ = ["NativeError", "NativeModel", "library", "library_path", "model_terms", "values_array"]
@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 
 #: C files of the native library (the closed loop, the model terms, and the one-call
 #: set/doStep/get of the Python loop, ``fmi_exchange.c``).
-LIB_SOURCES = ("model.c", "control.c", "loop.c", "native_api.c", "fmi_exchange.c")
+LIB_SOURCES = MODEL_SOURCES + ("control.c", "loop.c", "native_api.c", "fmi_exchange.c")
 _HEADERS = ("model.h", "rvm1_controllers.h", "control.h", "loop.h", "fmi_exchange.h")
 _dp = ctypes.POINTER(ctypes.c_double)
 _MSG = 1024
