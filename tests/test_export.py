@@ -207,6 +207,26 @@ def test_closed_loop_step_must_cover_whole_samples_and_failure_does_not_abort(sh
         assert not np.array_equal(host.get_real(Q), q_before)
 
 
+def test_closed_loop_qdd_and_g_are_the_arms_forward_dynamics_and_gravity(short_export):
+    """The closed loop's qdd (computed only when read, RVM1_LAZY) and G (read from the
+    kinematics the arm keeps of its state) against the Python model at the FMU's own q, qd
+    and tau, at the start and after samples."""
+    spec, files = short_export
+    robot = load(spec.plant_params)
+    qd_names, g_names = SIGNALS["qd"], SIGNALS["G"]
+    qdd_names = [f"qdd[{i}]" for i in range(1, 6)]
+    for fmu in files["closed_loop"].values():
+        with FMUHost(fmu, "loop") as host:
+            host.initialize({}, 0.0)
+            for k in range(3):
+                q, qd, tau = host.get_real(Q), host.get_real(qd_names), host.get_real(TAU)
+                qdd, G = host.get_real(qdd_names), host.get_real(g_names)
+                assert np.allclose(qdd, dynamics.forward_dynamics(robot, q, qd, tau), rtol=1e-9, atol=1e-9)
+                assert np.allclose(G, dynamics.gravity(robot, q), rtol=1e-12, atol=1e-12)
+                host.do_step(k * 5 * STEP, 5 * STEP)
+            assert np.any(host.get_real(qd_names) != 0.0)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("path, name", [(PAPER, "cad"), (PAPER, "solid"),
                                         (CROSS, "pd plant=cad model=solid"),

@@ -507,12 +507,15 @@ def test_diverging_state_is_reported_not_returned(unzipped, version):
     plant.initialize()
     plant.step(1e-4)
     state = plant.fmu.getFMUstate() if version == 2 else plant.fmu.getFMUState()
-    before = plant.get(vrs("q") + vrs("qd"))
+    # every output of the state (the model keeps the kinematics of its state: they too
+    # must be those of the start of the refused step)
+    state_outputs = [vr for g in OUTPUT_GROUPS if g != "qdd" for vr in vrs(g)]
+    before = plant.get(state_outputs)
     plant.set(vrs("tau"), np.full(5, 1e300))
     with pytest.raises(FMICallException):
         plant.fmu.doStep(plant.t, 1e-4)
     assert "non-finite" in plant.log[-1][1]
-    np.testing.assert_array_equal(plant.get(vrs("q") + vrs("qd")), before)
+    np.testing.assert_array_equal(plant.get(state_outputs), before)
     with pytest.raises(FMICallException):         # Error state until restored
         plant.fmu.doStep(plant.t, 1e-4)
     if version == 2:
