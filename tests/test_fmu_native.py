@@ -502,7 +502,8 @@ def test_illegal_calls_are_refused_with_a_message(unzipped, version):
 
 
 @pytest.mark.parametrize("version", VERSIONS)
-def test_diverging_state_is_reported_not_returned(unzipped, version):
+@pytest.mark.parametrize("torque", [1e300, 1e150])   # fails in an RK4 stage; at the step's end
+def test_diverging_state_is_reported_not_returned(unzipped, version, torque):
     plant = Plant(unzipped["cad", version], version)
     plant.initialize()
     plant.step(1e-4)
@@ -511,7 +512,7 @@ def test_diverging_state_is_reported_not_returned(unzipped, version):
     # must be those of the start of the refused step)
     state_outputs = [vr for g in OUTPUT_GROUPS if g != "qdd" for vr in vrs(g)]
     before = plant.get(state_outputs)
-    plant.set(vrs("tau"), np.full(5, 1e300))
+    plant.set(vrs("tau"), np.full(5, torque))
     with pytest.raises(FMICallException):
         plant.fmu.doStep(plant.t, 1e-4)
     assert "non-finite" in plant.log[-1][1]
