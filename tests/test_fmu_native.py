@@ -502,17 +502,21 @@ def test_illegal_calls_are_refused_with_a_message(unzipped, version):
 
 
 @pytest.mark.parametrize("version", VERSIONS)
-def test_diverging_state_is_reported_not_returned(unzipped, version):
+@pytest.mark.parametrize("torque", [1e300, 1e150])   # fails in an RK4 stage; at the step's end
+def test_diverging_state_is_reported_not_returned(unzipped, version, torque):
     plant = Plant(unzipped["cad", version], version)
     plant.initialize()
     plant.step(1e-4)
     state = plant.fmu.getFMUstate() if version == 2 else plant.fmu.getFMUState()
-    before = plant.get(vrs("q") + vrs("qd"))
-    plant.set(vrs("tau"), np.full(5, 1e300))
+    # every output of the state (the model keeps the kinematics of its state: they too
+    # must be those of the start of the refused step)
+    state_outputs = [vr for g in OUTPUT_GROUPS if g != "qdd" for vr in vrs(g)]
+    before = plant.get(state_outputs)
+    plant.set(vrs("tau"), np.full(5, torque))
     with pytest.raises(FMICallException):
         plant.fmu.doStep(plant.t, 1e-4)
     assert "non-finite" in plant.log[-1][1]
-    np.testing.assert_array_equal(plant.get(vrs("q") + vrs("qd")), before)
+    np.testing.assert_array_equal(plant.get(state_outputs), before)
     with pytest.raises(FMICallException):         # Error state until restored
         plant.fmu.doStep(plant.t, 1e-4)
     if version == 2:
