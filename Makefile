@@ -53,4 +53,4 @@ bench: fmu pyc
 	$(PY) benchmarks/bench_peers.py
 
 clean:
-	rm -rf build/*.fmu build/work results .pytest_cache
+	rm -rf build/*.fmu build/work build/cache results .pytest_cache

@@ -40,7 +40,8 @@ import numpy as np
 
 from .number_text import exact
 from .atomic import atomic_write
-from .artifacts import MODEL_NAME, build_dir, fmu_stem
+from .artifacts import MODEL_NAME, build_dir, fmu_stem, sources_digest
+from .build_cache import cached, compiler_identity, key
 from .fmu_interface import BY_NAME, DEFAULT_EXPERIMENT, DEFAULT_H_MAX, VARIABLES, start_values
 from .model_description import model_description
 from .integrate import advance
@@ -321,6 +322,9 @@ def _build_description(model_identifier: str, sources=C_SOURCES[3]) -> bytes:
 def compile_binary(compiler: str, sources: Path, files, binary: Path, what: str) -> Path:
     """Compile ``files`` of the folder ``sources`` into the shared library ``binary``.
 
+    A library compiled before from the same compiler, flags, sources and FMI headers is
+    reused (:mod:`rvm1.build_cache`).
+
     Raises
     ------
     NativeBuildError
@@ -328,9 +332,18 @@ def compile_binary(compiler: str, sources: Path, files, binary: Path, what: str)
     """
     cmd = [compiler, *CFLAGS, f"-I{sources}", f"-I{fmi_header_dir()}",
            *(str(sources / f) for f in files), "-o", str(binary), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise NativeBuildError(f"compiling {what} failed ({' '.join(cmd)}):\n{proc.stdout}{proc.stderr}")
+
+    def compiled() -> bytes:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise NativeBuildError(f"compiling {what} failed ({' '.join(cmd)}):\n"
+                                   f"{proc.stdout}{proc.stderr}")
+        return binary.read_bytes()
+
+    inputs = sorted(sources.iterdir()) + sorted(fmi_header_dir().glob("*.h"))
+    name = key(compiler_identity(compiler), *CFLAGS, *files,
+               *(part for f in inputs for part in (f.name, f))) + ".so"
+    binary.write_bytes(cached(name, compiled))
     return binary
 
 
@@ -353,19 +366,19 @@ def reference_run(robot, duration: float = REFERENCE_DURATION, every: int = 10):
     return np.array(rows)
 
 
-_REFERENCE_CACHE: dict = {}
-
-
 def _reference_csv(robot) -> str:
-    """:func:`reference_run` as CSV text; computed once per parameter values and process
-    (the FMI 2.0 and 3.0 builds of a set ship the same run)."""
-    key = tuple(sorted(start_values(robot).items()))
-    if key not in _REFERENCE_CACHE:
+    """:func:`reference_run` as CSV text, kept in the build cache (:mod:`rvm1.build_cache`)
+    by parameter values and model sources: the FMI 2.0 and 3.0 builds of a set, and later
+    builds, ship the same run without integrating it again."""
+    def text() -> bytes:
         data = reference_run(robot)
         header = ",".join(["time"] + [f"q[{i}]" for i in range(1, 6)] + [f"qd[{i}]" for i in range(1, 6)])
         rows = (",".join(exact(x) for x in row) for row in data)
-        _REFERENCE_CACHE[key] = header + "\n" + "\n".join(rows) + "\n"
-    return _REFERENCE_CACHE[key]
+        return (header + "\n" + "\n".join(rows) + "\n").encode()
+
+    name = key("reference fall", sources_digest(), repr(sorted(start_values(robot).items())),
+               REFERENCE_DURATION, DEFAULT_EXPERIMENT["stepSize"], DEFAULT_H_MAX) + ".csv"
+    return cached(name, text).decode()
 
 
 _DOC_HTML = """<!DOCTYPE html>
