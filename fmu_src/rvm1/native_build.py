@@ -18,6 +18,11 @@ module generates from it, for one parameter set,
 and compiles the binary with the system C compiler (``cc``, C99, libm only). The FMI
 headers are taken from fmpy (``fmpy/c-code``); they are not copied into the FMU, since an
 importing tool that compiles ``sources/`` provides its own.
+
+About 500 lines on purpose: the headers, the modelDescription, the documentation and the
+archive of one FMU are generated together from the one variable table, and the source
+lists, flags and compile step here are the ones every other C build (components, the
+native library, the WebAssembly page) takes.
 """
 
 from __future__ import annotations
