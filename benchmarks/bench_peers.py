@@ -1,27 +1,35 @@
-"""rvm1 against MuJoCo and Pinocchio on the same work, as ratios measured in one run.
+"""rvm1 against MuJoCo and Pinocchio on the same work, as paired ratios measured in one run.
 
-Three comparisons (issue 12's targets printed beside the figures as met / not met):
+Issue 27's targets are printed beside the measured figures (met / not met). Every side runs
+the same controller (the paper's PD + gravity compensation, gains of scenarios/paper.toml,
+G(q) from the controller's nominal model) on a model written from the same parameter set
+(:func:`rvm1.robot_description.to_mjcf` / ``to_urdf``); every model is built before the
+timed region; each round calls every side once, in a rotating order (A B C, B C A, ...),
+and a ratio is formed within a round, so the machine's drift cancels; the median ratio
+is quoted with its min-max over the rounds. CPU time (user + system, this process and the
+child processes it waited for) and wall time are both given.
 
-* ``step`` - cost of one communication step of the paper's closed loop (PD + gravity
-  compensation with the paper's gains, G from the plant, 1.5 s at 0.1 ms, run "cad" of
-  scenarios/paper.toml): rvm1's runner (whatever path :func:`rvm1.scenarios.run` takes
-  for it), MuJoCo ``rollout`` (the PD law as actuators, G as gravity compensation, RK4),
-  a MuJoCo RK4 loop with the controller in Python, and a Pinocchio RK4 loop in Python.
-  The MuJoCo and Pinocchio models are written from the same parameter set
-  (:func:`rvm1.robot_description.to_mjcf` / ``to_urdf``); each loop's trajectory is
-  checked against rvm1's.
-* ``process`` - the whole ``rvm1 run scenarios/paper.toml`` process (runs, figures, data
-  files, summaries) against ``python -c "import control, fmpy"``, the import floor.
-* ``montecarlo`` - the 200-run Monte Carlo of scenarios/montecarlo_cad.toml: ``rvm1
-  sweep`` serially and on two local Dask workers, against MuJoCo ``rollout`` of the same
-  200 perturbed plants on one and two threads.
+* ``step`` - one communication step of the closed loop (run "cad", 1.5 s at 0.1 ms):
+  rvm1's runner (the plant FMU's FMI calls in the loop), a MuJoCo RK4 loop from Python
+  with the torque held over the step (as rvm1 holds it), MuJoCo ``rollout`` (its fast
+  path: the PD law as actuators and G as gravity compensation, both evaluated at every
+  RK4 stage: MuJoCo cannot hold a feedback torque inside ``rollout``), and a Pinocchio
+  RK4 loop in Python (torque held). Each trajectory is compared with rvm1's.
+* ``process`` - the whole ``rvm1 run scenarios/paper.toml`` (two runs, CSV, npz, four
+  figures, GIF, page) against ``mujoco_paper.py`` (the same two runs in MuJoCo with CSV,
+  npz and the four figures) and against ``python -c "import control, fmpy"`` (the floor).
+* ``montecarlo`` - the Monte Carlo of scenarios/montecarlo_cad.toml: ``run_sweep``
+  serially and on two local Dask workers (the cluster's start timed apart), against
+  MuJoCo on the same perturbed plants: ``rollout`` (fast path, per-stage torque, each
+  plant's own G) on one and two threads, and the held-torque loop with the nominal G
+  (timed on ``--held-samples`` plants and scaled to all: it takes ~0.3 s a run).
 
-Times are the best of ``--repeat`` (wall clock, this machine, other load included).
-MuJoCo is a benchmark-only dependency: ``pip install -e .[bench]`` (``make bench``).
+MuJoCo and Pinocchio are test-extra dependencies (``pip install -e .[test]``).
 
 Usage::
 
-    python benchmarks/bench_peers.py [--parts step,process,montecarlo] [--samples 200]
+    python benchmarks/bench_peers.py [--parts step,process,montecarlo] [--rounds 5]
+                                     [--samples 200] [--mc-rounds 1] [--held-samples 10]
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -39,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from machine import describe
+from mujoco_paper import initial_state, pd_controls, pd_model
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
@@ -46,75 +56,67 @@ MONTECARLO = ROOT / "scenarios" / "montecarlo_cad.toml"
 
 
 def verdict(ok: bool) -> str:
-    return "target met" if ok else "target NOT met"
+    return "met" if ok else "NOT met"
 
 
-def best(fn, repeat: int):
-    """Smallest wall time [s] of ``repeat`` calls of ``fn`` and the last call's value."""
-    times, value = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        value = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), value
+def cpu_now() -> float:
+    """CPU seconds (user + system) of this process and of its waited-for children."""
+    own, kids = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-# ------------------------------------------------------------------------ peer models
+def timed(fn):
+    """``(cpu [s], wall [s], value)`` of one call of ``fn``."""
+    c0, t0 = cpu_now(), time.perf_counter()
+    value = fn()
+    return cpu_now() - c0, time.perf_counter() - t0, value
 
-def mujoco_model(robot, step: float, kp=None, kd=None):
-    """MuJoCo model of ``robot``: gravity compensated as a passive force (G from the plant).
 
-    With gains ``kp``, ``kd`` [N·m/rad, N·m·s/rad] the PD law is in the model: per joint a
-    position actuator (``kp (ctrl - q) - kd qd``, ctrl = q_ref) and a gain-only actuator
-    (``kd ctrl``, ctrl = qd_ref), so ``rollout`` runs the closed loop from the reference
-    alone; without gains, the file's torque motors (the controller sets ``ctrl = tau``).
-    """
+def paired(sides: dict, rounds: int) -> dict:
+    """Each side's ``{"cpu": [...], "wall": [...], "value": last}`` over ``rounds`` rounds,
+    each round calling every side once, the starting side rotating."""
+    names = list(sides)
+    out = {name: {"cpu": [], "wall": [], "value": None} for name in names}
+    for r in range(rounds):
+        for name in names[r % len(names):] + names[:r % len(names)]:
+            cpu, wall, value = timed(sides[name])
+            out[name]["cpu"].append(cpu)
+            out[name]["wall"].append(wall)
+            out[name]["value"] = value
+    return out
+
+
+def spread(values) -> str:
+    """Median [min-max] of ``values``."""
+    v = np.asarray(values, dtype=float)
+    return f"{np.median(v):.2f} [{v.min():.2f}-{v.max():.2f}]"
+
+
+def load_text() -> str:
+    return f"load average {os.getloadavg()[0]:.2f} / {os.getloadavg()[1]:.2f} (1 / 5 min)"
+
+
+# ------------------------------------------------------------------------ peer loops
+
+def mujoco_gravity(nominal):
+    """G(q) [N·m] of MuJoCo model ``nominal`` (torque motors, no compensation): a function
+    of q (shape (5,)) filling and returning one array (recursive Newton-Euler at rest)."""
     import mujoco
+    data, G = mujoco.MjData(nominal), np.empty(5)
+    kinematics, com, rne = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_rne
 
-    from rvm1.robot_description import to_mjcf
-
-    spec = mujoco.MjSpec.from_string(to_mjcf(robot, timestep=step, integrator="RK4"))
-    for body in spec.bodies:
-        if body.name != "world":
-            body.gravcomp = 1.0
-    if kp is not None:
-        for actuator in list(spec.actuators):
-            spec.delete(actuator)
-        for j in range(5):
-            joint = f"joint{j + 1}"
-            pos = spec.add_actuator(name=f"pd{j + 1}", target=joint,
-                                    trntype=mujoco.mjtTrn.mjTRN_JOINT)
-            pos.gaintype = mujoco.mjtGain.mjGAIN_FIXED
-            pos.biastype = mujoco.mjtBias.mjBIAS_AFFINE
-            pos.gainprm[0] = kp[j]
-            pos.biasprm[:3] = [0.0, -kp[j], -kd[j]]
-            ff = spec.add_actuator(name=f"ff{j + 1}", target=joint,
-                                   trntype=mujoco.mjtTrn.mjTRN_JOINT)
-            ff.gaintype = mujoco.mjtGain.mjGAIN_FIXED
-            ff.biastype = mujoco.mjtBias.mjBIAS_NONE
-            ff.gainprm[0] = kd[j]
-    return spec.compile()
+    def gravity(q):
+        data.qpos[:] = q
+        kinematics(nominal, data)
+        com(nominal, data)
+        rne(nominal, data, 0, G)
+        return G
+    return gravity
 
 
-def pd_controls(q_ref, qd_ref):
-    """Control rows of :func:`mujoco_model` with gains (actuators pd1, ff1, pd2, ...):
-    ``(q_ref_j, qd_ref_j)`` interleaved, shape (K, 10)."""
-    u = np.empty((len(q_ref), 10))
-    u[:, 0::2], u[:, 1::2] = q_ref, qd_ref
-    return u
-
-
-def mujoco_initial_state(model, q0):
-    import mujoco
-    data = mujoco.MjData(model)
-    data.qpos[:] = q0
-    state = np.empty(mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS))
-    mujoco.mj_getState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    return state
-
-
-def mujoco_python_loop(model, q0, q_ref, qd_ref, kp, kd):
-    """The closed loop stepped from Python: ``ctrl = Kp e + Kd ed`` (G: gravity compensation)."""
+def mujoco_held_loop(model, gravity, q0, q_ref, qd_ref, kp, kd):
+    """The closed loop stepped from Python on MuJoCo's RK4, torque held over each step:
+    ``ctrl = Kp e + Kd ed + G(q_k)`` with G from the nominal model; q at every sample."""
     import mujoco
     data = mujoco.MjData(model)
     data.qpos[:] = q0
@@ -123,32 +125,42 @@ def mujoco_python_loop(model, q0, q_ref, qd_ref, kp, kd):
     Q[0] = q0
     step, qpos, qvel, ctrl = mujoco.mj_step, data.qpos, data.qvel, data.ctrl
     for k in range(n):
-        ctrl[:] = kp * (q_ref[k] - qpos) + kd * (qd_ref[k] - qvel)
+        ctrl[:] = kp * (q_ref[k] - qpos) + kd * (qd_ref[k] - qvel) + gravity(qpos)
         step(model, data)
         Q[k + 1] = qpos
     return Q
 
 
-def pinocchio_loop(robot, q0, q_ref, qd_ref, kp, kd, h):
-    """The closed loop in Python on Pinocchio: G, then RK4 of ABA with the torque held."""
+def pinocchio_setup(robot, nominal):
+    """Pinocchio models of the plant ``robot`` and the controller's ``nominal`` set."""
     import pinocchio as pin
 
     from rvm1.robot_description import to_urdf
+    built = []
+    for r in (robot, nominal):
+        model = pin.buildModelFromXML(to_urdf(r))
+        built.append((model, model.createData()))
+    return built
 
-    model = pin.buildModelFromXML(to_urdf(robot))
-    data = model.createData()
+
+def pinocchio_loop(built, robot, q0, q_ref, qd_ref, kp, kd, h):
+    """The closed loop in Python on Pinocchio: G of the nominal model, then RK4 of ABA with
+    the torque held (friction terms only where the plant set has friction)."""
+    import pinocchio as pin
+    (model, data), (nom, nom_data) = built
     aba, grav = pin.aba, pin.computeGeneralizedGravity
     b, fc, vc = robot.viscous, robot.coulomb, robot.coulomb_velocity
+    friction = bool(np.any(b) or np.any(fc))
 
     def qdd(q, v, tau):
-        return aba(model, data, q, v, tau - b * v - fc * np.tanh(v / vc))
+        return aba(model, data, q, v, tau - b * v - fc * np.tanh(v / vc) if friction else tau)
 
     n = len(q_ref) - 1
     Q = np.empty((n + 1, 5))
     q, v = np.array(q0, dtype=float), np.zeros(5)
     Q[0] = q
     for k in range(n):
-        tau = kp * (q_ref[k] - q) + kd * (qd_ref[k] - v) + grav(model, data, q)
+        tau = kp * (q_ref[k] - q) + kd * (qd_ref[k] - v) + grav(nom, nom_data, q)
         a1 = qdd(q, v, tau)
         v2 = v + 0.5 * h * a1
         a2 = qdd(q + 0.5 * h * v, v2, tau)
@@ -165,122 +177,168 @@ def pinocchio_loop(robot, q0, q_ref, qd_ref, kp, kd, h):
 # ------------------------------------------------------------------------------ parts
 
 def paper_cad():
-    """The paper scenario's run "cad": its spec, plant set and gains."""
+    """The paper scenario's run "cad": its spec, plant set, nominal set and gains."""
     from rvm1.parameters import load
     from rvm1.scenarios.config import load_scenario
     spec = next(s for s in load_scenario(PAPER).runs if s.name == "cad")
     kp = np.asarray(spec.controller_params["Kp"], dtype=float)
     kd = np.asarray(spec.controller_params["Kd"], dtype=float)
-    return spec, load(spec.plant_params), kp, kd
+    nominal = spec.controller_model if spec.controller_model not in (None, "plant") else spec.plant_params
+    return spec, load(spec.plant_params), load(nominal), kp, kd
 
 
-def part_step(repeat: int) -> None:
+def mjcf(robot, step):
+    from rvm1.robot_description import to_mjcf
+    return to_mjcf(robot, timestep=step, integrator="RK4")
+
+
+def part_step(rounds: int) -> None:
     from mujoco import rollout
 
     import mujoco
     from rvm1.scenarios import FMUPlant, fmu_path, run
 
-    spec, robot, kp, kd = paper_cad()
+    spec, robot, nominal, kp, kd = paper_cad()
     n = round(spec.duration / spec.step)
-    with FMUPlant(fmu_path(spec.fmu)) as plant:
-        run(spec, plant)                                  # warm-up (first-call costs)
-        t_run, res = best(lambda: run(spec, plant), repeat)
-    if res.status != "ok":
-        raise SystemExit(f"bench_peers: rvm1 run failed: {res.message}")
-    loop = res.timing["total"] - res.timing.get("setup", 0.0) - res.timing.get("metrics", 0.0)
-    sig = res.signals
-    cols = lambda key: np.column_stack([sig[f"{key}[{i}]"] for i in range(1, 6)])
+    plant = FMUPlant(fmu_path(spec.fmu))
+    first = run(spec, plant)                            # warm-up, and the reference
+    if first.status != "ok":
+        raise SystemExit(f"bench_peers: rvm1 run failed: {first.message}")
+    cols = lambda key: np.column_stack([first.signals[f"{key}[{i}]"] for i in range(1, 6)])
     Q, q_ref, qd_ref = cols("q"), cols("q_ref"), cols("qd_ref")
     q0 = Q[0]
+    # every model built here, outside the timed calls
+    fast = pd_model(mjcf(robot, spec.step), kp, kd)
+    held = pd_model(mjcf(robot, spec.step), kp, kd, held=True)
+    gravity = mujoco_gravity(pd_model(mjcf(nominal, spec.step), kp, kd, held=True))
+    state0, control = initial_state(fast, q0)[None], pd_controls(q_ref[:n], qd_ref[:n])[None]
+    datas = [mujoco.MjData(fast)]
+    pin_models = pinocchio_setup(robot, nominal)
+    g_check = float(np.abs(gravity(q0) - cols("G")[0]).max())
 
-    pd_model = mujoco_model(robot, spec.step, kp, kd)
-    state0 = mujoco_initial_state(pd_model, q0)
-    control = pd_controls(q_ref[:n], qd_ref[:n])[None]
-    datas = [mujoco.MjData(pd_model)]
-    rollout.rollout(pd_model, datas, state0[None], control)
-    t_roll, (states, _) = best(lambda: rollout.rollout(pd_model, datas, state0[None], control),
-                               repeat)
-    Q_roll = np.vstack([q0, states[0, :, 1:6]])
-    motor_model = mujoco_model(robot, spec.step)
-    t_mjpy, Q_mjpy = best(lambda: mujoco_python_loop(motor_model, q0, q_ref, qd_ref, kp, kd),
-                          repeat)
-    t_pin, Q_pin = best(lambda: pinocchio_loop(robot, q0, q_ref, qd_ref, kp, kd, spec.step),
-                        repeat)
+    def roll():
+        states, _ = rollout.rollout(fast, datas, state0, control)
+        return np.vstack([q0, states[0, :, 1:6]])
 
-    us = lambda t: 1e6 * t / n
-    rows = [("rvm1 run() loop (setup, metrics apart)", loop, Q),
-            ("rvm1 run() whole call", t_run, Q),
-            ("MuJoCo rollout (PD as actuators)", t_roll, Q_roll),
-            ("MuJoCo RK4 loop, controller in Python", t_mjpy, Q_mjpy),
-            ("Pinocchio RK4 loop in Python", t_pin, Q_pin)]
+    loops = {"cpu": [], "wall": []}      # rvm1's loop alone: the runner's clocks around it
+
+    def rvm1_run():
+        r = run(spec, plant)
+        loops["cpu"].append(r.timing["loop_cpu"])
+        loops["wall"].append(r.timing.get("native_loop", r.timing["total"] - r.timing["setup"]
+                                          - r.timing.get("metrics", 0.0)))
+        return r
+
+    sides = {"rvm1": rvm1_run,
+             "mj_held": lambda: mujoco_held_loop(held, gravity, q0, q_ref, qd_ref, kp, kd),
+             "mj_rollout": roll,
+             "pinocchio": lambda: pinocchio_loop(pin_models, robot, q0, q_ref, qd_ref, kp, kd,
+                                                 spec.step)}
+    m = paired(sides, rounds)
+    plant.close()
+    res = m["rvm1"]["value"]
+    if res.status != "ok":
+        raise SystemExit(f"bench_peers: rvm1 run failed: {res.message}")
+    loop_cpu, loop_wall = np.array(loops["cpu"]), np.array(loops["wall"])
+    us = lambda t: 1e6 * np.asarray(t) / n
     print(f"\n[step] paper run 'cad', {n} communication steps of {spec.step * 1e3:g} ms, "
-          f"best of {repeat}")
-    print(f"{'loop':42s} {'us/step':>8s} {'rvm1 loop faster by':>20s} {'max |q - q_rvm1| rad':>21s}")
-    for label, t, traj in rows:
-        dev = float(np.abs(traj - Q).max())
-        print(f"{label:42s} {us(t):8.2f} {t / loop:19.2f}x {dev:21.3g}")
-    path = getattr(res, "loop", "python")      # which loop the runner took for this run
-    if "loop_cpu" in res.timing:
-        print(f"{'rvm1 loop, CPU time':42s} {us(res.timing['loop_cpu']):8.2f}")
-    limit = 5 if path == "native" else 10
-    print(f"target: per step <= {limit} us on the {path} loop (native <= 5, Python-controller "
-          f"path <= 10): {us(loop):.2f} us: {verdict(us(loop) <= limit)}")
-    print(f"target: >= 2x faster than MuJoCo rollout: {t_roll / loop:.2f}x: "
-          f"{verdict(t_roll / loop >= 2)}")
-    print("(MuJoCo's actuators recompute the PD torque at each RK4 stage, rvm1 holds it over "
-          "the step: hence their trajectories differ by O(h); Pinocchio's loop is rvm1's "
-          "sampled loop)")
+          f"{rounds} paired rounds; {load_text()}")
+    print(f"  (MuJoCo's G(q0) minus rvm1's: {g_check:.1e} N·m)")
+    print(f"  {'side':52s} {'CPU us/step':>18s} {'wall us/step':>18s} {'CPU ratio to rvm1':>18s} "
+          f"{'wall ratio':>18s} {'max|q-q_rvm1|':>13s}")
+    rows = [("rvm1 loop (C, plant FMU through FMI), torque held", loop_cpu, loop_wall, Q),
+            ("rvm1 run() whole call (setup + loop + metrics)", m["rvm1"]["cpu"],
+             m["rvm1"]["wall"], Q),
+            ("MuJoCo RK4 loop in Python, torque held, G nominal", m["mj_held"]["cpu"],
+             m["mj_held"]["wall"], m["mj_held"]["value"]),
+            ("MuJoCo rollout (PD + G at every RK4 stage)", m["mj_rollout"]["cpu"],
+             m["mj_rollout"]["wall"], m["mj_rollout"]["value"]),
+            ("Pinocchio RK4 loop in Python, torque held", m["pinocchio"]["cpu"],
+             m["pinocchio"]["wall"], m["pinocchio"]["value"])]
+    ratios = {}
+    for label, cpu, wall, traj in rows:
+        cpu, wall = np.asarray(cpu), np.asarray(wall)
+        ratios[label] = cpu / loop_cpu
+        print(f"  {label:52s} {spread(us(cpu)):>18s} {spread(us(wall)):>18s} "
+              f"{spread(cpu / loop_cpu):>18s} {spread(wall / loop_wall):>18s} "
+              f"{float(np.abs(traj - Q).max()):13.2g}")
+    per_step = float(np.median(us(loop_cpu)))
+    print(f"target: rvm1 per step <= 3 us CPU with the FMI calls in the loop: {per_step:.2f} us: "
+          f"{verdict(per_step <= 3)}")
+    held_ratio = float(np.median(ratios[rows[2][0]]))
+    print(f"(no ratio target on the step; MuJoCo held-torque loop / rvm1 loop: {held_ratio:.1f}x, "
+          f"rollout / rvm1 loop: {float(np.median(ratios[rows[3][0]])):.1f}x CPU)")
+    print("  (the held-torque sides are rvm1's sampled loop and agree with it to rounding; "
+          "rollout's per-stage torque differs from it by O(h))")
 
 
-def _process_cpu(children: bool = False) -> float:
-    """CPU seconds (user + system) of this process, or of its finished children."""
-    import resource
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN if children else resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
-
-
-def _timed_process(cmd, cwd) -> tuple:
-    """Wall time [s] of ``cmd`` and the CPU time [s] of it and its children (user + system)."""
-    cpu0, t0 = _process_cpu(children=True), time.perf_counter()
-    done = subprocess.run(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                          text=True)
-    wall, cpu = time.perf_counter() - t0, _process_cpu(children=True) - cpu0
-    if done.returncode != 0:
-        raise SystemExit(f"bench_peers: {' '.join(map(str, cmd))} failed:\n{done.stderr}")
-    return wall, cpu
-
-
-def _compile_sources() -> None:
-    """Byte-compile rvm1's sources, as pip does for an installed package (``make pyc``):
-    an editable install under ``PYTHONDONTWRITEBYTECODE`` compiles every module at every
-    start otherwise."""
-    import compileall
-    for folder in ("fmu_src", "controllers", "scenarios"):
-        compileall.compile_dir(ROOT / folder, quiet=1)
-
-
-def part_process(repeat: int) -> None:
-    _compile_sources()
+def _rvm1_command(out):
     exe = Path(sys.executable).with_name("rvm1")
-    rvm1_cmd = [str(exe) if exe.is_file() else shutil.which("rvm1"), "run", str(PAPER),
-                "--quiet", "--out"]
-    floor_cmd = [sys.executable, "-c", "import control, fmpy"]
-    floors, runs = [], []
+    return [str(exe) if exe.is_file() else shutil.which("rvm1"), "run", str(PAPER), "--quiet",
+            "--out", str(out)]
+
+
+def _process(cmd, cwd):
+    def call():
+        done = subprocess.run(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True)
+        if done.returncode != 0:
+            raise SystemExit(f"bench_peers: {' '.join(map(str, cmd))} failed:\n{done.stderr}")
+    return call
+
+
+def _folder_bytes(folder: Path) -> int:
+    return sum(p.stat().st_size for p in folder.iterdir() if p.is_file())
+
+
+def part_process(rounds: int) -> None:
+    import compileall
+    for folder in ("fmu_src", "controllers", "scenarios"):   # as pip does for an install
+        compileall.compile_dir(ROOT / folder, quiet=1)
+    spec, _robot, _nominal, kp, kd = paper_cad()
+    from rvm1.parameters import load
+    from rvm1.scenarios import run
+    ref = run(spec)      # the reference the MuJoCo script follows (computed outside its time)
+    col = lambda key: np.column_stack([ref.signals[f"{key}[{i}]"] for i in range(1, 6)])
     with tempfile.TemporaryDirectory(prefix="rvm1_bench_") as tmp:
-        _timed_process(floor_cmd, tmp)                    # warm the disk cache
-        for k in range(repeat):                           # interleaved: same load for both
-            floors.append(_timed_process(floor_cmd, tmp))
-            runs.append(_timed_process(rvm1_cmd + [str(Path(tmp) / f"out{k}")], tmp))
-        sizes = sorted((p.name, p.stat().st_size) for p in (Path(tmp) / "out0").iterdir())
-    (floor, floor_cpu), (whole, whole_cpu) = min(floors), min(runs)
-    print(f"\n[process] wall time of the whole process, best of {repeat} (interleaved); CPU "
-          "time of that call, its worker processes included")
-    floor_label = 'python -c "import control, fmpy"'
-    print(f"{floor_label:42s} {floor:7.2f} s  (CPU {floor_cpu:.2f} s)")
-    print(f"{'rvm1 run scenarios/paper.toml':42s} {whole:7.2f} s  (floor + {whole - floor:.2f} s, "
-          f"{whole / floor:.2f}x the floor; CPU {whole_cpu:.2f} s)")
-    print(f"target: <= floor + 0.5 s: {verdict(whole - floor <= 0.5)}")
-    print("files: " + ", ".join(f"{name} {size / 1e6:.2f} MB" for name, size in sizes))
+        tmp = Path(tmp)
+        inputs = tmp / "mujoco_inputs"
+        inputs.mkdir()
+        for name in ("cad", "solid"):
+            (inputs / f"{name}.xml").write_text(mjcf(load(name), spec.step))
+        np.savez(inputs / "reference.npz", q_ref=col("q_ref"), qd_ref=col("qd_ref"),
+                 step=spec.step, Kp=kp, Kd=kd)
+        count = iter(range(10**6))
+        script = Path(__file__).with_name("mujoco_paper.py")
+        sides = {
+            "floor": _process([sys.executable, "-c", "import control, fmpy"], tmp),
+            "rvm1": lambda: _process(_rvm1_command(tmp / f"rvm1_{next(count)}"), tmp)(),
+            "mujoco": lambda: _process([sys.executable, str(script), str(inputs),
+                                        str(tmp / f"mujoco_{next(count)}")], tmp)(),
+        }
+        paired({k: sides[k] for k in sides}, 1)             # warm-up (disk cache, pyc)
+        m = paired(sides, rounds)
+        size = lambda prefix: min(_folder_bytes(p) for p in tmp.glob(prefix + "_*"))
+        sizes = {k: size(k) for k in ("rvm1", "mujoco")}
+    cpu = {k: np.asarray(v["cpu"]) for k, v in m.items()}
+    wall = {k: np.asarray(v["wall"]) for k, v in m.items()}
+    print(f"\n[process] whole processes, {rounds} paired rounds (CPU: the process and every "
+          f"child it waited for, the forked drawing worker included); {load_text()}")
+    labels = {"floor": 'python -c "import control, fmpy"',
+              "rvm1": "rvm1 run scenarios/paper.toml (+ GIF and page)",
+              "mujoco": "benchmarks/mujoco_paper.py (MuJoCo)"}
+    for k, label in labels.items():
+        print(f"  {label:48s} CPU {spread(cpu[k])} s, wall {spread(wall[k])} s")
+    ratio, extra = cpu["rvm1"] / cpu["mujoco"], cpu["rvm1"] - cpu["floor"]
+    print(f"  rvm1 / MuJoCo: CPU {spread(ratio)}x, wall {spread(wall['rvm1'] / wall['mujoco'])}x;"
+          f" rvm1 beyond the floor: CPU {spread(extra)} s, wall "
+          f"{spread(wall['rvm1'] - wall['floor'])} s")
+    print(f"  files written: rvm1 {sizes['rvm1'] / 1e6:.1f} MB, MuJoCo script "
+          f"{sizes['mujoco'] / 1e6:.1f} MB")
+    print(f"target: rvm1 CPU <= 1.0x the MuJoCo script's: {np.median(ratio):.2f}x: "
+          f"{verdict(np.median(ratio) <= 1.0)}")
+    print(f"target: rvm1 CPU <= floor + 0.4 s: floor + {np.median(extra):.2f} s: "
+          f"{verdict(np.median(extra) <= 0.4)}")
 
 
 def _machine_cpu() -> float | None:
@@ -293,127 +351,138 @@ def _machine_cpu() -> float | None:
     return (user + nice + system + irq + softirq) / os.sysconf("SC_CLK_TCK")
 
 
-class _OtherLoad:
-    """How many cores other processes kept busy while a timing ran (own workers excluded).
-
-    A 2-worker or 2-thread figure on 2 cores means something only when that is near 0.
-    """
-
-    def __init__(self, client=None):
-        self.client = client
-
-    def _own(self) -> float:
-        own = _process_cpu()
-        if self.client is not None:
-            own += sum(self.client.run(_process_cpu).values())
-        return own
-
-    def __enter__(self):
-        self.machine, self.own, self.t0 = _machine_cpu(), self._own(), time.perf_counter()
-        return self
-
-    def __exit__(self, *exc):
-        wall, machine = time.perf_counter() - self.t0, _machine_cpu()
-        self.cores = (None if machine is None or self.machine is None else
-                      max(0.0, (machine - self.machine) - (self._own() - self.own)) / wall)
-        return False
-
-    def __str__(self):
-        return ("other load unknown" if self.cores is None else
-                f"other processes kept {self.cores:.2f} cores busy")
+def _worker_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
 
 
-def part_montecarlo(samples: int) -> None:
+def part_montecarlo(samples: int, rounds: int, held_samples: int) -> None:
     from mujoco import rollout
 
     import mujoco
+    from distributed import Client
+
+    from rvm1.scenarios.references import reference
     from rvm1.scenarios.sweeps import study as sw
     from rvm1.scenarios.sweeps.backend import RunnerBackend
     from rvm1.scenarios.sweeps.design import expand, load_sweep
     from rvm1.scenarios.sweeps.execute import local_cluster
 
     sweep = dataclasses.replace(load_sweep(MONTECARLO), samples=samples)
-    prepared = RunnerBackend().prepare(sweep, expand(sweep))
-    print(f"\n[montecarlo] {MONTECARLO.name}: {samples} runs ({sum(p.error is None for p in prepared)}"
-          f" runnable), {os.cpu_count()} cores")
-    from distributed import Client
-
-    walls, others = {}, {}
-    with tempfile.TemporaryDirectory(prefix="rvm1_bench_") as tmp:
-        with _OtherLoad() as others["serial"]:
-            res = sw.run_sweep(sweep, Path(tmp) / "serial", workers=0, progress=False,
-                               summary=False)
-        walls["serial"] = res.wall_time_s
-        t0 = time.perf_counter()
-        cluster = local_cluster(2)
-        startup = time.perf_counter() - t0
-        try:
-            with Client(cluster) as client, _OtherLoad(client) as others["2 workers"]:
-                res2 = sw.run_sweep(sweep, Path(tmp) / "dask",
-                                    scheduler=cluster.scheduler_address, progress=False,
-                                    summary=False)
-        finally:
-            cluster.close()
-        walls["2 workers"] = res2.wall_time_s
-    bad = [r for r in res.rows + res2.rows if r["status"] not in ("ok",)]
-
-    _, robot, kp, kd = paper_cad()
-    robots = [p.job[0].plant_params if p.job[1] is not None else robot
-              for p in prepared if p.error is None]
+    prepared = [p for p in RunnerBackend().prepare(sweep, expand(sweep)) if p.error is None]
+    _spec, robot, nominal, kp, kd = paper_cad()
     base = prepared[0].job[0]
-    t_compile0 = time.perf_counter()
-    models = [mujoco_model(r, base.step, kp, kd) for r in robots]
-    t_compile = time.perf_counter() - t_compile0
-    from rvm1.scenarios.references import reference
+    plants = [p.job[0].plant_params if p.job[1] is not None else robot for p in prepared]
     n = round(base.duration / base.step)
-    ref = reference(robot, base.reference, base.initial, base.final, base.step * np.arange(n + 1),
-                    base.start, base.move_time, base.elbow)
+    ref = reference(nominal, base.reference, base.initial, base.final,
+                    base.step * np.arange(n + 1), base.start, base.move_time, base.elbow)
+    # MuJoCo's models, built before any timing
+    t0 = time.perf_counter()
+    fast = [pd_model(mjcf(r, base.step), kp, kd) for r in plants]
+    held = [pd_model(mjcf(r, base.step), kp, kd, held=True) for r in plants[:held_samples]]
+    build = time.perf_counter() - t0
+    gravity = mujoco_gravity(pd_model(mjcf(nominal, base.step), kp, kd, held=True))
     control = pd_controls(ref.q[:n], ref.qd[:n])[None]
-    state0 = mujoco_initial_state(models[0], ref.q_initial)[None]
-    mj = {}
-    for threads in (1, 2):
-        datas = [mujoco.MjData(models[0]) for _ in range(threads)]
-        chunk = 20                                      # bounds the recorded states' memory
-        with _OtherLoad() as others[threads]:
-            t0 = time.perf_counter()
-            for k in range(0, len(models), chunk):
-                rollout.rollout(models[k:k + chunk], datas, state0, control)
-            mj[threads] = time.perf_counter() - t0
-    per_run = sum(float(r["wall_time_s"]) for r in res.rows) / len(res.rows)
-    print(f"{'rvm1 sweep, serial':42s} {walls['serial']:8.2f} s  ({1e3 * per_run:.1f} ms a run "
-          f"with its setup and metrics: {1e6 * per_run / n:.2f} us per step; {others['serial']})")
-    print(f"{'rvm1 sweep, 2 local Dask workers':42s} {walls['2 workers']:8.2f} s  "
-          f"({walls['serial'] / walls['2 workers']:.2f}x serial on the running cluster; its "
-          f"start {startup:.2f} s apart: {walls['2 workers'] + startup:.2f} s, "
-          f"{walls['serial'] / (walls['2 workers'] + startup):.2f}x, with it; "
-          f"{others['2 workers']})")
-    print(f"{'MuJoCo rollout, 1 thread':42s} {mj[1]:8.2f} s  ({others[1]})")
-    print(f"{'MuJoCo rollout, 2 threads':42s} {mj[2]:8.2f} s  ({mj[1] / mj[2]:.2f}x 1 thread; "
-          f"models compiled in {t_compile:.2f} s, apart; {others[2]})")
-    print(f"(the same {len(robots)} plants, {n} RK4 steps of {base.step:g} s each; rvm1's times "
-          "include preparing the runs, recording every signal, the metrics and the journal, "
-          "MuJoCo's only the rollout. rvm1's controller keeps the nominal cad model, so its "
-          "G(q) is computed each step and is not the plant's; MuJoCo's gravity compensation "
-          f"is the perturbed plant's own.) Load average now {os.getloadavg()[0]:.2f}")
+    state0 = initial_state(fast[0], ref.q_initial)[None]
+
+    def mj_rollout(threads):
+        datas = [mujoco.MjData(fast[0]) for _ in range(threads)]
+        def call():
+            for k in range(0, len(fast), 20):             # bounds the recorded states' memory
+                rollout.rollout(fast[k:k + 20], datas, state0, control)
+        return call
+
+    def mj_held():
+        for model in held:
+            mujoco_held_loop(model, gravity, ref.q_initial, ref.q, ref.qd, kp, kd)
+
+    tmp = Path(tempfile.mkdtemp(prefix="rvm1_bench_"))
+    count = iter(range(10**6))
+    start = {}
+
+    def serial():
+        return sw.run_sweep(sweep, tmp / f"serial{next(count)}", workers=0, progress=False,
+                            summary=False)
+
+    def dask2():
+        c0, t0 = cpu_now(), time.perf_counter()
+        cluster = local_cluster(2)
+        client = Client(cluster)
+        start.setdefault("wall", []).append(time.perf_counter() - t0)
+        start.setdefault("cpu", []).append(cpu_now() - c0 + sum(client.run(_worker_cpu).values()))
+        try:
+            c1, t1 = cpu_now(), time.perf_counter()
+            w0 = sum(client.run(_worker_cpu).values())
+            res = sw.run_sweep(sweep, tmp / f"dask{next(count)}",
+                               scheduler=cluster.scheduler_address, progress=False, summary=False)
+            start.setdefault("sweep_wall", []).append(time.perf_counter() - t1)
+            start.setdefault("sweep_cpu", []).append(
+                cpu_now() - c1 + sum(client.run(_worker_cpu).values()) - w0)
+        finally:
+            client.close()
+            cluster.close()
+        return res
+
+    sides = {"serial": serial, "dask": dask2, "mj1": mj_rollout(1), "mj2": mj_rollout(2),
+             "mj_held": mj_held}
+    m0, c0 = _machine_cpu(), cpu_now()
+    w0 = time.perf_counter()
+    try:
+        m = paired(sides, rounds)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    wall_all = time.perf_counter() - w0
+    other = (None if m0 is None else
+             max(0.0, (_machine_cpu() - m0) - (cpu_now() - c0) - sum(start["cpu"])
+                 - sum(start["sweep_cpu"])) / wall_all)
+    bad = [r for r in m["serial"]["value"].rows if r["status"] != "ok"]
+    scale = len(plants) / max(1, len(held))
+    held_cpu = np.asarray(m["mj_held"]["cpu"]) * scale
+    held_wall = np.asarray(m["mj_held"]["wall"]) * scale
+    serial_cpu, serial_wall = np.asarray(m["serial"]["cpu"]), np.asarray(m["serial"]["wall"])
+    dask_wall = np.asarray(start["sweep_wall"])
+    print(f"\n[montecarlo] {MONTECARLO.name}: {len(plants)} runnable runs of {samples}, {n} "
+          f"steps each, {rounds} paired round(s), {os.cpu_count()} cores; {load_text()}; "
+          + ("other load unknown" if other is None else
+             f"other processes kept {other:.2f} cores busy on average"))
+    print(f"  {'side':56s} {'CPU s':>20s} {'wall s':>20s}")
+    rows = [("rvm1 sweep, serial", serial_cpu, serial_wall),
+            ("rvm1 sweep, 2 local Dask workers (running cluster)", start["sweep_cpu"], dask_wall),
+            ("  the cluster's start (apart)", start["cpu"], start["wall"]),
+            ("MuJoCo rollout, 1 thread (per-stage torque, own G)", m["mj1"]["cpu"], m["mj1"]["wall"]),
+            ("MuJoCo rollout, 2 threads", m["mj2"]["cpu"], m["mj2"]["wall"]),
+            (f"MuJoCo held-torque loop, G nominal ({len(held)} runs x {scale:g})", held_cpu,
+             held_wall)]
+    for label, cpu, wall in rows:
+        print(f"  {label:56s} {spread(cpu):>20s} {spread(wall):>20s}")
+    per_run = serial_cpu / len(plants)
+    print(f"  rvm1 serial: {1e3 * np.median(per_run):.1f} ms CPU a run, "
+          f"{1e6 * np.median(per_run) / n:.2f} us a step, everything included; MuJoCo models "
+          f"compiled apart in {build:.2f} s")
     if bad:
-        print(f"note: {len(bad)} rvm1 runs not ok, e.g. {bad[0]['status']}: {bad[0]['message']}")
-    scale = 200 / samples
-    print(f"target: <= 15 s serial (200 runs): {walls['serial'] * scale:.1f} s: "
-          f"{verdict(walls['serial'] * scale <= 15)}"
-          + (f" (scaled from {samples} runs)" if samples != 200 else ""))
-    speed = walls["serial"] / walls["2 workers"]
-    print(f"target: >= 1.8x with two workers: {speed:.2f}x: {verdict(speed >= 1.8)}")
-    for label, ours, theirs in (("serial vs 1 thread", walls["serial"], mj[1]),
-                                ("2 workers vs 2 threads", walls["2 workers"], mj[2])):
-        print(f"target: >= 3x faster than MuJoCo rollout ({label}): {theirs / ours:.2f}x: "
-              f"{verdict(theirs / ours >= 3)}")
+        print(f"  note: {len(bad)} rvm1 runs not ok, e.g. {bad[0]['status']}: {bad[0]['message']}")
+    fair = held_cpu / serial_cpu
+    print(f"target: serial >= 4x faster than MuJoCo with a held torque (CPU): "
+          f"{spread(fair)}x: {verdict(np.median(fair) >= 4)}")
+    fastpath = np.asarray(m["mj1"]["cpu"]) / serial_cpu
+    print(f"  (against MuJoCo's rollout fast path, which does not hold the torque: CPU "
+          f"{spread(fastpath)}x, wall {spread(np.asarray(m['mj1']['wall']) / serial_wall)}x)")
+    speed = serial_wall / dask_wall
+    with_start = serial_wall / (dask_wall + np.asarray(start["wall"]))
+    print(f"target: 2 workers >= 1.8x serial (wall, on an idle 2-core machine): {spread(speed)}x"
+          f" ({spread(with_start)}x with the cluster's start): {verdict(np.median(speed) >= 1.8)}"
+          + ("" if other is None or other < 0.2 else
+             f" (not idle: other processes kept {other:.2f} cores busy)"))
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parts", default="step,process,montecarlo")
-    parser.add_argument("--repeat", type=int, default=3, help="best of N (step, process)")
+    parser.add_argument("--rounds", type=int, default=5, help="paired rounds (step, process)")
+    parser.add_argument("--mc-rounds", type=int, default=1, help="paired rounds (montecarlo)")
     parser.add_argument("--samples", type=int, default=200, help="Monte Carlo runs")
+    parser.add_argument("--held-samples", type=int, default=10,
+                        help="Monte Carlo plants the MuJoCo held-torque loop is timed on")
     args = parser.parse_args(argv)
     parts = args.parts.split(",")
     unknown = set(parts) - {"step", "process", "montecarlo"}
@@ -421,17 +490,17 @@ def main(argv=None) -> int:
         parser.error(f"--parts: unknown {', '.join(sorted(unknown))} (step, process, montecarlo)")
     try:
         import mujoco
+        import pinocchio
     except ImportError:
-        raise SystemExit("bench_peers: needs mujoco (pip install -e .[bench], or make bench)")
-    import pinocchio
+        raise SystemExit("bench_peers: needs mujoco and pinocchio (pip install -e .[test])")
     print(f"bench_peers: {describe()}; MuJoCo {mujoco.__version__}, Pinocchio "
-          f"{pinocchio.__version__}; load average {os.getloadavg()[0]:.1f}")
+          f"{pinocchio.__version__}; {load_text()}")
     if "step" in parts:
-        part_step(args.repeat)
+        part_step(args.rounds)
     if "process" in parts:
-        part_process(args.repeat)
+        part_process(args.rounds)
     if "montecarlo" in parts:
-        part_montecarlo(args.samples)
+        part_montecarlo(args.samples, args.mc_rounds, args.held_samples)
     return 0
 
 
