@@ -318,7 +318,7 @@ def part_process(rounds: int) -> None:
         }
         paired({k: sides[k] for k in sides}, 1)             # warm-up (disk cache, pyc)
         m = paired(sides, rounds)
-        size = lambda prefix: min(_folder_bytes(p) for p in tmp.glob(prefix + "_*"))
+        size = lambda prefix: min(_folder_bytes(p) for p in tmp.glob(prefix + "_[0-9]*"))
         sizes = {k: size(k) for k in ("rvm1", "mujoco")}
     cpu = {k: np.asarray(v["cpu"]) for k, v in m.items()}
     wall = {k: np.asarray(v["wall"]) for k, v in m.items()}

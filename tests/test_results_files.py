@@ -55,6 +55,34 @@ def test_npz_round_trip_keeps_every_signal_at_every_sample_with_units(result, tm
     assert units["time"] == "s"
 
 
+def test_npz_is_compressed_and_leaves_out_only_the_errors_it_recomputes(result, tmp_path):
+    import zipfile
+    path = write_npz(result, tmp_path / "r.npz")
+    with zipfile.ZipFile(path) as zf:
+        members = {i.filename: i for i in zf.infolist()}
+    stored = {m[:-len(".npy")] for m in members} - {"__units__"}
+    errors = {n for n in result.signals if n.startswith(("e[", "e_p["))}
+    assert len(errors) == 8
+    assert stored == {"time", *result.signals} - errors
+    assert all(i.compress_type == zipfile.ZIP_DEFLATED for i in members.values())
+    # each recomputed error is the float64 difference the run recorded, not a near copy
+    data = read_npz(path)
+    for i in range(1, 6):
+        assert np.array_equal(data[f"e[{i}]"], result.signals[f"q_ref[{i}]"] - result.signals[f"q[{i}]"])
+    raw = sum(a.nbytes for a in result.signals.values()) + result.time.nbytes
+    assert path.stat().st_size < 0.8 * raw
+
+
+def test_npz_of_signals_without_errors_reads_back_as_written(tmp_path):
+    import types
+    t = np.linspace(0.0, 1.0, 11)
+    signals = {"q[1]": np.sin(t), "e_p[2]": np.cos(t)}      # no p_ref, p: kept as written
+    fake = types.SimpleNamespace(time=t, signals=signals)
+    data = read_npz(write_npz(fake, tmp_path / "r.npz"))
+    assert list(data) == ["time", "q[1]", "e_p[2]"]
+    np.testing.assert_array_equal(data["e_p[2]"], signals["e_p[2]"])
+
+
 def test_default_csv_rate_is_one_sample_per_millisecond_or_faster():
     assert default_record_every(1e-4) == 10
     assert default_record_every(1e-3) == 1

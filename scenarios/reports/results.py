@@ -3,7 +3,7 @@
 Files written into ``out``:
 
 * ``<run>.npz`` - every signal of :class:`RunResult` at every sample (full rate), plus
-  ``time``; read it back with :func:`read_npz`;
+  ``time``, compressed, the errors recomputed on reading; read it back with :func:`read_npz`;
 * ``<run>.csv`` - the same columns for people, decimated: every ``record_every``-th sample
   and the last one; the header gives each column's unit, ``q[1] [rad]`` (SI: rad, rad/s,
   rad/s^2, m, N*m); :func:`read_csv` returns the columns by name without the unit;
@@ -107,22 +107,51 @@ def read_csv(path) -> dict:
     return {name: data[:, k] for k, name in enumerate(names)}
 
 
-def write_npz(result: RunResult, path) -> Path:
-    """Every signal of one run at every sample as an uncompressed ``.npz``.
+#: Signals a ``.npz`` leaves out because :func:`read_npz` recomputes them exactly (the
+#: same float64 subtraction the run made): joint error ``e[i] = q_ref[i] - q[i]`` and tool
+#: error ``e_p[k] = p_ref[k] - p[k]``.
+_DERIVED = {"e": ("q_ref", "q"), "e_p": ("p_ref", "p")}
 
-    Keys: ``time`` and the signal names (``q[1]``, ``tau[3]``, ...), each shape (K,);
-    ``__units__`` holds ``"name=unit"`` strings, one per signal (see :func:`read_npz`).
+
+def _derived(name: str):
+    """``(minuend, subtrahend)`` names of a signal :data:`_DERIVED` recomputes, or None."""
+    group, _, index = name.partition("[")
+    pair = _DERIVED.get(group)
+    return None if pair is None or not index else tuple(f"{g}[{index}" for g in pair)
+
+
+def write_npz(result: RunResult, path) -> Path:
+    """Every signal of one run at every sample as a deflate-compressed ``.npz``.
+
+    Keys: ``time`` and the signal names (``q[1]``, ``tau[3]``, ...), each shape (K,),
+    float64 as recorded, except the errors ``e[i]`` and ``e_p[k]``, which :func:`read_npz`
+    recomputes bit for bit from the signals kept; ``__units__`` holds ``"name=unit"``
+    strings, one per signal and in the run's order, the recomputed ones included.
+    Deflate at level 1: a fifth of the bytes of a run's samples for little CPU (higher
+    levels take 1.5-3x the time and save under 1 %).
     """
+    import zipfile
+
     path = Path(path)
     arrays = {"time": result.time, **result.signals}
     units = np.array([f"{n}={signal_unit(n)}" for n in arrays])
+    kept = {"__units__": units}
+    kept.update((n, a) for n, a in arrays.items()
+                if not (_derived(n) and all(k in arrays for k in _derived(n))))
     with atomic_write(path, "wb") as fh:
-        np.savez(fh, __units__=units, **arrays)
+        with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+            for name, array in kept.items():
+                with zf.open(name + ".npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
     return path
 
 
 def read_npz(path, with_units: bool = False):
     """A run's full-rate file as ``{signal: ndarray (K,)}`` (``time`` first).
+
+    Signals the file leaves out because they are differences of two it keeps (the errors
+    ``e[i]``, ``e_p[k]``, see :func:`write_npz`) are recomputed, so the dict is the run's
+    :attr:`~rvm1.scenarios.metrics.RunResult.signals` in their order, bit for bit.
 
     Parameters
     ----------
@@ -138,6 +167,12 @@ def read_npz(path, with_units: bool = False):
     with np.load(path, allow_pickle=False) as z:
         data = {k: z[k] for k in z.files if k != "__units__"}
         units = dict(u.split("=", 1) for u in z["__units__"]) if "__units__" in z.files else {}
+    for name in units:
+        pair = _derived(name)
+        if name not in data and pair and all(k in data for k in pair):
+            data[name] = data[pair[0]] - data[pair[1]]
+    order = [n for n in units if n in data] + [n for n in data if n not in units]
+    data = {n: data[n] for n in order}
     return (data, units) if with_units else data
 
 
