@@ -64,14 +64,6 @@ def same_parameters(a: Robot, b: Robot) -> bool:
     return start_values(a) == start_values(b)
 
 
-def _is_pythonfmu(path: Path) -> bool:
-    from fmpy import read_model_description
-    try:
-        return "pythonfmu" in (read_model_description(str(path)).generationTool or "").lower()
-    except Exception:  # noqa: BLE001 - FMUHost reports an unreadable file with its name
-        return False
-
-
 #: The torque inputs, by name.
 TAU_NAMES = tuple(f"tau[{i + 1}]" for i in range(N))
 
@@ -116,7 +108,8 @@ class FMUPlant:
         try:
             # pythonfmu forwards the FMU's messages only while loggingOn is true (README,
             # "Faults and limits"); its slave logs warnings and errors only, so on is cheap
-            self.host = FMUHost(self.path, instance_name, logging_on=_is_pythonfmu(self.path))
+            # (None: FMUHost decides from the modelDescription it reads, read once)
+            self.host = FMUHost(self.path, instance_name, logging_on=None)
         except FMUError as exc:
             raise ScenarioError(str(exc)) from None
         wrong = _interface_mismatch(self.host.md)

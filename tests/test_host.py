@@ -88,3 +88,14 @@ def test_fmi3_plant_runs_the_paper_loop_like_the_fmi2_one(native):
     assert np.ptp(results[0].signals["q[2]"]) > 1e-3          # the arm moved
     for key in ("q[2]", "tau[3]", "p[1]"):
         np.testing.assert_array_equal(results[0].signals[key], results[1].signals[key])
+
+
+def test_fmu_plant_turns_logging_on_for_pythonfmu_plants_only(native, plant_fmus):
+    # decided from the modelDescription FMUHost reads (pythonfmu forwards messages only
+    # while loggingOn is true)
+    for path, on in ((native[2], False), (native[3], False), (plant_fmus("python"), True)):
+        plant = FMUPlant(path)
+        try:
+            assert plant.host.logging_on is on, path
+        finally:
+            plant.close()
