@@ -24,7 +24,8 @@ child processes it waited for) and wall time are both given.
   plant's own G) on one and two threads, and the held-torque loop with the nominal G
   (timed on ``--held-samples`` plants and scaled to all: it takes ~0.3 s a run).
 
-MuJoCo and Pinocchio are test-extra dependencies (``pip install -e .[test]``).
+MuJoCo and Pinocchio come with the bench extra (``pip install -e .[bench]``; the test
+extra has them too), Dask with the sweep extra.
 
 Usage::
 
@@ -49,6 +50,7 @@ import numpy as np
 
 from machine import describe
 from mujoco_paper import initial_state, pd_controls, pd_model
+from peer_loops import mujoco_gravity, mujoco_held_loop, pinocchio_loop, pinocchio_setup
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
@@ -94,84 +96,6 @@ def spread(values) -> str:
 
 def load_text() -> str:
     return f"load average {os.getloadavg()[0]:.2f} / {os.getloadavg()[1]:.2f} (1 / 5 min)"
-
-
-# ------------------------------------------------------------------------ peer loops
-
-def mujoco_gravity(nominal):
-    """G(q) [N·m] of MuJoCo model ``nominal`` (torque motors, no compensation): a function
-    of q (shape (5,)) filling and returning one array (recursive Newton-Euler at rest)."""
-    import mujoco
-    data, G = mujoco.MjData(nominal), np.empty(5)
-    kinematics, com, rne = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_rne
-
-    def gravity(q):
-        data.qpos[:] = q
-        kinematics(nominal, data)
-        com(nominal, data)
-        rne(nominal, data, 0, G)
-        return G
-    return gravity
-
-
-def mujoco_held_loop(model, gravity, q0, q_ref, qd_ref, kp, kd):
-    """The closed loop stepped from Python on MuJoCo's RK4, torque held over each step:
-    ``ctrl = Kp e + Kd ed + G(q_k)`` with G from the nominal model; q at every sample."""
-    import mujoco
-    data = mujoco.MjData(model)
-    data.qpos[:] = q0
-    n = len(q_ref) - 1
-    Q = np.empty((n + 1, 5))
-    Q[0] = q0
-    step, qpos, qvel, ctrl = mujoco.mj_step, data.qpos, data.qvel, data.ctrl
-    for k in range(n):
-        ctrl[:] = kp * (q_ref[k] - qpos) + kd * (qd_ref[k] - qvel) + gravity(qpos)
-        step(model, data)
-        Q[k + 1] = qpos
-    return Q
-
-
-def pinocchio_setup(robot, nominal):
-    """Pinocchio models of the plant ``robot`` and the controller's ``nominal`` set."""
-    import pinocchio as pin
-
-    from rvm1.robot_description import to_urdf
-    built = []
-    for r in (robot, nominal):
-        model = pin.buildModelFromXML(to_urdf(r))
-        built.append((model, model.createData()))
-    return built
-
-
-def pinocchio_loop(built, robot, q0, q_ref, qd_ref, kp, kd, h):
-    """The closed loop in Python on Pinocchio: G of the nominal model, then RK4 of ABA with
-    the torque held (friction terms only where the plant set has friction)."""
-    import pinocchio as pin
-    (model, data), (nom, nom_data) = built
-    aba, grav = pin.aba, pin.computeGeneralizedGravity
-    b, fc, vc = robot.viscous, robot.coulomb, robot.coulomb_velocity
-    friction = bool(np.any(b) or np.any(fc))
-
-    def qdd(q, v, tau):
-        return aba(model, data, q, v, tau - b * v - fc * np.tanh(v / vc) if friction else tau)
-
-    n = len(q_ref) - 1
-    Q = np.empty((n + 1, 5))
-    q, v = np.array(q0, dtype=float), np.zeros(5)
-    Q[0] = q
-    for k in range(n):
-        tau = kp * (q_ref[k] - q) + kd * (qd_ref[k] - v) + grav(nom, nom_data, q)
-        a1 = qdd(q, v, tau)
-        v2 = v + 0.5 * h * a1
-        a2 = qdd(q + 0.5 * h * v, v2, tau)
-        v3 = v + 0.5 * h * a2
-        a3 = qdd(q + 0.5 * h * v2, v3, tau)
-        v4 = v + h * a3
-        a4 = qdd(q + h * v3, v4, tau)
-        q = q + h / 6 * (v + 2 * v2 + 2 * v3 + v4)
-        v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-        Q[k + 1] = q
-    return Q
 
 
 # ------------------------------------------------------------------------------ parts
@@ -432,9 +356,9 @@ def part_montecarlo(samples: int, rounds: int, held_samples: int) -> None:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     wall_all = time.perf_counter() - w0
+    # this process's CPU includes the Dask workers', reaped as children when the cluster closed
     other = (None if m0 is None else
-             max(0.0, (_machine_cpu() - m0) - (cpu_now() - c0) - sum(start["cpu"])
-                 - sum(start["sweep_cpu"])) / wall_all)
+             max(0.0, (_machine_cpu() - m0) - (cpu_now() - c0)) / wall_all)
     bad = [r for r in m["serial"]["value"].rows if r["status"] != "ok"]
     scale = len(plants) / max(1, len(held))
     held_cpu = np.asarray(m["mj_held"]["cpu"]) * scale
@@ -492,7 +416,7 @@ def main(argv=None) -> int:
         import mujoco
         import pinocchio
     except ImportError:
-        raise SystemExit("bench_peers: needs mujoco and pinocchio (pip install -e .[test])")
+        raise SystemExit("bench_peers: needs mujoco and pinocchio (pip install -e .[bench])")
     print(f"bench_peers: {describe()}; MuJoCo {mujoco.__version__}, Pinocchio "
           f"{pinocchio.__version__}; {load_text()}")
     if "step" in parts:

@@ -255,14 +255,30 @@ def tool_reference(robot: Robot, q_ref) -> np.ndarray:
     return tool_position_closed_form(robot, np.asarray(q_ref, dtype=float).reshape(-1, N))
 
 
+#: The last tool reference of a shared (read-only) joint reference: the runs of a sweep
+#: share their joint reference (:mod:`~rvm1.scenarios.references`) and their geometry.
+_LAST_TOOL: list = []
+
+
+def _shared_tool_reference(robot: Robot, q_ref: np.ndarray, samples: int) -> np.ndarray:
+    """:func:`tool_reference` of ``q_ref[:samples]``, kept for the next run with the same
+    read-only ``q_ref`` and the same tool geometry (the terms of eq. 5-7)."""
+    if q_ref.flags.writeable:
+        return tool_reference(robot, q_ref[:samples])
+    key = (samples, robot.a23, robot.a34, robot.S5, robot.p_z)
+    if not (_LAST_TOOL and _LAST_TOOL[0] is q_ref and _LAST_TOOL[1] == key):
+        _LAST_TOOL[:] = [q_ref, key, tool_reference(robot, q_ref[:samples])]
+    return _LAST_TOOL[2]
+
+
 def metrics(result: RunResult, robot: Robot, ref, spec: RunSpec) -> dict:
     """The :data:`METRIC_NAMES` of a recorded run; also adds ``p_ref``/``e_p`` signals."""
     sig = result.signals
     E = np.column_stack([sig[f"e[{i + 1}]"] for i in range(N)])
     P = np.column_stack([sig[f"p[{k + 1}]"] for k in range(3)])
-    P_ref = tool_reference(robot, ref.q[:len(result.time)])
+    P_ref = _shared_tool_reference(robot, ref.q, len(result.time))
     for k in range(3):
-        sig[f"p_ref[{k + 1}]"] = P_ref[:, k]
+        sig[f"p_ref[{k + 1}]"] = P_ref[:, k].copy()
         sig[f"e_p[{k + 1}]"] = P_ref[:, k] - P[:, k]
     return metrics_from_arrays(result.time, E, P_ref - P,
                                np.column_stack([sig[f"tau[{i + 1}]"] for i in range(N)]),

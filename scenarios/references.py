@@ -92,12 +92,8 @@ def reference(robot: Robot, kind: str, initial: Pose, final: Pose, t, start: flo
     q_i = pose_joints(robot, initial, elbow, "initial pose")
     q_f = q_i + wrap_angle(pose_joints(robot, final, elbow, "final pose") - q_i)
     if kind == "quintic":
-        s, ds, dds = quintic_scaling(t, start, move_time)
-        dq = q_f - q_i
-        q = q_i + s[:, None] * dq
-        qd = ds[:, None] * dq
-        qdd = dds[:, None] * dq
-    elif kind == "step":
+        return _quintic(q_i, q_f, t, float(start), float(move_time))
+    if kind == "step":
         after = (t >= start)[:, None]
         q = np.where(after, q_f, q_i)
         qd = np.zeros_like(q)
@@ -108,6 +104,26 @@ def reference(robot: Robot, kind: str, initial: Pose, final: Pose, t, start: flo
     else:
         raise ValueError(f"reference kind: expected one of {REFERENCE_KINDS}, got {kind!r}")
     return Reference(t, q, qd, qdd, q_i, q_f)
+
+
+#: The last quintic reference, by its inputs: a sweep's runs share one (a perturbed plant
+#: has the same geometry), and its 3 x (K, 5) arrays cost more than the rest of a run's
+#: preparation. One entry, arrays read-only (shared by the runs that get it).
+_LAST_QUINTIC: dict = {}
+
+
+def _quintic(q_i, q_f, t, start: float, move_time: float) -> Reference:
+    key = (q_i.tobytes(), q_f.tobytes(), t.tobytes(), start, move_time)
+    if key not in _LAST_QUINTIC:
+        s, ds, dds = quintic_scaling(t, start, move_time)
+        dq = q_f - q_i
+        arrays = (t.copy(), q_i + s[:, None] * dq, ds[:, None] * dq, dds[:, None] * dq,
+                  q_i.copy(), q_f.copy())
+        for a in arrays:
+            a.setflags(write=False)
+        _LAST_QUINTIC.clear()
+        _LAST_QUINTIC[key] = arrays
+    return Reference(*_LAST_QUINTIC[key])
 
 
 def _cartesian(robot, initial, final, t, start, move_time, elbow, q_i):
