@@ -191,3 +191,15 @@ def test_an_oversized_csv_is_refused_before_parsing(tmp_path, monkeypatch):
     with pytest.raises(DataError, match=r"big\.csv: \d+ MB of CSV, more than identify parses"
                                         r".*pass the run's \.npz"):
         read_data(path)
+
+
+def test_a_compressed_npz_is_measured_as_it_unpacks(tmp_path, monkeypatch):
+    import rvm1.identification_read as reader
+    path = tmp_path / "big.npz"
+    np.savez_compressed(path, time=np.zeros(200_000), **{f"q[{i}]": np.zeros(200_000)
+                                                        for i in range(1, 6)})
+    unpacked = 6 * 200_000 * 8
+    assert path.stat().st_size < unpacked / 50
+    monkeypatch.setattr(reader, "MAX_NPZ_BYTES", unpacked // 2)
+    with pytest.raises(DataError, match=r"big\.npz: 10 MB, more than identify reads \(5 MB\)"):
+        read_data(path)

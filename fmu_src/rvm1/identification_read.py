@@ -38,7 +38,7 @@ __all__ = ["read_data", "MAX_CSV_BYTES", "MAX_NPZ_BYTES", "MAX_SAMPLES"]
 N = N_JOINTS
 #: Largest CSV read (its text parse needs several times its size in memory) [bytes].
 MAX_CSV_BYTES = 150_000_000
-#: Largest ``.npz`` read (uncompressed, read whole) [bytes].
+#: Largest ``.npz`` read, as its arrays unpack (read whole) [bytes].
 MAX_NPZ_BYTES = 1_000_000_000
 #: Most samples accepted (one hour at 1 kHz is 3.6e6).
 MAX_SAMPLES = 4_000_000
@@ -107,12 +107,23 @@ def _missing(found, columns, path):
                     f"`time [s]`, `q[1] [rad]`, `tau[1] [N.m]`; header is {columns}")
 
 
+def _unpacked_size(path: Path) -> int:
+    """Bytes of an .npz's arrays once read (the sum its zip directory declares); 0 if it has none."""
+    import zipfile
+    try:
+        with zipfile.ZipFile(path) as z:
+            return sum(info.file_size for info in z.infolist())
+    except (OSError, zipfile.BadZipFile):
+        return 0                     # not a zip: np.load's own error names it
+
+
 def _sniff(path: Path) -> str:
     """'npz', 'csv', or a DataError for a file that is neither (checked on its first bytes)."""
     size = path.stat().st_size
     with path.open("rb") as fh:
         head = fh.read(4096)
     if head.startswith(b"PK\x03\x04") or path.suffix.lower() == ".npz":
+        size = max(size, _unpacked_size(path))     # rvm1 compresses its .npz
         if size > MAX_NPZ_BYTES:
             raise DataError(f"{path}: {size / 1e6:.0f} MB, more than identify reads "
                             f"({MAX_NPZ_BYTES / 1e6:.0f} MB); keep fewer signals or a shorter record")
