@@ -448,3 +448,48 @@ def test_animate_refuses_bad_options_before_drawing(tmp_path_factory, tmp_path, 
     assert proc.returncode == 2, proc.stderr
     assert option[0] in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
     assert sorted(p.name for p in folder.iterdir()) == before
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", ["0", "2"])
+def test_ctrl_c_on_a_sweep_exits_130_keeping_its_finished_runs(native_fmu_file, tmp_path,
+                                                                 workers):
+    """Ctrl-C as a terminal sends it (SIGINT to the whole process group: the sweep and, on
+    Dask, its worker processes) once the first run is in the journal: a message naming the
+    runs kept, exit 130, no traceback from any process, and --resume keeps those rows."""
+    import re
+    import signal
+    import time
+    from rvm1.scenarios.sweeps.table import TABLE_NAME, read_rows
+
+    base = scenario(tmp_path, '[[run]]\nname = "a"\n', duration=0.2)
+    sweep = tmp_path / "c.toml"
+    sweep.write_text(f'[sweep]\nscenario = "{base.name}"\nfmu = "{native_fmu_file}"\nseed = 3\n'
+                     'samples = 1000\nmetrics = ["rms_joint_error"]\n'
+                     '[[perturb]]\ntarget = "m[5]"\nrelative = 0.01\n')
+    out = tmp_path / "out"
+    table = out / TABLE_NAME
+    proc = subprocess.Popen([sys.executable, "-c", CLI, "sweep", str(sweep), "--out", str(out),
+                             "--workers", workers, "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        if table.is_file() and table.read_bytes().count(b"\n") >= 2:   # header + 1 run
+            break
+        time.sleep(0.01)                 # polling for the event, not waiting a guessed time
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=240)
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before the interrupt")
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]
+    kept = re.search(r"rvm1 sweep: interrupted; the (\d+) finished runs are kept", err)
+    assert kept, err[-3000:]
+    _, rows = read_rows(table)
+    assert int(kept.group(1)) == len(rows) >= 1
+    assert all(r["status"] == "ok" for r in rows)
+    n = len(rows) + 1                  # the first n samples: the kept rows and one more
+    again = rvm1("sweep", sweep, "--out", out, "--workers", "0", "--resume", "--quiet",
+                 "--samples", n)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert f"{n} runs (1 run now" in again.stdout

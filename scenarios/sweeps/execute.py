@@ -216,9 +216,18 @@ def dask_setup(worker=None) -> None:
     Imports the runner (python-control, scipy: about 1.5 s of CPU) and what its first run
     would load (fmpy's model description reader, the native library), and sets
     :func:`retain_freed_memory`, beside the other workers rather than inside the first
-    task (a first run cost twice the others).
+    task (a first run cost twice the others). A local worker ignores SIGINT: Ctrl-C in a
+    terminal reaches the whole process group, and the sweep process, which keeps the
+    finished runs and closes the cluster, is the one to handle it (each worker printed a
+    ``KeyboardInterrupt`` traceback).
     """
+    import signal
+    import threading
+
     import fmpy.model_description  # noqa: F401 - import only
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     import rvm1.scenarios.loop  # noqa: F401 - import only
     from rvm1.native import library
