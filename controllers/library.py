@@ -22,6 +22,7 @@ import numpy as np
 
 from rvm1 import dynamics
 from rvm1.native import model_terms
+from rvm1.number_text import quoted
 from rvm1.parameters import Robot
 
 from .errors import ControllerError
@@ -59,14 +60,14 @@ def _vector(value, name, unit, n=N, positive=False):
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         raise ControllerError(f"parameter {name}: expected {n} numbers [{unit}], "
-                              f"got {value!r}") from None
+                              f"got {quoted(value)}") from None
     if arr.size == 1:
         arr = np.full(n, arr[0])
     if arr.size != n or not np.all(np.isfinite(arr)):
         raise ControllerError(f"parameter {name}: expected {n} finite numbers [{unit}], "
-                              f"got {value!r}")
+                              f"got {quoted(value)}")
     if positive and np.any(arr < 0):
-        raise ControllerError(f"parameter {name}: expected numbers >= 0 [{unit}], got {value!r}")
+        raise ControllerError(f"parameter {name}: expected numbers >= 0 [{unit}], got {quoted(value)}")
     return arr
 
 
@@ -285,7 +286,7 @@ def lqr(model: Robot, q_op=(0.0,) * N, q_weight=(1e3,) * N, qd_weight=(1e-3,) * 
     try:
         K, _, _ = ct.lqr(linear.A, linear.B, Q, R)
     except Exception as exc:  # noqa: BLE001 - slycot/scipy raise assorted types
-        raise ControllerError(f"lqr design failed for Q={np.diag(Q)}, R={np.diag(R)}: {exc}") from None
+        raise ControllerError(f"lqr design failed for Q = diag({quoted(np.diag(Q))}), R = diag({quoted(np.diag(R))}): {exc}") from None
     params = {"K": np.asarray(K)}
     inputs = _inputs(gravity)
     g = _gravity_term(model, gravity, inputs)

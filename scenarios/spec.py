@@ -15,6 +15,7 @@ import numpy as np
 
 from rvm1.controllers.signals import N
 from rvm1.fmu_interface import DEFAULT_H_MAX
+from rvm1.number_text import quoted
 from rvm1.parameters import JOINT_NAMES
 
 from rvm1.excitation import FourierTrajectory
@@ -134,7 +135,7 @@ def _positive(spec, name):
     value = getattr(spec, name)
     if not (isinstance(value, (int, float)) and not isinstance(value, bool)
             and math.isfinite(value) and value > 0):
-        raise ScenarioError(f"{name}: expected a finite number > 0, got {value!r}")
+        raise ScenarioError(f"{name}: expected a finite number > 0, got {quoted(value)}")
 
 
 #: Most samples (duration / step) of one run: its signals are held in memory.
@@ -146,9 +147,9 @@ def check_spec(spec: RunSpec) -> None:
     for name in ("duration", "step", "move_time", "h_max", "divergence_limit", "settle_floor"):
         _positive(spec, name)
     if not (isinstance(spec.start, (int, float)) and math.isfinite(spec.start) and spec.start >= 0):
-        raise ScenarioError(f"start: expected a finite number >= 0 [s], got {spec.start!r}")
+        raise ScenarioError(f"start: expected a finite number >= 0 [s], got {quoted(spec.start)}")
     if not (0 <= spec.settle_fraction < 1):
-        raise ScenarioError(f"settle_fraction: expected a number in [0, 1), got {spec.settle_fraction!r}")
+        raise ScenarioError(f"settle_fraction: expected a number in [0, 1), got {quoted(spec.settle_fraction)}")
     if spec.step > spec.duration:
         raise ScenarioError(f"step: {spec.step} s is longer than the duration {spec.duration} s")
     n = spec.duration / spec.step
@@ -172,16 +173,16 @@ def check_spec(spec: RunSpec) -> None:
             v = np.asarray(getattr(p, key), dtype=float)
             if v.shape != (n_,) or not np.all(np.isfinite(v)):
                 raise ScenarioError(f"{which}.{key}: expected {n_} finite numbers, got "
-                                    f"{getattr(p, key)!r}")
+                                    f"{quoted(getattr(p, key))}")
     if spec.q0 is not None:
         q0 = np.asarray(spec.q0, dtype=float)
         if q0.shape != (N,) or not np.all(np.isfinite(q0)):
-            raise ScenarioError(f"q0: expected 5 finite numbers [rad], got {spec.q0!r}")
+            raise ScenarioError(f"q0: expected 5 finite numbers [rad], got {quoted(spec.q0)}")
     if spec.loop not in LOOP_KINDS:
         raise ScenarioError(f"loop: expected one of {', '.join(map(repr, LOOP_KINDS))}, "
                             f"got {spec.loop!r}")
     if not isinstance(spec.controller_params, dict):
-        raise ScenarioError(f"controller_params: expected a table, got {spec.controller_params!r}")
+        raise ScenarioError(f"controller_params: expected a table, got {quoted(spec.controller_params)}")
     if spec.reference == "fourier" or spec.fourier is not None:
         if spec.fourier is None:
             raise ScenarioError("fourier: reference \"fourier\" needs a [fourier] table "

@@ -22,6 +22,7 @@ import json
 import os
 import sys
 import threading
+from pathlib import Path
 
 from . import __version__
 
@@ -40,12 +41,30 @@ COMMANDS = {
     "excite": ("rvm1.identify_cli", "optimise an excitation trajectory, write its scenario"),
     "identify": ("rvm1.identify_cli", "identify a parameter set from joint data (CSV)"),
 }
-#: Exit codes.
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+#: Exit codes (130: interrupted, as a shell reports a process ended by SIGINT).
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 class UsageError(Exception):
     """Bad input found before anything ran; :func:`main` prints it and exits with 2."""
+
+
+def check_out_file(path, option: str = "--out", example: str = "") -> None:
+    """Refuse, before any work, an output file that cannot be written: ``path`` is a
+    folder, or its folder is missing, read-only or not a folder (under a file, /proc).
+    A probe file is made and removed where the file is to go; ``example`` is a file name
+    suggested for a folder."""
+    import tempfile
+    out = Path(path)
+    if out.is_dir():
+        hint = f"; give a file name, e.g. {out / example}" if example else "; give a file name"
+        raise UsageError(f"{option} {out}: is a folder{hint}")
+    try:
+        with tempfile.NamedTemporaryFile(dir=out.parent, prefix=".rvm1-probe-"):
+            pass
+    except OSError as exc:
+        raise UsageError(f"{option} {out}: cannot write in {out.parent} "
+                         f"({exc.strerror or exc}); choose another place") from None
 
 
 def _finite(values, name, unit):
@@ -221,6 +240,17 @@ def main(argv=None) -> int:
     except UsageError as exc:
         print(f"rvm1 {args.command}: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    # what no verb can prevent: Ctrl-C, a full disk or a folder removed while it writes
+    except KeyboardInterrupt:
+        print(f"rvm1 {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except MemoryError:
+        print(f"rvm1 {args.command}: out of memory", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"rvm1 {args.command}: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_FAILED
 
 
 #: Set by :func:`console`: this process is the ``rvm1`` executable, not a test or a script.

@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import numpy as np
 
+from .number_text import exact
 from .parameters import N_JOINTS
 from scipy.signal import savgol_filter
 
@@ -79,14 +80,14 @@ def check(data: JointData, min_samples: int = 50) -> None:
         if bad.size:
             r, j = bad[0]
             column = name if name == "t" else f"{name}{j + 1}"
-            raise DataError(f"{src}: non-finite value {float(arr[r, j])!r} in column {column} at "
-                            f"data row {r + 1} (t = {float(data.t[r])!r}); {len(bad)} non-finite value(s) "
+            raise DataError(f"{src}: non-finite value {exact(arr[r, j])} in column {column} at "
+                            f"data row {r + 1} (t = {exact(data.t[r])}); {len(bad)} non-finite value(s) "
                             f"in {name}")
     dt = np.diff(data.t)
     if np.any(dt <= 0):
         r = int(np.flatnonzero(dt <= 0)[0])
         raise DataError(f"{src}: time is not increasing at data rows {r + 1}-{r + 2} "
-                        f"(t = {data.t[r]!r}, {data.t[r + 1]!r})")
+                        f"(t = {exact(data.t[r])}, {exact(data.t[r + 1])})")
     med = float(np.median(dt))
     dev = np.abs(dt - med) / med
     if np.any(dev > SAMPLING_TOL):

@@ -169,7 +169,7 @@ def identification_report(result, data) -> str:
 
 
 def _cmd_excite(args) -> int:
-    from .cli import UsageError, _deg_vector, _finite, _load_robot
+    from .cli import UsageError, _deg_vector, _finite, _load_robot, check_out_file
     from .excitation import Limits, optimise
     from .identification import MAX_CONDITION
 
@@ -192,6 +192,7 @@ def _cmd_excite(args) -> int:
         if not np.all(getattr(limits, name) > 0):
             raise UsageError(f"--{option}: every limit must be > 0, got "
                              f"{' '.join(f'{v:g}' for v in getattr(args, option.replace('-', '_')))}")
+    check_out_file(args.out, example="excite.toml")
     print(f"optimising {args.harmonics} harmonics of {frequency:g} Hz ...", file=sys.stderr)
     traj, cond = optimise(robot, limits, frequency, args.harmonics, maxiter=args.maxiter,
                           seed=args.seed)
@@ -209,7 +210,7 @@ def _cmd_excite(args) -> int:
 
 
 def _cmd_identify(args) -> int:
-    from .cli import UsageError
+    from .cli import UsageError, check_out_file
     from .identification import identify
     from .identification_data import DataError
     from .identification_read import read_data
@@ -237,6 +238,8 @@ def _cmd_identify(args) -> int:
                                                   and args.coulomb_velocity > 0):
         raise UsageError(f"--coulomb-velocity: expected a velocity > 0 [rad/s], got "
                          f"{args.coulomb_velocity!r}")
+    check_out_file(args.out, example="my_arm.toml")
+    check_out_file(Path(args.out).with_suffix(".report.md"), "--out (its report)")
     try:
         prior = load(args.prior)
         data = read_data(args.data, resample=args.resample)

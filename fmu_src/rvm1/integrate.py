@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from .dynamics import forward_dynamics
+from .number_text import exact
 from .parameters import Robot
 
 __all__ = ["MAX_SUBSTEPS", "substeps", "rk4_step", "advance"]
@@ -37,7 +38,7 @@ def substeps(h: float, h_max: float) -> int:
         raise ValueError(f"h_max must be a finite number > 0 s, got {h_max}")
     n = h / h_max * (1 - 1e-9)
     if not n <= MAX_SUBSTEPS:
-        raise ValueError(f"step size {h!r} s needs {n:.3g} RK4 substeps of h_max = {h_max!r} s "
+        raise ValueError(f"step size {exact(h)} s needs {n:.3g} RK4 substeps of h_max = {exact(h_max)} s "
                          f"(limit {MAX_SUBSTEPS}); use shorter steps or a larger h_max")
     return max(1, math.ceil(n))
 

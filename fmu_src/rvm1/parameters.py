@@ -27,7 +27,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._toml import parse_toml, read_toml
-from .number_text import exact
+from .number_text import exact, quoted
 from .suggest import did_you_mean
 
 __all__ = [
@@ -359,12 +359,12 @@ def _check_inertia(tensor: np.ndarray, place: str, fail) -> None:
         fail(place, "inertia tensor is not symmetric")
     principal = np.linalg.eigvalsh(0.5 * (tensor + tensor.T))
     if principal[0] <= 0:
-        fail(place, f"inertia tensor is not positive definite (principal moments {principal})")
+        fail(place, f"inertia tensor is not positive definite (principal moments {quoted(principal, 6)})")
     # A rigid body's principal moments obey I_a <= I_b + I_c (equality: a flat lamina).
     slack = 1e-12 * principal.sum()
     if principal[2] > principal[0] + principal[1] + slack:
         fail(place, "inertia tensor breaks the triangle inequality: principal moments "
-                    f"{principal} have {principal[2]:.6g} > {principal[0]:.6g} + {principal[1]:.6g}")
+                    f"{quoted(principal, 6)} have {principal[2]:.6g} > {principal[0]:.6g} + {principal[1]:.6g}")
 
 
 def validate(robot: Robot) -> None:
@@ -375,7 +375,7 @@ def validate(robot: Robot) -> None:
     for key in _GEOMETRY_KEYS:
         value = getattr(robot, key)
         if not (isinstance(value, (int, float)) and math.isfinite(value)):
-            fail(f"geometry.{key}", f"expected a finite number, got {value!r}")
+            fail(f"geometry.{key}", f"expected a finite number, got {quoted(value)}")
         if value < 0:
             fail(f"geometry.{key}", f"length must be >= 0 m, got {value}")
     if robot.a23 + robot.a34 <= 0:
@@ -387,7 +387,7 @@ def validate(robot: Robot) -> None:
         if not math.isfinite(link.mass) or link.mass <= 0:
             fail(f"{where}.mass", f"mass must be a finite number > 0 kg, got {link.mass}")
         if np.shape(link.com) != (3,) or not np.all(np.isfinite(link.com)):
-            fail(f"{where}.com", f"expected 3 finite numbers, got {link.com!r}")
+            fail(f"{where}.com", f"expected 3 finite numbers, got {quoted(link.com)}")
         if np.shape(link.inertia) != (3, 3) or not np.all(np.isfinite(link.inertia)):
             fail(f"{where}.inertia", "expected a finite 3x3 tensor")
         _check_inertia(np.asarray(link.inertia), f"{where}.inertia", fail)
@@ -395,7 +395,7 @@ def validate(robot: Robot) -> None:
                               ("coulomb", "friction.coulomb", (N_JOINTS,))):
         value = np.asarray(getattr(robot, key))
         if value.shape != shape or not np.all(np.isfinite(value)):
-            fail(where, f"expected {shape[0]} finite numbers, got {value!r}")
+            fail(where, f"expected {shape[0]} finite numbers, got {quoted(value)}")
     for key in ("viscous", "coulomb"):
         if np.any(getattr(robot, key) < 0):
             fail(f"friction.{key}", "friction coefficients must be >= 0")

@@ -254,20 +254,15 @@ def export(robot: Robot, fmt: str) -> str:
 
 def _cmd_export(args):
     from .atomic import write_text_atomic
-    from .cli import UsageError, _load_robot
+    from .cli import _load_robot, check_out_file
     robot = _load_robot(args.params)         # a bad set: its message, exit 2
     text = export(robot, args.format)
     if args.out in (None, "-"):
         print(text, end="")
         return 0
     out = Path(args.out)
-    if out.is_dir():
-        raise UsageError(f"--out {out}: is a folder; give a file name, e.g. "
-                         f"{out / f'rvm1_{robot.name}.{_SUFFIX[args.format]}'}")
-    try:
-        write_text_atomic(out, text)
-    except OSError as exc:    # under a file, /proc, a read-only folder, disk full
-        raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    check_out_file(out, example=f"rvm1_{robot.name}.{_SUFFIX[args.format]}")
+    write_text_atomic(out, text)             # a full disk: rvm1.cli.main says so, exit 1
     print(f"wrote {out} ({args.format.upper()}, set {robot.name})")
     return 0
 

@@ -13,23 +13,8 @@ from .views import ANIMATION_NAME, PAGE_NAME
 __all__ = ["register"]
 
 
-def _check_writable(path, what: str) -> None:
-    """Refuse, before any drawing, a file that cannot be written where it is to go (a
-    missing or read-only folder, /proc): a probe file made and removed there."""
-    import tempfile
-
-    from .replay import ReplayError
-    folder = Path(path).parent
-    try:
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".rvm1-probe-"):
-            pass
-    except OSError as exc:
-        raise ReplayError(f"{what} {path}: cannot write in {folder} "
-                          f"({exc.strerror or exc}); choose another place") from None
-
-
 def _cmd_animate(args) -> int:
-    from rvm1.cli import EXIT_FAILED, UsageError
+    from rvm1.cli import EXIT_FAILED, UsageError, check_out_file
 
     from .page import ReportError, write_html_report
     from .replay import ReplayError, read_tracks, write_animation
@@ -37,9 +22,9 @@ def _cmd_animate(args) -> int:
     out = Path(args.out) if args.out else Path(args.results) / ANIMATION_NAME
     try:
         tracks = read_tracks(args.results)
-        _check_writable(out, "--out" if args.out else "the replay")
+        check_out_file(out, "--out" if args.out else "the replay", example=ANIMATION_NAME)
         if args.html:
-            _check_writable(Path(args.results) / PAGE_NAME, "--html:")
+            check_out_file(Path(args.results) / PAGE_NAME, "--html:")
         # it rewrites files of the folder: not while rvm1 run (or another animate) writes it
         lock_folder(args.results, "RESULTS")
     except (ReplayError, ReportError, ValueError) as exc:

@@ -170,8 +170,22 @@ def summary_rows(results) -> list[dict]:
     return rows
 
 
+#: Characters that start Markdown markup inside a line: emphasis, code, links, HTML (a run
+#: named ``<!--`` hid the rest of summary.md as a comment, ``<a href=...>`` was a live
+#: link), table cells, strike-through, math (GitHub), entities.
+_MARKDOWN_MARKUP = frozenset("\\`*_[]<>|~$&")
+
+
+def markdown_text(text) -> str:
+    """``text`` shown as written in a Markdown line or table cell (summary.md): each markup
+    character escaped with a backslash (CommonMark), line breaks made spaces."""
+    return "".join("\\" + c if c in _MARKDOWN_MARKUP else c
+                   for c in " ".join(str(text).splitlines()))
+
+
 def _markdown(title, rows, source):
-    lines = [f"# {title}", "", f"Scenario: `{source}`", "",
+    md = markdown_text
+    lines = [f"# {md(title)}", "", f"Scenario: {md(source)}", "",
              "Joint error e = q_ref − q, tool error = |p_ref − p| with p_ref the tool point at "
              "q_ref. Settling: every joint within max(2 % of its move, 1 mrad) of the final "
              "reference until the end ('-': not settled within the run).", "",
@@ -180,7 +194,7 @@ def _markdown(title, rows, source):
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
-            f"| {r['name']} | {r['status']} | {shown(r['rms_joint_error'], 1e3)} | "
+            f"| {md(r['name'])} | {r['status']} | {shown(r['rms_joint_error'], 1e3)} | "
             f"{shown(r['max_joint_error'], 1e3)} | {shown(r['final_joint_error'], 1e3)} | "
             f"{shown(r['rms_tool_error'], 1e3)} | {shown(r['max_tool_error'], 1e3)} | "
             f"{shown(r['final_tool_error'], 1e3)} | {shown(r['settling_time'])} |")
@@ -190,8 +204,8 @@ def _markdown(title, rows, source):
     for r in rows:
         cells = [f"{shown(r[f'rms_joint_error[{i}]'], 1e3)} / {shown(r[f'max_joint_error[{i}]'], 1e3)}"
                  f" / {shown(r[f'peak_torque[{i}]'])}" for i in range(1, 6)]
-        lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
-    notes = [f"- {r['name']}: {r['status']}: {r['message']}" for r in rows if r["message"]]
+        lines.append(f"| {md(r['name'])} | " + " | ".join(cells) + " |")
+    notes = [f"- {md(r['name'])}: {r['status']}: {md(r['message'])}" for r in rows if r["message"]]
     if notes:
         lines += ["", "Messages:", ""] + notes
     return "\n".join(lines) + "\n"

@@ -13,6 +13,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from rvm1.fmu_interface import robot_from_values, start_values
+from rvm1.number_text import quoted
 from rvm1.parameters import ParameterError, load
 
 from .design import MAX_ATTEMPTS, Point, Sweep, SweepError, apply_sample, draw_sample
@@ -84,7 +85,7 @@ def _gains(spec, key: str, axis: str, sweep: Sweep) -> list:
     try:
         return [float(x) for x in np.atleast_1d(np.asarray(value, dtype=float))]
     except (TypeError, ValueError):
-        raise SweepError(f"{sweep.path}: [grid.{axis}]: run {spec.name!r} has {key} = {value!r}, "
+        raise SweepError(f"{sweep.path}: [grid.{axis}]: run {spec.name!r} has {key} = {quoted(value)}, "
                          "expected numbers") from None
 
 
