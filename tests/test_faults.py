@@ -410,3 +410,74 @@ def test_two_source_fmus_with_different_prefixes_link_into_one_binary(folders, t
         assert component, f"{prefix}fmi2Instantiate refused its own GUID"
         free(component)
         assert not inst(b"x", 1, other.encode(), b"", callbacks, 0, 0)
+
+
+#: A host breaking an FMI 2.0 precondition of fmi2Instantiate: a NULL instanceName, or a
+#: NULL logger callback (with loggingOn as given), then a step the FMU refuses (it logs why).
+NULL_HOST = textwrap.dedent(r'''
+    import sys
+    from ctypes import byref
+    from pathlib import Path
+    from fmpy import read_model_description
+    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                           fmi2CoSimulation, defaultCallbacks)
+
+    folder, case = sys.argv[1], sys.argv[2]
+    md = read_model_description(folder)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, instanceName="x",
+                    modelIdentifier=md.coSimulation.modelIdentifier)
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = (fmi2CallbackLoggerTYPE() if case.startswith("no logger")
+                        else defaultCallbacks.logger)
+    callbacks.allocateMemory = defaultCallbacks.allocateMemory
+    callbacks.freeMemory = defaultCallbacks.freeMemory
+    component = fmu.fmi2Instantiate(None if case == "no name" else b"x", fmi2CoSimulation,
+                                    md.guid.encode(), Path(folder, "resources").as_uri().encode(),
+                                    byref(callbacks), False, case != "no logger, logging off")
+    print("instantiated" if component else "refused", flush=True)
+    if component:
+        fmu.component = component
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        print("initialised", flush=True)
+        try:
+            fmu.doStep(0.0, 1e9)                 # refused: far too many substeps
+        except Exception:
+            print("step refused", flush=True)
+        fmu.terminate()
+        fmu.fmi2FreeInstance(component)
+    print("clean", flush=True)
+''')
+
+
+@pytest.mark.parametrize("case, python_fmu", [
+    ("no name", ("abort", [])),                              # SIGABRT in fmi2Instantiate
+    ("no logger, logging on", ("segfault", ["instantiated", "initialised"])),  # at the message
+    ("no logger, logging off", ("clean", ["instantiated", "initialised", "step refused"])),
+])
+@pytest.mark.parametrize("kind", KINDS)
+def test_host_precondition_violations_at_instantiate_end_as_the_readme_says(folders, kind,
+                                                                             case, python_fmu):
+    """The native FMU refuses a NULL instanceName and logs nothing without a logger. The
+    pythonfmu 0.7.0 FMU aborts its host on a NULL instanceName (``basic_string::_M_construct
+    null``) and, with a NULL logger and loggingOn true, segfaults at the first message it
+    logs (here the refused step): README, Faults and limits, says exactly this. If a
+    pythonfmu release fixes either, this test fails: update the README."""
+    import signal
+    proc = subprocess.run([sys.executable, "-c", NULL_HOST, str(folders[kind]), case],
+                          capture_output=True, text=True, timeout=120)
+    said = [line for line in proc.stdout.splitlines() if line and not line.startswith("[")]
+    if kind == "native":
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        if case == "no name":                  # fmpy's default logger prints the message
+            assert "[ERROR] fmi2Instantiate: instanceName" in proc.stdout, proc.stdout
+        assert said == (["refused", "clean"] if case == "no name" else
+                        ["instantiated", "initialised", "step refused", "clean"])
+        return
+    ending, before = python_fmu
+    status = {"abort": -signal.SIGABRT, "segfault": -signal.SIGSEGV, "clean": 0}[ending]
+    assert proc.returncode == status, (proc.returncode, proc.stdout, proc.stderr[-2000:])
+    assert said == before + (["clean"] if ending == "clean" else [])
+    if ending == "abort":
+        assert "basic_string::_M_construct null not valid" in proc.stderr
