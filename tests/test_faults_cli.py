@@ -493,3 +493,33 @@ def test_ctrl_c_on_a_sweep_exits_130_keeping_its_finished_runs(native_fmu_file, 
                  "--samples", n)
     assert again.returncode == 0, again.stderr[-2000:]
     assert f"{n} runs (1 run now" in again.stdout
+
+
+def _export_files(out: Path) -> dict:
+    """Every file of an export folder and its bytes, but the lock (it holds the last pid)."""
+    return {p.relative_to(out): p.read_bytes() for p in out.rglob("*")
+            if p.is_file() and p.name != ".rvm1-lock"}
+
+
+@pytest.mark.slow
+def test_a_full_disk_during_export_is_exit_1_and_keeps_the_earlier_export(tmp_path):
+    """A file-size limit (EFBIG, as a full disk gives ENOSPC: Python ignores SIGXFSZ) while
+    re-exporting: it was exit 2 ("input error") with errno text only. Now exit 1 with a
+    message, the earlier export whole and no temporary file or folder left."""
+    import resource
+
+    def limited():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+
+    path = scenario(tmp_path, '[[run]]\nname = "a"\n')
+    out = tmp_path / "out"
+    assert rvm1("export", path, "--out", out).returncode == 0
+    before = _export_files(out)
+    path.write_text(path.read_text().replace("duration = 0.02", "duration = 0.04"))
+    proc = subprocess.run([sys.executable, "-c", CLI, "export", str(path), "--out", str(out)],
+                          capture_output=True, text=True, timeout=600, preexec_fn=limited)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert "rvm1 export: writing " in proc.stderr and "runs exported before are kept" in proc.stderr
+    assert _export_files(out) == before
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != ".rvm1-lock"]

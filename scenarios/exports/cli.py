@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 __all__ = ["register", "main_export"]
 
 
 def main_export(args) -> int:
-    """Export every run; exit 0 if all were exported, 1 if some were refused, 2 on a bad file."""
-    from rvm1.cli import UsageError
+    """Export every run; exit 0 if all were exported, 1 if some were refused or writing failed,
+    2 on a bad file or --out."""
+    from rvm1.cli import EXIT_FAILED, UsageError
     from rvm1.native_build import NativeBuildError
 
     from .export import export_scenario
@@ -27,8 +29,12 @@ def main_export(args) -> int:
 
     try:
         done = export_scenario(args.scenario, out, progress=report)
-    except (ScenarioError, NativeBuildError, OSError) as exc:
+    except (ScenarioError, NativeBuildError) as exc:
         raise UsageError(str(exc)) from None
+    except OSError as exc:           # a full disk: no input error; each run is whole or absent
+        print(f"rvm1 export: writing {exc.filename or out} failed: {exc.strerror or exc}; "
+              "runs exported before are kept", file=sys.stderr)
+        return EXIT_FAILED
     print(f"wrote {out} ({out / 'manifest.json'})")
     return 0 if all("error" not in r for r in done.values()) else 1
 

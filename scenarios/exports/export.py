@@ -260,7 +260,11 @@ def export_scenario(path, out_dir, fmi_versions=(2, 3), progress=None) -> dict:
     from ..config import load_scenario
     scenario = load_scenario(path)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:               # under a file, /proc, a read-only folder
+        raise ScenarioError(f"--out {out_dir}: cannot make the folder "
+                            f"({exc.strerror or exc})") from None
     try:
         # one exporter per folder: the leftovers removed next could be another's work
         lock_folder(out_dir)
