@@ -490,6 +490,11 @@ def execute(backend: Backend, jobs: list, on_rows: Callable[[list], None], *,
                 rows = [dict(run=i, status="error", message=f"{LOST}: {_error(exc)}",
                              metrics={}, wall_time_s=0.0, worker="") for i, _ in batch]
             on_rows(rows)
+    except KeyboardInterrupt:
+        # the sweep says it was interrupted; the scheduler's CRITICAL complaints (with
+        # tracebacks) about the tasks cancelled as the client leaves are no news
+        logging.getLogger("distributed").setLevel(logging.CRITICAL + 1)
+        raise
     finally:
         client.close(timeout=timeout)
         if cluster is not None:
