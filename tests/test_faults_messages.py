@@ -211,3 +211,49 @@ def test_run_names_and_messages_in_summary_md_render_as_text(tmp_path):
     assert first == names + names, cells.rows
     assert "<i>t</i>" in html.replace("&lt;", "<").replace("&gt;", ">")
     assert cells.items == [f"{names[-1]}: error: refused: <b>bold</b> | line break"]
+
+
+# ------------------------------------------------------ results folders, as animate reads them
+
+@pytest.fixture(scope="module")
+def results_folder(tmp_path_factory):
+    """A results folder of one 20 ms run: summary.json and the run's CSV."""
+    import rvm1
+    from rvm1.scenarios import RunSpec
+    from rvm1.scenarios.plants import ModelPlant
+    from rvm1.scenarios.reports.results import write_run_files, write_summaries
+    out = tmp_path_factory.mktemp("results")
+    run = rvm1.run(RunSpec(duration=0.02, step=2e-4), ModelPlant())
+    write_run_files(run, out)
+    write_summaries([run], out)
+    return out
+
+
+@pytest.mark.parametrize("name", ["summary.json", "run.csv"])
+def test_results_files_with_a_byte_order_mark_are_read(results_folder, tmp_path, name):
+    """summary.json with a BOM was refused ("Unexpected UTF-8 BOM")."""
+    import shutil
+
+    from rvm1.scenarios.reports.replay import read_tracks
+    folder = tmp_path / "r"
+    shutil.copytree(results_folder, folder)
+    path = folder / name
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    plain, marked = read_tracks(results_folder)[0], read_tracks(folder)[0]
+    assert marked.name == plain.name and np.array_equal(marked.q, plain.q)
+
+
+@pytest.mark.parametrize("content, says", [
+    (None, "header only, no data rows"),
+    ("\ufefftime".encode("utf-16"), "not readable as a run CSV"),
+])
+def test_a_run_csv_that_is_no_run_is_refused_saying_why(results_folder, tmp_path, capsys,
+                                                        content, says):
+    import shutil
+    folder = tmp_path / "r"
+    shutil.copytree(results_folder, folder)
+    csv = folder / "run.csv"
+    csv.write_bytes(content if content is not None else csv.read_bytes().splitlines()[0])
+    assert main(["animate", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert f"rvm1 animate: {csv}: " in err and says in err and "usecols" not in err, err

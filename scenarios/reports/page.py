@@ -37,7 +37,7 @@ from rvm1.number_text import shown
 from rvm1.parameters import JOINT_LABELS, N_JOINTS
 
 from .views import ANIMATION_NAME, PAGE_NAME, run_colour
-from .replay import Track, arm_points, frame_indices, read_tracks, view_box
+from .replay import Track, arm_points, frame_indices, read_summary, read_tracks, view_box
 
 __all__ = ["ReportError", "write_html_report", "write_views", "PAGE_NAME"]
 
@@ -391,7 +391,7 @@ def write_html_report(results_dir, out=None, fps: float = 25.0, max_points: int 
     folder = Path(results_dir)
     tracks = read_tracks(folder) if tracks is None else tracks
     if summary is None:
-        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+        summary = read_summary(folder)
     first = tracks[0]
     stride = max(1, math.ceil(len(first.time) / max_points))
     idx = frame_indices(first.time, fps)

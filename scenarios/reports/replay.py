@@ -25,7 +25,7 @@ from rvm1.robot_description import WAIST_COLUMN
 from .views import COLOURS, run_colour
 from .results import read_csv
 
-__all__ = ["Track", "ReplayError", "read_tracks", "tracks_from_results", "projection",
+__all__ = ["Track", "ReplayError", "read_summary", "read_tracks", "tracks_from_results", "projection",
            "COLOURS", "run_colour", "arm_points", "frame_indices", "view_box",
            "write_animation"]
 
@@ -77,6 +77,35 @@ class Track:
 _REQUIRED = ("time",) + tuple(f"{k}[{i + 1}]" for k in ("q", "q_ref", "e") for i in range(N))
 
 
+def read_summary(results_dir) -> dict:
+    """The ``summary.json`` of a results folder (UTF-8, with or without a byte-order mark),
+    its ``runs`` checked to be a list of named runs.
+
+    Raises
+    ------
+    ReplayError
+        If it is missing, not UTF-8 or not such a summary (the message names it).
+    """
+    from rvm1._toml import decode_text
+    summary_path = Path(results_dir) / "summary.json"
+    if not summary_path.is_file():
+        raise ReplayError(f"{summary_path}: not found; RESULTS_DIR must be a folder written "
+                          "by `rvm1 run`")
+    text = decode_text(summary_path.read_bytes(), str(summary_path), ReplayError)
+    try:
+        summary = json.loads(text)
+        rows = summary["runs"]
+        if not isinstance(rows, list) or not all(
+                isinstance(r, dict) and isinstance(r.get("name"), str) for r in rows):
+            raise ValueError("'runs' is not a list of runs with a name")
+        for row in rows:
+            if row.get("csv") and not isinstance(row.get("csv"), str):
+                raise ValueError(f"run {row['name']!r}: 'csv' is not a file name")
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ReplayError(f"{summary_path}: not a summary of rvm1 run ({exc})") from None
+    return summary
+
+
 def read_tracks(results_dir) -> list[Track]:
     """The runs of a results folder that have samples, in summary order.
 
@@ -88,19 +117,7 @@ def read_tracks(results_dir) -> list[Track]:
     """
     folder = Path(results_dir)
     summary_path = folder / "summary.json"
-    if not summary_path.is_file():
-        raise ReplayError(f"{summary_path}: not found; RESULTS_DIR must be a folder written "
-                          "by `rvm1 run`")
-    try:
-        rows = json.loads(summary_path.read_text(encoding="utf-8"))["runs"]
-        if not isinstance(rows, list) or not all(
-                isinstance(r, dict) and isinstance(r.get("name"), str) for r in rows):
-            raise ValueError("'runs' is not a list of runs with a name")
-        for row in rows:
-            if row.get("csv") and not isinstance(row.get("csv"), str):
-                raise ValueError(f"run {row['name']!r}: 'csv' is not a file name")
-    except (ValueError, KeyError, TypeError) as exc:    # also a binary file (UnicodeDecodeError)
-        raise ReplayError(f"{summary_path}: not a summary of rvm1 run ({exc})") from None
+    rows = read_summary(folder)["runs"]
     tracks = []
     for row in rows:
         if not row.get("csv"):
@@ -135,8 +152,12 @@ def _read_run_csv(path) -> dict:
     except StopIteration:
         raise ReplayError(f"{path}: empty; not a run CSV of rvm1 run") from None
     except (ValueError, IndexError, OSError) as exc:     # UnicodeDecodeError is a ValueError
+        with open(path, "rb") as fh:
+            rows = sum(1 for _ in fh)
+        why = ("header only, no data rows" if rows <= 1 else
+               str(exc).split("; use `usecols`")[0])     # numpy's advice is for its caller
         raise ReplayError(f"{path}: not readable as a run CSV of rvm1 run "
-                          f"(truncated or not a CSV?): {exc}") from None
+                          f"(truncated or not a CSV?): {why}") from None
     if "time" in table and table["time"].size == 0:
         raise ReplayError(f"{path}: a header and no samples; nothing to replay")
     return table

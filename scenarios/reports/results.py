@@ -100,7 +100,7 @@ def write_csv(result: RunResult, path, record_every: int = 1) -> Path:
 
 def read_csv(path) -> dict:
     """A CSV written by :func:`write_csv` as ``{column: ndarray}`` (names without units)."""
-    with Path(path).open(encoding="utf-8") as fh:
+    with Path(path).open(encoding="utf-8-sig") as fh:     # with or without a BOM
         header = next(csv.reader(fh))
     data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     names = [(_UNIT_SUFFIX.match(h) or [None, h])[1] for h in header]
