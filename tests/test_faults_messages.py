@@ -257,3 +257,16 @@ def test_a_run_csv_that_is_no_run_is_refused_saying_why(results_folder, tmp_path
     assert main(["animate", str(folder)]) == 2
     err = capsys.readouterr().err
     assert f"rvm1 animate: {csv}: " in err and says in err and "usecols" not in err, err
+
+
+def test_limits_too_tight_for_any_excitation_are_one_message_and_exit_1(tmp_path):
+    """The verdict (condition number inf, nothing written) without scipy's RuntimeWarning
+    (a fresh process: pytest would capture the warning)."""
+    out = tmp_path / "e.toml"
+    proc = subprocess.run([sys.executable, "-c", CLI, "excite", "--out", str(out),
+                           "--range-deg", *["1e-9"] * 5, "--maxiter", "2"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    err = proc.stderr
+    assert "no usable excitation found: condition number inf" in err and not out.exists()
+    assert "Warning" not in err, err

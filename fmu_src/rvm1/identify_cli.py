@@ -6,6 +6,7 @@ The commands' output files are written atomically (temporary file, then rename).
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -194,8 +195,12 @@ def _cmd_excite(args) -> int:
                              f"{' '.join(f'{v:g}' for v in getattr(args, option.replace('-', '_')))}")
     check_out_file(args.out, example="excite.toml")
     print(f"optimising {args.harmonics} harmonics of {frequency:g} Hz ...", file=sys.stderr)
-    traj, cond = optimise(robot, limits, frequency, args.harmonics, maxiter=args.maxiter,
-                          seed=args.seed)
+    with warnings.catch_warnings():
+        # limits too tight for any excitation: scipy's finite differences of an infinite
+        # condition number warn; the verdict below says what went wrong
+        warnings.simplefilter("ignore", RuntimeWarning)
+        traj, cond = optimise(robot, limits, frequency, args.harmonics, maxiter=args.maxiter,
+                              seed=args.seed)
     if not cond <= MAX_CONDITION:
         print(f"rvm1 excite: no usable excitation found: condition number {cond:.4g} (rvm1 "
               f"identify refuses above {MAX_CONDITION:g}); {args.out} not written. Widen the "
