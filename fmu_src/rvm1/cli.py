@@ -19,7 +19,8 @@ import sys
 import threading
 
 from . import __version__, verbs as shared
-from .verbs import COMMANDS, EXIT_OK, EXIT_USAGE, UsageError, heavy_imports
+from .verbs import (COMMANDS, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError,
+                    heavy_imports)
 
 
 def _verb(argv) -> str | None:
@@ -59,6 +60,17 @@ def main(argv=None) -> int:
     except UsageError as exc:
         print(f"rvm1 {args.command}: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    # what no verb can prevent: Ctrl-C, a full disk or a folder removed while it writes
+    except KeyboardInterrupt:
+        print(f"rvm1 {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except MemoryError:
+        print(f"rvm1 {args.command}: out of memory", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"rvm1 {args.command}: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_FAILED
 
 
 def console() -> None:

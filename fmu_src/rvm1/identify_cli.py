@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from pathlib import Path
 
 # The identification's linear algebra is small (a few thousand rows by 39 to 60 columns):
@@ -198,7 +199,7 @@ def _hold_text(hold, dt) -> str:
 
 
 def _cmd_excite(args) -> int:
-    from .verbs import UsageError, deg_vector, finite, load_robot
+    from .verbs import UsageError, check_out_file, deg_vector, finite, load_robot
     from .excitation import Limits, optimise
     from .identification import MAX_CONDITION
 
@@ -221,9 +222,14 @@ def _cmd_excite(args) -> int:
         if not np.all(getattr(limits, name) > 0):
             raise UsageError(f"--{option}: every limit must be > 0, got "
                              f"{' '.join(f'{v:g}' for v in getattr(args, option.replace('-', '_')))}")
+    check_out_file(args.out, example="excite.toml")
     print(f"optimising {args.harmonics} harmonics of {frequency:g} Hz ...", file=sys.stderr)
-    traj, cond = optimise(robot, limits, frequency, args.harmonics, maxiter=args.maxiter,
-                          seed=args.seed)
+    with warnings.catch_warnings():
+        # limits too tight for any excitation: scipy's finite differences of an infinite
+        # condition number warn; the verdict below says what went wrong
+        warnings.simplefilter("ignore", RuntimeWarning)
+        traj, cond = optimise(robot, limits, frequency, args.harmonics, maxiter=args.maxiter,
+                              seed=args.seed)
     if not cond <= MAX_CONDITION:
         print(f"rvm1 excite: no usable excitation found: condition number {cond:.4g} (rvm1 "
               f"identify refuses above {MAX_CONDITION:g}); {args.out} not written. Widen the "
@@ -238,7 +244,7 @@ def _cmd_excite(args) -> int:
 
 
 def _cmd_identify(args) -> int:
-    from .verbs import UsageError
+    from .verbs import UsageError, check_out_file
     from .identification import identify
     from .identification_data import DataError
     from .identification_read import read_data
@@ -273,6 +279,8 @@ def _cmd_identify(args) -> int:
                                                   and args.coulomb_velocity > 0):
         raise UsageError(f"--coulomb-velocity: expected a velocity > 0 [rad/s], got "
                          f"{args.coulomb_velocity!r}")
+    check_out_file(args.out, example="my_arm.toml")
+    check_out_file(Path(args.out).with_suffix(".report.md"), "--out (its report)")
     from .identification_terms import Terms
     if args.payload and (args.closed_loop or args.rotor_inertia or args.torque_offset):
         raise UsageError("--payload fits the payload on the known arm alone: it does not take "
