@@ -42,15 +42,16 @@ class UsageError(Exception):
 
 def check_out_file(path, option: str = "--out", example: str = "") -> None:
     """Refuse, before any work, an output file that cannot be written: ``path`` is a
-    folder, or its folder is missing, read-only or not a folder (under a file, /proc).
-    A probe file is made and removed where the file is to go; ``example`` is a file name
-    suggested for a folder."""
+    folder, or its folder cannot be made or written (read-only, under a file, /proc).
+    A missing folder is made, as ``rvm1 run --out`` makes its own; a probe file is made
+    and removed where the file is to go; ``example`` is a file name suggested for a folder."""
     import tempfile
     out = Path(path)
     if out.is_dir():
         hint = f"; give a file name, e.g. {out / example}" if example else "; give a file name"
         raise UsageError(f"{option} {out}: is a folder{hint}")
     try:
+        out.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=out.parent, prefix=".rvm1-probe-"):
             pass
     except OSError as exc:
