@@ -37,6 +37,7 @@ def _binary(fmu):
         return next(z.read(n) for n in z.namelist() if n.startswith("binaries/"))
 
 
+@pytest.mark.slow
 def test_a_second_build_from_the_same_inputs_reuses_the_library(counted_cc, tmp_path):
     log = counted_cc()
     first = build_native_fmu("cad", out_dir=tmp_path / "a")
@@ -46,6 +47,7 @@ def test_a_second_build_from_the_same_inputs_reuses_the_library(counted_cc, tmp_
     assert _binary(first) == _binary(second)
 
 
+@pytest.mark.slow
 def test_other_parameter_values_or_another_compiler_compile_again(counted_cc, tmp_path):
     log = counted_cc()
     build_native_fmu("cad", out_dir=tmp_path / "a")

@@ -228,6 +228,7 @@ def _step_spec(**kw):
                    controller_params={"Kp": FAST_KP, "Kd": FAST_KD}, **kw)
 
 
+@pytest.mark.slow
 def test_pd_gravity_with_the_plants_own_set_settles_to_zero_error(robot):
     result = run(_step_spec(plant_params=robot.name), ModelPlant())
     assert result.status == "ok", result.message
@@ -250,6 +251,7 @@ def _static_balance(plant, model, q_ref, kp):
     return q_ref - q
 
 
+@pytest.mark.slow
 def test_pd_gravity_with_another_model_set_keeps_the_static_balance_error(robot, tmp_path):
     model = robot.with_link(5, mass=robot.links[4].mass + 0.3).with_link(3, mass=2.0)
     path = tmp_path / "model.toml"

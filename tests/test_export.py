@@ -327,6 +327,7 @@ def test_a_step_rvm1_run_refuses_is_not_exported(tmp_path):
     assert not list(tmp_path.rglob("*.fmu"))
 
 
+@pytest.mark.slow
 def test_exported_fmu_sources_built_without_visibility_flags_export_only_fmi_functions(
         short_export, tmp_path):
     """A tool that compiles an FMU's sources/ its own way (no -fvisibility=hidden) still

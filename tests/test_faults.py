@@ -372,6 +372,7 @@ PREFIXING_HEADER = """#include "{fmpy}/fmi2Functions.h"
 """
 
 
+@pytest.mark.slow
 def test_two_source_fmus_with_different_prefixes_link_into_one_binary(folders, tmp_path):
     """cad and solid sources, compiled with FMI2_FUNCTION_PREFIX cad_ and solid_, in one .so:
     no duplicate symbol, and each instantiates with its own GUID only."""
@@ -457,6 +458,7 @@ NULL_HOST = textwrap.dedent(r'''
     ("no logger, logging off", ("clean", ["instantiated", "initialised", "step refused"])),
 ])
 @pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.slow
 def test_host_precondition_violations_at_instantiate_end_as_the_readme_says(folders, kind,
                                                                              case, python_fmu):
     """The native FMU refuses a NULL instanceName and logs nothing without a logger. The

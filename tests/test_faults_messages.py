@@ -259,6 +259,7 @@ def test_a_run_csv_that_is_no_run_is_refused_saying_why(results_folder, tmp_path
     assert f"rvm1 animate: {csv}: " in err and says in err and "usecols" not in err, err
 
 
+@pytest.mark.slow
 def test_limits_too_tight_for_any_excitation_are_one_message_and_exit_1(tmp_path):
     """The verdict (condition number inf, nothing written) without scipy's RuntimeWarning
     (a fresh process: pytest would capture the warning)."""

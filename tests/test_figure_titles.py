@@ -31,11 +31,13 @@ def titles(monkeypatch, result, out, paper):
     return seen
 
 
+@pytest.mark.slow
 def test_own_scenario_figures_do_not_cite_the_paper(monkeypatch, result, tmp_path):
     seen = titles(monkeypatch, result, tmp_path, paper=False)
     assert len(seen) == 4 and not any("paper" in t for t in seen)
 
 
+@pytest.mark.slow
 def test_paper_scenario_figures_cite_the_paper_figures(monkeypatch, result, tmp_path):
     seen = titles(monkeypatch, result, tmp_path, paper=True)
     citing = [t for t in seen if "cf. paper Fig." in t]

@@ -110,6 +110,7 @@ class Plant(FMUHost):
 
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("params", SETS)
+@pytest.mark.slow
 def test_fmu_passes_fmpy_validation(native_fmus, params, version):
     assert validate_fmu(str(native_fmus[params, version])) == []
 
@@ -375,6 +376,7 @@ def test_substep_count_follows_the_python_rule(unzipped, h, h_max, n):
 
 
 @pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.slow
 def test_fmpy_simulation_reproduces_the_shipped_python_reference(native_fmus, unzipped, version):
     # the reference is a fall from q0 = 0, not from the default start values (the home pose)
     res = fmpy.simulate_fmu(str(native_fmus["cad", version]), stop_time=REFERENCE_DURATION,
@@ -642,6 +644,7 @@ def _valgrind(args):
 @pytest.mark.parametrize("mode", [["run", "0.02", "1e-4", "0.1", "-0.2", "0.3", "0", "0.05"],
                                   ["faults", str(BY_NAME["m[5]"].vr)],
                                   ["cycles", "20"]], ids=["run", "faults", "cycles"])
+@pytest.mark.slow
 def test_c_host_under_valgrind_is_clean(unzipped, c_host, mode):
     folder = unzipped["cad", 2]
     proc = _valgrind([c_host, binary_of(folder, 2), _guid(folder), *mode])

@@ -280,6 +280,7 @@ def test_free_fall_conserves_total_energy(plant_factory, params):
 
 
 @pytest.mark.parametrize("params", SETS)
+@pytest.mark.slow
 def test_fmu_trajectory_equals_direct_integration(plant_factory, params):
     robot = rvm1.load(params)
     h, n = 1e-3, 100

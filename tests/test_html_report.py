@@ -32,6 +32,7 @@ def test_page_is_self_contained_and_small(page):
     assert page.stat().st_size < 3_000_000        # mailable (plotly.js packed: 1.9 MB)
 
 
+@pytest.mark.slow
 def test_report_without_plotly_says_how_to_install(page, monkeypatch):
     import sys
     monkeypatch.setitem(sys.modules, "plotly.offline", None)

@@ -141,6 +141,7 @@ def test_cli_identify_writes_a_loadable_set_with_uncertainty(tmp_path, excitatio
     assert "tau5" in capsys.readouterr().err and not (tmp_path / "no.toml").exists()
 
 
+@pytest.mark.slow
 def test_optimised_excitation_stays_within_limits_and_starts_at_rest():
     cad = load("cad")
     limits = Limits(np.radians([0, 69, -72, 3, 0]), np.radians([40, 20, 20, 30, 60]),

@@ -66,6 +66,7 @@ def objective(D, d, w, prior, x):
     return float(np.sum((D @ x - d) ** 2) + np.sum((w * (x - prior)) ** 2))
 
 
+@pytest.mark.slow
 def test_the_solution_is_physical_with_the_margin(problem):
     D, d, w, prior = problem
     sol = solve(D, d, w, prior)
@@ -80,6 +81,7 @@ def test_the_solution_is_physical_with_the_margin(problem):
     assert np.all(sol.pi[50:] >= 0)
 
 
+@pytest.mark.slow
 def test_no_feasible_direction_lowers_the_objective(problem):
     D, d, w, prior = problem
     sol = solve(D, d, w, prior)

@@ -172,6 +172,7 @@ def test_identify_refuses_bad_options_by_name_with_exit_2(tmp_path, capsys, opti
     assert re.search(match, err) and "Traceback" not in err and not out.exists()
 
 
+@pytest.mark.slow
 def test_all_zero_torques_are_refused_with_a_message_not_a_traceback(tmp_path, capsys):
     t = 1e-3 * np.arange(3000)
     q = np.column_stack([0.3 * np.sin(2 * np.pi * (0.5 + 0.1 * j) * t + j) for j in range(N)])

@@ -168,6 +168,7 @@ def test_a_bad_field_is_named_on_the_page(browser, paper_page):
     assert "final pose: out of reach" in browser.find_element("id", "live-status").text
 
 
+@pytest.mark.slow
 def test_without_the_toolchain_the_page_is_static_and_says_how(tmp_path, monkeypatch):
     import rvm1.wasm_build
     from rvm1.scenarios.reports.page import write_html_report
@@ -178,6 +179,7 @@ def test_without_the_toolchain_the_page_is_static_and_says_how(tmp_path, monkeyp
     assert "pip install &#x27;rvm1[web]&#x27;" in text and "rvm1-wasm" not in text
 
 
+@pytest.mark.slow
 def test_a_failed_compile_names_the_command_and_the_page_stays_static(tmp_path, monkeypatch):
     import rvm1.wasm_build
     from rvm1.scenarios.reports.live import live_parts

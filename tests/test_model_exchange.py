@@ -118,6 +118,7 @@ def fine_cs(fmus, tmp_path_factory):
 
 
 @pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.slow
 def test_cvode_reproduces_the_cs_free_fall(fmus, fine_cs, version, tmp_path):
     t_cs, x_cs = fine_cs[version]
     t, x = _free_fall(tmp_path, fmus["cad", version], fmi_type="ModelExchange", solver="CVode",
@@ -130,6 +131,7 @@ def test_cvode_reproduces_the_cs_free_fall(fmus, fine_cs, version, tmp_path):
 
 
 @pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.slow
 def test_explicit_solvers_reproduce_the_cs_free_fall(fmus, fine_cs, version, tmp_path):
     t_cs, x_cs = fine_cs[version]
     # scipy's DOP853 (8th order, adaptive) on the ME interface
@@ -310,6 +312,7 @@ ME_HOST = Path(__file__).resolve().parent / "c_host" / "fmi2_me_host.c"
 HOST_TAU = (0.5, 2.0, 1.0, 0.3, 0.1)     # the torque tests/c_host/fmi2_me_host.c applies [N.m]
 
 
+@pytest.mark.slow
 def test_c_host_model_exchange_is_clean_and_matches_co_simulation(fmus, tmp_path):
     """A plain C importer integrates RK4 on the ME interface (setTime, setContinuousStates,
     getDerivatives), reads the Jacobian, makes refused calls and restores an FMU state,

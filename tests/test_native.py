@@ -262,6 +262,7 @@ def test_loop_key_is_validated_and_a_forced_native_loop_says_why_not(tmp_path, m
     assert model.status == "error" and "ModelPlant" in model.message
 
 
+@pytest.mark.slow
 def test_the_fast_loop_steps_any_plant_fmu_with_the_interface_here_the_pythonfmu_one():
     """No FMU is special: the C loop steps the pythonfmu plant through its FMI functions,
     and its run is the Python loop's on that FMU."""

@@ -30,6 +30,7 @@ def drawn(results, folder, **kwargs) -> dict:
 
 
 @needs_fork
+@pytest.mark.slow
 def test_forked_worker_draws_the_same_files_as_one_process(paper):
     folder, results = paper
     here = drawn(results, folder, parallel=False)
@@ -48,6 +49,7 @@ def _dies_in_the_worker(*args):      # module level: the pool pickles it by name
 
 
 @needs_fork
+@pytest.mark.slow
 def test_a_worker_that_dies_leaves_every_file_written(paper, monkeypatch):
     folder, results = paper
     for name in FIGURE_NAMES:

@@ -59,6 +59,7 @@ def user_folder(tmp_path, monkeypatch):
     sys.modules.pop("mygains", None)
 
 
+@pytest.mark.slow
 def test_controller_module_next_to_the_scenario_runs_without_pythonpath(user_folder):
     path_before = list(sys.path)
     spec = load_scenario(user_folder / "own.toml").runs[0]

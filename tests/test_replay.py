@@ -17,6 +17,7 @@ def results_dir(tmp_path_factory):
     return shared_paper_results(tmp_path_factory)
 
 
+@pytest.mark.slow
 def test_arm_polyline_has_the_link_lengths_and_ends_at_the_plants_tool_point(results_dir):
     for track in read_tracks(results_dir):
         robot = track.robot

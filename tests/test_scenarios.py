@@ -37,6 +37,7 @@ def _short(**kw):
     return RunSpec(**{"duration": 0.03, "step": 1e-4, **kw})
 
 
+@pytest.mark.slow
 def test_fmu_closed_loop_equals_the_model_package_loop(plant, robot):
     result = run(_short(plant_params=robot.name, duration=0.1), plant)
     assert result.status == "ok", result.message

@@ -457,6 +457,7 @@ def test_same_seed_gives_identical_tables_and_another_seed_does_not(tmp_path):
     assert table_without_wall_time(a) != table_without_wall_time(c)
 
 
+@pytest.mark.slow
 def test_resume_adds_only_the_missing_rows(tmp_path):
     path = write_sweep(tmp_path, MC)
     full = sw.run_sweep(path, tmp_path / "full", workers=0, backend=Toy(), progress=False)

@@ -8,6 +8,8 @@ import dataclasses
 import tracemalloc
 from pathlib import Path
 
+import pytest
+
 from rvm1.scenarios.sweeps import study as sw
 from rvm1.scenarios.sweeps.backend import RunnerBackend
 from rvm1.scenarios.sweeps.design import load_sweep
@@ -28,6 +30,7 @@ class _Counting(RunnerBackend):
         return out
 
 
+@pytest.mark.slow
 def test_memory_after_each_run_of_a_serial_sweep_grows_by_its_table_row_only(tmp_path):
     base = load_sweep(MONTECARLO)
     sweep = dataclasses.replace(base, samples=60, overrides={**base.overrides, "duration": 0.05})
