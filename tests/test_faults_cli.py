@@ -438,10 +438,11 @@ def test_animate_on_a_spoilt_results_folder_names_the_file(tmp_path_factory, tmp
 @pytest.mark.slow
 @pytest.mark.parametrize("option", [["--fps", "0"], ["--fps", "nan"], ["--fps", "-3"],
                                     ["--fps", "inf"], ["--out", "/proc/rvm1.gif"],
-                                    ["--out", "{tmp}/missing/folder/r.gif"]])
+                                    ["--out", "{tmp}/a_file/r.gif"]])
 def test_animate_refuses_bad_options_before_drawing(tmp_path_factory, tmp_path, option):
     from results_fixture import shared_paper_results
     folder = shared_paper_results(tmp_path_factory)
+    (tmp_path / "a_file").write_text("")          # an --out under a file cannot be made
     before = sorted(p.name for p in folder.iterdir())
     option = [o.replace("{tmp}", str(tmp_path)) for o in option]
     proc = rvm1("animate", folder, *option)

@@ -131,8 +131,13 @@ FmuInstance *fmu_instantiate(const char *name, const char *token, FmuEmit *emit,
 void fmu_free(FmuInstance *inst)
 {
     if (inst == NULL) return;
-    /* FMI 2.0 and 3.0: freeing the instance frees all it allocated, states included */
-    fmu_free_states(inst);
+    /* FMI 2.0 and 3.0: freeing the instance frees all it allocated, the FMU states the
+     * host did not free included (each a block that starts with its link, fmu_state.c) */
+    while (inst->states.next != &inst->states) {
+        FmuStateLink *state = inst->states.next;
+        inst->states.next = state->next;
+        free(state);
+    }
     free(inst->name);
     free(inst);
 }

@@ -109,7 +109,6 @@ enum { LOG_ERROR = 1 << 0, LOG_WARNING = 1 << 1, LOG_CALLS = 1 << 2, LOG_ALL = (
 #define fmu_get_derivative RVM1_NAME(fmu_get_derivative)
 #define fmu_fail RVM1_NAME(fmu_fail)
 #define fmu_update_outputs RVM1_NAME(fmu_update_outputs)
-#define fmu_free_states RVM1_NAME(fmu_free_states)
 
 struct FmuInstance;
 /* Hands a formatted message to the importer's logger (written per FMI version). */
@@ -218,6 +217,5 @@ RVM1_INTERNAL FmuStatus fmu_fail(const FmuInstance *inst, const char *fn, const 
  * also those of model_lazy_outputs. FMU_ERROR (logged) if the model fails. */
 RVM1_INTERNAL FmuStatus fmu_update_outputs(FmuInstance *inst, const char *fn, int lazy);
 /* Frees every FMU state inst handed out (fmu_free). */
-RVM1_INTERNAL void fmu_free_states(FmuInstance *inst);
 
 #endif

@@ -6,16 +6,12 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* An FMU state: the data first (the host's pointer is a pointer to it), then the link. */
+/* An FMU state: the link first (fmu_free frees a state's block through it, knowing no
+ * more of it), then the data (the host's pointer is a pointer to it). */
 typedef struct {
-    FmuData d;
     FmuStateLink link;
+    FmuData d;
 } FmuState;
-
-static FmuState *state_of(FmuStateLink *link)
-{
-    return (FmuState *)(void *)((char *)link - offsetof(FmuState, link));
-}
 
 /* A new FMU state of inst, linked into its list; NULL when out of memory. */
 static FmuData *new_state(FmuInstance *inst)
@@ -31,15 +27,10 @@ static FmuData *new_state(FmuInstance *inst)
 
 static void free_state(FmuData *d)
 {
-    FmuState *s = (FmuState *)(void *)d;
+    FmuState *s = (FmuState *)(void *)((char *)d - offsetof(FmuState, d));
     s->link.prev->next = s->link.next;
     s->link.next->prev = s->link.prev;
     free(s);
-}
-
-void fmu_free_states(FmuInstance *inst)
-{
-    while (inst->states.next != &inst->states) free_state(&state_of(inst->states.next)->d);
 }
 
 /* ---------------------------------------------------------------------- FMU states */

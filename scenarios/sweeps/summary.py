@@ -133,6 +133,17 @@ def _subplots(nrow, ncol, figsize, squeeze=False):
     return fig, fig.subplots(nrow, ncol, squeeze=squeeze)
 
 
+def _saved(fig, axes, used: int, path: Path, title: str) -> tuple:
+    """Blank the axes past the first ``used``, write ``fig`` to ``path`` (PNG, whole or not
+    at all); the (title, page link) of the figure."""
+    for ax in list(axes.flat)[used:]:
+        ax.axis("off")
+    _fixed_margins(fig)
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, dpi=90, format="png", pil_kwargs={"compress_level": 1})
+    return title, f"figures/{path.name}"
+
+
 def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
     # Figure objects (_subplots), not pyplot: a sweep run from a notebook keeps its backend
 
@@ -153,12 +164,8 @@ def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
                 bins=max(5, min(40, int(math.sqrt(len(values))) * 2)))
         ax.set_title(f"{m} [{unit}]" if unit else m, fontsize=9)
         ax.set_ylabel("runs")
-    for ax in list(axes.flat)[len(cols):]:
-        ax.axis("off")
-    _fixed_margins(fig)
-    with atomic_write(folder / "histograms.png", "wb") as fh:
-        fig.savefig(fh, dpi=90, format="png", pil_kwargs={"compress_level": 1})
-    made.append(("Metric distributions (ok runs)", "figures/histograms.png"))
+    made.append(_saved(fig, axes, len(cols), folder / "histograms.png",
+                       "Metric distributions (ok runs)"))
 
     pairs = [(m, sens[m]["ranking"][0][0]) for m in cols if m in sens and sens[m]["ranking"]]
     if pairs:
@@ -169,12 +176,8 @@ def _figures(rows, sweep, metrics, sens, folder: Path) -> list:
             ax.plot(numeric_column(ok, name), numeric_column(ok, m), ".", ms=4)
             ax.set_xlabel(label, fontsize=8)
             ax.set_ylabel(m, fontsize=8)
-        for ax in list(axes.flat)[len(pairs):]:
-            ax.axis("off")
-        _fixed_margins(fig)
-        with atomic_write(folder / "scatter.png", "wb") as fh:
-            fig.savefig(fh, dpi=90, format="png", pil_kwargs={"compress_level": 1})
-            made.append(("Each metric against its most influential input", "figures/scatter.png"))
+        made.append(_saved(fig, axes, len(pairs), folder / "scatter.png",
+                           "Each metric against its most influential input"))
 
     numeric = [a for a, v in sweep.grid.items() if isinstance(v[0], float) and len(v) > 1]
     if len(numeric) >= 2 and sweep.design == "product":
