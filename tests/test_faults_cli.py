@@ -461,7 +461,7 @@ def test_ctrl_c_on_a_sweep_exits_130_keeping_its_finished_runs(native_fmu_file, 
     import re
     import signal
     import time
-    from rvm1.scenarios.sweeps.table import TABLE_NAME, read_rows
+    from rvm1.scenarios.sweeps.table import INDEX, TABLE_NAME, read_rows
 
     base = scenario(tmp_path, '[[run]]\nname = "a"\n', duration=0.2)
     sweep = tmp_path / "c.toml"
@@ -489,11 +489,52 @@ def test_ctrl_c_on_a_sweep_exits_130_keeping_its_finished_runs(native_fmu_file, 
     _, rows = read_rows(table)
     assert int(kept.group(1)) == len(rows) >= 1
     assert all(r["status"] == "ok" for r in rows)
-    n = len(rows) + 1                  # the first n samples: the kept rows and one more
+    # Dask finishes runs out of order: the first n samples hold every kept row, and the
+    # resume runs the others
+    n = max(int(r[INDEX]) for r in rows) + 2
     again = rvm1("sweep", sweep, "--out", out, "--workers", "0", "--resume", "--quiet",
                  "--samples", n)
     assert again.returncode == 0, again.stderr[-2000:]
-    assert f"{n} runs (1 run now" in again.stdout
+    assert f"{n} runs ({n - len(rows)} run now" in again.stdout
+
+
+def _child_processes(pid: int) -> list:
+    """Pids of the processes ``pid`` has started (Linux: /proc/PID/task/*/children)."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found += (task / "children").read_text().split()
+        except OSError:
+            pass
+    return found
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_the_dask_cluster_starts_is_one_message_and_exit_130(native_fmu_file,
+                                                                          tmp_path):
+    """SIGINT to the whole process group as soon as the sweep has started a process (its
+    cluster's first worker, before the workers are ready to ignore it): one message, exit
+    130, no traceback from the sweep or any worker."""
+    import signal
+    import time
+
+    base = scenario(tmp_path, '[[run]]\nname = "a"\n', duration=0.2)
+    sweep = tmp_path / "c.toml"
+    sweep.write_text(f'[sweep]\nscenario = "{base.name}"\nfmu = "{native_fmu_file}"\nseed = 3\n'
+                     'samples = 1000\nmetrics = ["rms_joint_error"]\n'
+                     '[[perturb]]\ntarget = "m[5]"\nrelative = 0.01\n')
+    proc = subprocess.Popen([sys.executable, "-c", CLI, "sweep", str(sweep), "--out",
+                             str(tmp_path / "out"), "--workers", "2", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None and not _child_processes(proc.pid):
+        time.sleep(0.005)                # polling for the event, not waiting a guessed time
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]
+    assert "rvm1 sweep: interrupted" in err, err[-3000:]
 
 
 def _export_files(out: Path) -> dict:

@@ -16,6 +16,7 @@ import hashlib
 import logging
 import math
 import os
+import signal
 import socket
 import tempfile
 import time
@@ -221,7 +222,6 @@ def dask_setup(worker=None) -> None:
     finished runs and closes the cluster, is the one to handle it (each worker printed a
     ``KeyboardInterrupt`` traceback).
     """
-    import signal
     import threading
 
     import fmpy.model_description  # noqa: F401 - import only
@@ -263,16 +263,31 @@ def local_cluster(workers: int, timeout: float = 60.0):
     import dask
     from distributed import LocalCluster
 
-    with warnings.catch_warnings(), dask.config.set(CLUSTER_CONFIG):
-        # The scheduler's HTTP endpoint moves to a free port if 8787 is taken (another
-        # cluster on this machine): harmless, `rvm1 sweep` prints the address it got.
-        warnings.filterwarnings("ignore", message="Port .* is already in use")
-        # CRITICAL: a worker's heartbeat racing the scheduler's shutdown logs an ERROR with
-        # a traceback after every run is in; a run's own failure is its row, a lost worker
-        # its task's (KilledWorker)
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            dashboard_address=":8787" if dashboard_available() else None,
-                            silence_logs=logging.CRITICAL, timeout=timeout)
+    # SIGINT is blocked while the worker processes are spawned: they inherit the mask, so a
+    # Ctrl-C to the process group before their preload ignores it (dask_setup) waits in
+    # them instead of printing a traceback each; in this process it waits until the
+    # cluster is up, then closes it and interrupts the sweep.
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        with warnings.catch_warnings(), dask.config.set(CLUSTER_CONFIG):
+            # The scheduler's HTTP endpoint moves to a free port if 8787 is taken (another
+            # cluster on this machine): harmless, `rvm1 sweep` prints the address it got.
+            warnings.filterwarnings("ignore", message="Port .* is already in use")
+            # CRITICAL: a worker's heartbeat racing the scheduler's shutdown logs an ERROR
+            # with a traceback after every run is in; a run's own failure is its row, a
+            # lost worker its task's (KilledWorker)
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=":8787" if dashboard_available() else None,
+                                   silence_logs=logging.CRITICAL, timeout=timeout)
+    except BaseException:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        raise
+    try:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)   # a Ctrl-C held back arrives here
+    except KeyboardInterrupt:
+        cluster.close()
+        raise
+    return cluster
 
 
 class SchedulerError(RuntimeError):
