@@ -290,7 +290,7 @@ def part_montecarlo(samples: int, rounds: int, held_samples: int) -> None:
     from rvm1.scenarios.sweeps import study as sw
     from rvm1.scenarios.sweeps.backend import RunnerBackend
     from rvm1.scenarios.sweeps.design import expand, load_sweep
-    from rvm1.scenarios.sweeps.execute import local_cluster
+    from rvm1.scenarios.sweeps.workers import local_cluster
 
     sweep = dataclasses.replace(load_sweep(MONTECARLO), samples=samples)
     prepared = [p for p in RunnerBackend().prepare(sweep, expand(sweep)) if p.error is None]

@@ -51,7 +51,7 @@ relative = 0.1
 
 def measure(path, out: Path, workers: int, batch_size: int | None):
     """Wall time [s], per-run times [s] and cluster start-up [s] of one sweep."""
-    from rvm1.scenarios.sweeps.execute import local_cluster
+    from rvm1.scenarios.sweeps.workers import local_cluster
 
     cluster, startup = None, 0.0
     if workers:

@@ -10,16 +10,16 @@ import zipfile
 import pytest
 
 from rvm1 import build_cache
-from rvm1.native_build import build_native_fmu
+from rvm1.native_build import C_SOURCES, build_native_fmu
 
 
 @pytest.fixture
 def counted_cc(tmp_path, monkeypatch):
-    """``CC`` set to a wrapper of ``cc`` that appends a line to a log at each call."""
+    """``CC`` set to a wrapper of ``cc`` that appends its arguments to a log at each call."""
     def make(name="cc-counted"):
         log = tmp_path / f"{name}.log"
         wrapper = tmp_path / name
-        wrapper.write_text(f'#!/bin/sh\necho call >> "{log}"\nexec cc "$@"\n')
+        wrapper.write_text(f'#!/bin/sh\necho "$@" >> "{log}"\nexec cc "$@"\n')
         wrapper.chmod(wrapper.stat().st_mode | stat.S_IXUSR)
         monkeypatch.setenv("CC", str(wrapper))
         return log
@@ -27,9 +27,12 @@ def counted_cc(tmp_path, monkeypatch):
     return make
 
 
-def _compiles(log):
-    # `--version` calls identify the compiler; the rest are compiles
-    return sum(1 for _ in log.open()) - 1 if log.exists() else 0
+def _calls(log):
+    """The compiler's calls, but for the ``--version`` that identifies it: ``(compiled C
+    file or "link", ...)`` in order."""
+    calls = log.read_text().splitlines() if log.exists() else []
+    return [next((w for w in line.split() if w.endswith(".c")), "link")
+            for line in calls if line.strip() != "--version"]
 
 
 def _binary(fmu):
@@ -41,21 +44,28 @@ def _binary(fmu):
 def test_a_second_build_from_the_same_inputs_reuses_the_library(counted_cc, tmp_path):
     log = counted_cc()
     first = build_native_fmu("cad", out_dir=tmp_path / "a")
-    assert _compiles(log) == 1
+    made = _calls(log)
+    assert sorted(made) == sorted([*C_SOURCES[2], "link"])
     second = build_native_fmu("cad", out_dir=tmp_path / "b")
-    assert _compiles(log) == 1
+    assert _calls(log) == made
     assert _binary(first) == _binary(second)
 
 
 @pytest.mark.slow
-def test_other_parameter_values_or_another_compiler_compile_again(counted_cc, tmp_path):
+def test_only_files_whose_source_or_headers_changed_compile_again(counted_cc, tmp_path):
+    """Another set changes the generated tables (rvm1_variables.h, fmu_variables.h): the
+    files that include them compile again, the dynamics (model.h only) does not, and the
+    library is linked again and runs as the other set; another compiler compiles all."""
     log = counted_cc()
-    build_native_fmu("cad", out_dir=tmp_path / "a")
-    build_native_fmu("solid", out_dir=tmp_path / "b")
-    assert _compiles(log) == 2
+    cad = build_native_fmu("cad", out_dir=tmp_path / "a")
+    solid = build_native_fmu("solid", out_dir=tmp_path / "b")
+    calls = _calls(log)
+    assert calls.count("model_dynamics.c") == 1
+    assert calls.count("model_params.c") == calls.count("fmi2_glue.c") == calls.count("link") == 2
+    assert _binary(cad) != _binary(solid)
     other = counted_cc("cc-other")
     build_native_fmu("cad", out_dir=tmp_path / "c")
-    assert _compiles(other) == 1
+    assert sorted(_calls(other)) == sorted([*C_SOURCES[2], "link"])
 
 
 def test_a_failed_make_stores_nothing_and_the_cache_keeps_its_newest_entries(

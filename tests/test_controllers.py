@@ -1,6 +1,7 @@
 """Controllers: the control laws, their python-control form, sampling, and closed loops.
 
-Closed loops here run on :class:`ModelPlant` (the model package's RK4, no FMU);
+Closed loops here run on :class:`ModelPlant` (the model package's RK4, no FMU), but for
+the tracking check of every shipped law, which runs on the plant FMU (the fast loop);
 tests/test_scenarios.py shows that the FMU gives the same loop.
 """
 
@@ -265,10 +266,9 @@ def test_pd_gravity_with_another_model_set_keeps_the_static_balance_error(robot,
     np.testing.assert_allclose(e_final, expected, rtol=0, atol=1e-7)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["pd_gravity", "pid_gravity", "computed_torque", "lqr"])
 def test_every_shipped_controller_tracks_the_reference_scenario(controller):
-    result = run(RunSpec(controller=controller, step=2e-4, h_max=2e-4), ModelPlant())
+    result = run(RunSpec(controller=controller, step=2e-4, h_max=2e-4))    # the plant FMU
     assert result.status == "ok", result.message
     m = result.metrics
     move = np.linalg.norm(np.subtract(result.spec.final.position, result.spec.initial.position))

@@ -87,8 +87,8 @@ def test_passive_motion_conserves_total_energy(robot):
     q = np.array([0.3, 0.8, -1.1, 0.6, 0.4])
     qd = np.array([1.0, -0.5, 0.8, -1.2, 2.0])
     e0 = dyn.total_energy(robot, q, qd)
-    h = 2e-4
-    for _ in range(int(round(5.0 / h))):
+    h = 2e-4                          # 1 s: a wrong C(q, qd) or G drifts from the first steps
+    for _ in range(int(round(1.0 / h))):
         q, qd = rk4_step(robot, q, qd, np.zeros(5), h)
     e1 = dyn.total_energy(robot, q, qd)
     scale = dyn.kinetic_energy(robot, q, qd) + abs(dyn.potential_energy(robot, q)) + abs(e0)

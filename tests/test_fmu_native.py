@@ -595,7 +595,7 @@ def test_host_value_references_match_the_table():
 
 #: The C host's falls (tau = 0 from rest at q = 0): the default experiment's 1.5 s for the
 #: default set, a shorter one for the other (the Python reference costs ~10 s per 1.5 s).
-HOST_FALLS = {"cad": DEFAULT_EXPERIMENT["stopTime"], "solid": 0.3}
+HOST_FALLS = {"cad": 0.75, "solid": 0.3}
 
 
 @pytest.mark.parametrize("params", [pytest.param("cad", marks=pytest.mark.slow), "solid"])

@@ -254,12 +254,12 @@ def test_holding_gravity_torque_keeps_arm_still(plant_factory, params):
     plant = plant_factory(params).start()
     tau = dynamics.gravity(robot, Q0)                 # model package, not the FMU's output
     np.testing.assert_allclose(plant.get(G), tau, rtol=1e-12, atol=1e-12)
-    h = 1e-2                                          # 15000 internal RK4 steps of 1e-4 s
+    h = 1e-2                                          # 3000 internal RK4 steps of 1e-4 s
     worst = 0.0
-    for _ in range(round(DEFAULT_EXPERIMENT["stopTime"] / h)):
+    for _ in range(30):                               # 0.3 s: an unbalanced torque moves it at once
         plant.step(tau, h)
         worst = max(worst, np.max(np.abs(plant.get(Q) - Q0)))
-    assert plant.t == pytest.approx(1.5)
+    assert plant.t == pytest.approx(0.3)
     assert worst < 1e-9
 
 

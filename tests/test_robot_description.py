@@ -170,10 +170,11 @@ def test_mjcf_in_mujoco_gives_rvm1_mass_matrix_and_bias(any_set):
     assert worst_M < REL and worst_bias < REL, (worst_M, worst_bias)
 
 
-def simulate_paper_run_in_mujoco(spec, csv, integrator):
+def simulate_paper_run_in_mujoco(spec, csv, integrator, samples=None):
     """The run's PD + G law closed on MuJoCo (MJCF of the run's set), torque held per step.
 
-    G(q) is MuJoCo's own (bias force at rest); the references come from rvm1's CSV.
+    G(q) is MuJoCo's own (bias force at rest); the references come from rvm1's recording
+    ``csv`` (signal name -> array), over its first ``samples`` samples (all by default).
     Returns the joint errors e = q_ref - q at the samples, shape (K, 5) [rad].
     """
     robot = rvm1.load(spec.plant_params)
@@ -182,7 +183,7 @@ def simulate_paper_run_in_mujoco(spec, csv, integrator):
     d, rest = mujoco.MjData(m), mujoco.MjData(m)
     kp = np.array(spec.controller_params["Kp"], dtype=float)
     kd = np.array(spec.controller_params["Kd"], dtype=float)
-    q_ref, qd_ref = (np.column_stack([csv[f"{k}[{i + 1}]"] for i in range(5)])
+    q_ref, qd_ref = (np.column_stack([csv[f"{k}[{i + 1}]"][:samples] for i in range(5)])
                      for k in ("q_ref", "qd_ref"))
     d.qpos[:] = [csv[f"q[{i + 1}]"][0] for i in range(5)]
     errors = np.empty_like(q_ref)
@@ -197,23 +198,23 @@ def simulate_paper_run_in_mujoco(spec, csv, integrator):
 
 
 @pytest.mark.slow
-def test_paper_scenario_in_mujoco_matches_rvm1_run(tmp_path):
+def test_paper_scenario_in_mujoco_matches_rvm1_run():
     """MuJoCo's RK4 at the run's step is the FMU's RK4 (one substep of h_max = h): the joint
-    errors agree to rounding, 1e-12 rad; MuJoCo's Euler integrator, first order, does not
-    (the check can tell integrators apart)."""
+    errors agree to rounding, 1e-12 rad, over the whole run; MuJoCo's Euler integrator,
+    first order, does not (the check can tell integrators apart: its error is above 1e-7
+    rad within the first 0.1 s)."""
     pytest.importorskip("mujoco")
+    from rvm1.scenarios import run
     from rvm1.scenarios.config import load_scenario
-    from rvm1.scenarios.reports.results import read_npz
 
-    paper = "scenarios/paper.toml"
-    proc = subprocess.run([sys.executable, "-m", "rvm1.cli", "run", paper, "--out",
-                           str(tmp_path), "--quiet"], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    for spec in load_scenario(paper).runs:
-        csv = read_npz(tmp_path / f"{spec.name}.npz")   # every step (the CSV keeps 1 ms)
-        e_rvm1 = np.column_stack([csv[f"e[{i + 1}]"] for i in range(5)])
+    for spec in load_scenario("scenarios/paper.toml").runs:
+        result = run(spec)                               # the plant FMU in build/, every step
+        assert result.status == "ok", result.message
+        e_rvm1 = np.column_stack([result.signals[f"e[{i + 1}]"] for i in range(5)])
         assert np.abs(e_rvm1).max() > 0.05          # the arm really moves and lags
-        e_rk4 = simulate_paper_run_in_mujoco(spec, csv, "RK4")
+        e_rk4 = simulate_paper_run_in_mujoco(spec, result.signals, "RK4")
         assert np.abs(e_rk4 - e_rvm1).max() < 1e-12, spec.name
-        e_euler = simulate_paper_run_in_mujoco(spec, csv, "Euler")
+        first = round(0.1 / spec.step)
+        e_euler = simulate_paper_run_in_mujoco(spec, result.signals, "Euler", first)
+        e_rvm1 = e_rvm1[:first]
         assert np.abs(e_euler - e_rvm1).max() > 1e-7, spec.name

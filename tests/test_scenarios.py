@@ -191,9 +191,10 @@ controller_params = { Kp = [9, 9, 9, 9, 9] }
 
 
 @pytest.mark.slow
-def test_rvm1_run_paper_writes_figures_data_and_summaries_that_match_the_data(fmu_file, tmp_path):
+def test_rvm1_run_paper_writes_figures_data_and_summaries_that_match_the_data(plant_fmus, tmp_path):
     out = tmp_path / "paper"
-    assert rvm1_main(["run", PAPER, "--out", str(out), "--fmu", str(fmu_file), "--quiet"]) == 0
+    fmu = plant_fmus("native")
+    assert rvm1_main(["run", PAPER, "--out", str(out), "--fmu", str(fmu), "--quiet"]) == 0
     for name in ("fig10_joint_angles.png", "fig12_joint_errors_234.png",
                  "fig12_joint_errors_all.png", "fig13_tool_error.png", "summary.md",
                  "summary.json", "cad.csv", "solid.csv", "cad.npz", "solid.npz"):

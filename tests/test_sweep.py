@@ -280,7 +280,7 @@ def test_sensitivity_ranks_the_input_that_moves_the_metric(tmp_path):
 @pytest.fixture(scope="module")
 def local_cluster():
     """One 2-worker cluster of the sweeps' settings (processes, 1 thread each)."""
-    from rvm1.scenarios.sweeps.execute import local_cluster
+    from rvm1.scenarios.sweeps.workers import local_cluster
     cluster = local_cluster(2, timeout=CLUSTER_TIMEOUT)
     yield cluster
     cluster.close(timeout=CLUSTER_TIMEOUT)
@@ -307,7 +307,7 @@ def test_sweep_cluster_workers_run_without_the_profiler_one_thread_each(local_cl
     from distributed import Client
 
     import dask
-    from rvm1.scenarios.sweeps.execute import CLUSTER_CONFIG
+    from rvm1.scenarios.sweeps.workers import CLUSTER_CONFIG
 
     with Client(local_cluster, timeout=CLUSTER_TIMEOUT) as client:
         seen = client.run(lambda: {k: dask.config.get(k) for k in CLUSTER_CONFIG})
@@ -323,7 +323,7 @@ def test_sweep_cluster_workers_run_without_the_profiler_one_thread_each(local_cl
 _FAULTS_OF_A_SECOND_RUN = """
 import resource, sys
 import numpy as np
-from rvm1.scenarios.sweeps.execute import retain_freed_memory
+from rvm1.scenarios.sweeps.workers import retain_freed_memory
 if sys.argv[1] == "retain" and not retain_freed_memory():
     print("unsupported"); sys.exit()
 

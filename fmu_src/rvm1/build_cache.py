@@ -29,8 +29,9 @@ from .atomic import atomic_write
 
 __all__ = ["KEEP", "cached", "compiler_identity", "key"]
 
-#: Entries kept; older ones (by last use) are removed when a new one is stored.
-KEEP = 400
+#: Entries kept (libraries, object files and reference falls, 10-150 kB each); older ones
+#: (by last use) are removed when a new one is stored.
+KEEP = 1000
 
 
 def key(*parts) -> str:

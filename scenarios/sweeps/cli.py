@@ -14,7 +14,7 @@ __all__ = ["EXIT_RULE", "register"]
 
 def _print_dashboard(client) -> None:
     """Say where Dask's dashboard (task stream, worker load, progress) is, or why there is none."""
-    from .execute import dashboard_available
+    from .workers import dashboard_available
     if dashboard_available() and client.dashboard_link:
         print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr)
     else:

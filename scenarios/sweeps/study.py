@@ -27,7 +27,8 @@ from rvm1.verbs import EXIT_FAILED, EXIT_OK
 from .backend import Prepared, RunnerBackend, plant_values, point_inputs
 from .design import Sweep, SweepError, expand, load_sweep, with_samples
 from ..durable import lock_folder, remove_leftovers, unlock_folder
-from .execute import LOST, REFUSED, SchedulerError, check_scheduler, execute
+from .execute import LOST, REFUSED, execute
+from .workers import SchedulerError, check_scheduler
 from .inputs import (RECORD, FileDigests, changed_runs, describe_changes, read_record,
                            run_digests, write_record)
 from .summary import write_summary
