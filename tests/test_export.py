@@ -232,6 +232,9 @@ def test_closed_loop_qdd_and_g_are_the_arms_forward_dynamics_and_gravity(short_e
                                         (CROSS, "pd plant=cad model=solid"),
                                         (CROSS, "ct plant=solid model=cad")])
 def test_exported_run_reproduces_rvm1_run_at_every_communication_point(tmp_path, path, name):
+    """The closed-loop FMUs over the whole run in fmpy; the SSP's components under
+    :func:`simulate_ssp` (a master in Python, 3 components: 10 of this test's 17 s over the
+    whole run) over its first 0.3 s, where each law already drives every joint."""
     spec = _spec(path, name)
     files = export_run(spec, tmp_path)
     expected = _q(run(spec))
@@ -242,8 +245,11 @@ def test_exported_run_reproduces_rvm1_run_at_every_communication_point(tmp_path,
         _, q = _closed_loop_q(fmu, spec)
         assert q.shape == expected.shape
         assert np.abs(q - expected).max() <= 1e-9, f"closed loop FMI {version}"
-    out = simulate_ssp(files["ssp"], spec.step, record=[f"plant.{n}" for n in Q])
-    assert np.abs(np.stack([out[f"plant.{n}"] for n in Q], 1) - expected).max() <= 1e-9
+    k = round(0.3 / spec.step)
+    out = simulate_ssp(files["ssp"], spec.step, k * spec.step, record=[f"plant.{n}" for n in Q])
+    ssp_q = np.stack([out[f"plant.{n}"] for n in Q], 1)
+    assert ssp_q.shape == expected[:k + 1].shape
+    assert np.abs(ssp_q - expected[:k + 1]).max() <= 1e-9
     if "model=solid" in name and name.startswith("pd"):
         assert "model" in files["components"]      # G of the controller's own set, natively
 

@@ -259,22 +259,24 @@ def _richardson_linearize(system, x0, u0, eps=1e-4):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("params", ["cad", "solid"])
-def test_fmu_linearisation_equals_control_linearize_of_plant_system(fmus, params, version, tmp_path):
+def test_fmu_linearisation_equals_control_linearize_of_plant_system(fmus, params, tmp_path):
     robot = rvm1.load(params)
     system = rvm1.plant_system(robot)
     x, tau = random_points(np.random.default_rng(11), 2)
     for x0, u0 in zip(x, tau):
-        lin = run(tmp_path, task="linearize", fmu=fmus[params, version], x0=x0.tolist(), u0=u0.tolist())
-        assert list(lin["outputs"]) == list(system.output_labels)
-        assert list(lin["states"]) == list(system.state_labels)
-        for name, ref in zip("ABCD", _richardson_linearize(system, x0, u0)):
-            scale = max(np.max(np.abs(ref)), 1.0)
-            assert np.max(np.abs(lin[name] - ref)) < 1e-8 * scale, name
+        reference = _richardson_linearize(system, x0, u0)      # one per point, every FMI version
         # plain forward differences (control's default eps = 1e-6) agree only to ~1e-6
         plain = system.linearize(x0, u0)
-        assert np.max(np.abs(lin["A"] - plain.A)) < 1e-4 * np.max(np.abs(plain.A))
+        for version in VERSIONS:
+            lin = run(tmp_path, task="linearize", fmu=fmus[params, version], x0=x0.tolist(),
+                      u0=u0.tolist())
+            assert list(lin["outputs"]) == list(system.output_labels)
+            assert list(lin["states"]) == list(system.state_labels)
+            for name, ref in zip("ABCD", reference):
+                scale = max(np.max(np.abs(ref)), 1.0)
+                assert np.max(np.abs(lin[name] - ref)) < 1e-8 * scale, (name, version)
+            assert np.max(np.abs(lin["A"] - plain.A)) < 1e-4 * np.max(np.abs(plain.A))
 
 
 @pytest.mark.slow
