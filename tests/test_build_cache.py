@@ -90,3 +90,18 @@ def test_keys_differ_when_any_part_or_its_boundary_does():
     assert key("ab", "c") != key("a", "bc")
     assert key("a", b"b") == key(b"a", "b")
     assert key("a") != key("a", "")
+
+
+def test_a_failing_compile_names_the_file_and_the_compilers_words_and_stores_nothing(
+        tmp_path, monkeypatch):
+    from rvm1.native_build import NativeBuildError
+    failing = tmp_path / "cc-failing"
+    failing.write_text('#!/bin/sh\n[ "$1" = --version ] && exit 0\n'
+                       'echo "no room for $*" >&2\nexit 1\n')
+    failing.chmod(failing.stat().st_mode | stat.S_IXUSR)
+    monkeypatch.setenv("CC", str(failing))
+    monkeypatch.setenv("RVM1_BUILD_DIR", str(tmp_path / "build"))
+    with pytest.raises(NativeBuildError, match=r"compiling the native FMU failed \(.*-c model") as err:
+        build_native_fmu("cad", out_dir=tmp_path / "out")
+    assert "no room for" in str(err.value)
+    assert not list((tmp_path / "build").rglob("*.o")) and not list((tmp_path / "build").rglob("*.so"))

@@ -6,7 +6,8 @@ speaks raw fmpy FMI 2.0 calls, prints one JSON line per call (accepted or not, a
 the FMU logged during it), then terminates and frees the instance: a test asserts on
 those lines and on a clean exit. Binary checks (glibc baseline, exported symbols, two
 source FMUs in one binary) read the native FMUs with objdump/nm and the C compiler. The
-runner, CLI and sweep faults are in ``tests/test_faults_cli.py``.
+runner, CLI and sweep faults are in ``tests/test_faults_cli.py``. One file of about 500
+lines: every case goes through the one subprocess driver and its JSON protocol.
 
 Faults of the pythonfmu 0.7.0 runtime that the slave cannot reach are marked ``xfail``
 (strict: they fail once pythonfmu fixes them) and named in the README, "Faults and limits".

@@ -2,6 +2,8 @@
 
 Commands run as fresh ``rvm1`` processes (an interrupt or a kill hits only them); the
 FMU-level faults are in ``tests/test_faults.py``. Each test names the defect it guards.
+About 570 lines in one file: the cases share the scenario writer, the process helpers and
+the session's plant FMU, and read as one list of the defects guarded.
 """
 
 from __future__ import annotations

@@ -1,5 +1,8 @@
 """The native C plant FMU (FMI 2.0 and 3.0): interface, numerics against the Python model,
-fault handling, a plain C importer, valgrind and memory stability."""
+fault handling, a plain C importer, valgrind and memory stability.
+
+About 680 lines in one file: the cases share the session's FMUs unzipped once, the plain C
+host and the binary readers; split, each part would unzip and build them again."""
 
 from __future__ import annotations
 

@@ -3,7 +3,9 @@
 The FMUs are built once per session into a temporary folder and driven through the rvm1
 host (rvm1.scenarios.host, over fmpy); fault injection uses raw fmpy calls. Reference
 values come from the model package (rvm1.dynamics, rvm1.integrate, rvm1.kinematics),
-energy, and the parameter files, never from the FMU itself.
+energy, and the parameter files, never from the FMU itself. About 570 lines in one file:
+the cases share the session's FMUs and the ``Plant`` driver, as test_fmu_native.py does
+for the C FMU.
 """
 
 from __future__ import annotations

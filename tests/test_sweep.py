@@ -2,7 +2,8 @@
 
 The orchestration is tested first against a tiny stand-in simulator (``Toy``, pickled by
 value to the Dask workers) whose metrics are known functions of the inputs; the tests at
-the end run the real scenario runner on the pythonfmu plant FMU.
+the end run the real scenario runner on the pythonfmu plant FMU. About 750 lines in one
+file: the stand-in, its sweep files and the local cluster fixture are shared by all of it.
 """
 
 from __future__ import annotations

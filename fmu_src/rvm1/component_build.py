@@ -31,9 +31,10 @@ import numpy as np
 
 from .atomic import atomic_write
 from .fmu_interface import UNITS, VARIABLES, Variable
-from .native_build import (CORE_SOURCES, LAZY_OUTPUTS, MODEL_SOURCES, NativeBuildError, _CAPABILITIES,
-                           _LOG_CATEGORIES, _PLATFORM_DIR, _build_description, _identifier, _token,
-                           c_source_dir, compile_binary, generate_header)
+from .c_compile import NativeBuildError, compile_binary
+from .native_build import (CORE_SOURCES, LAZY_OUTPUTS, MODEL_SOURCES, _CAPABILITIES, _LOG_CATEGORIES,
+                           _PLATFORM_DIR, _build_description, _identifier, _token, c_source_dir,
+                           generate_header)
 from .model_description import model_description
 from .number_text import exact
 

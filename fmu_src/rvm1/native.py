@@ -28,7 +28,8 @@ import numpy as np
 from . import dynamics
 from .artifacts import build_dir
 from .fmu_interface import BY_NAME, VARIABLES, start_values
-from .native_build import CFLAGS, MODEL_SOURCES, c_source_dir, generate_header
+from .c_compile import CFLAGS
+from .native_build import MODEL_SOURCES, c_source_dir, generate_header
 from .parameters import Robot, load
 
 __all__ = ["NativeError", "NativeModel", "library", "library_path", "model_terms", "values_array"]

@@ -19,10 +19,10 @@ and compiles the binary with the system C compiler (``cc``, C99, libm only). The
 headers are taken from fmpy (``fmpy/c-code``); they are not copied into the FMU, since an
 importing tool that compiles ``sources/`` provides its own.
 
-About 500 lines on purpose: the headers, the modelDescription, the documentation and the
+About 450 lines on purpose: the headers, the modelDescription, the documentation and the
 archive of one FMU are generated together from the one variable table, and the source
-lists, flags and compile step here are the ones every other C build (components, the
-native library, the WebAssembly page) takes.
+lists here are the ones every other C build (components, the native library, the
+WebAssembly page) takes; the compile step is :mod:`rvm1.c_compile`.
 """
 
 from __future__ import annotations
@@ -33,12 +33,10 @@ import os
 import platform
 import re
 import shutil
-import subprocess
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
-from concurrent.futures import ThreadPoolExecutor
 from importlib import resources
 from pathlib import Path
 
@@ -47,7 +45,8 @@ import numpy as np
 from .number_text import exact
 from .atomic import atomic_write
 from .artifacts import MODEL_NAME, build_dir, fmu_stem, sources_digest
-from .build_cache import cached, compiler_identity, key
+from .build_cache import cached, key
+from .c_compile import CFLAGS, NativeBuildError, compile_binary, fmi_header_dir
 from .fmu_interface import BY_NAME, DEFAULT_EXPERIMENT, DEFAULT_H_MAX, VARIABLES, start_values
 from .model_description import model_description
 from .integrate import advance
@@ -69,13 +68,6 @@ __all__ = [
     "reference_run",
 ]
 
-#: Compiler flags of the binary (warnings are errors: the sources must stay clean). -O3:
-#: a step spends nearly all its time in model_step, which -O3 (loop peeling, SLP
-#: vectorisation of the 3-vector algebra) runs about a fifth faster than -O2. Still ISO C
-#: mode (no floating-point contraction, no fast-math): the same operations in the same
-#: order, so the bits of -O2 (tests/test_native.py builds both and compares).
-CFLAGS = ("-std=c99", "-O3", "-fPIC", "-shared", "-fvisibility=hidden",
-          "-Wall", "-Wextra", "-Wpedantic", "-Werror")
 #: The arm's C files: FMU hooks, parameters, dynamics (also in the component FMUs and the
 #: native library, rvm1.component_build and rvm1.native).
 MODEL_SOURCES = ("model.c", "model_params.c", "model_dynamics.c")
@@ -100,10 +92,6 @@ _LOG_CATEGORIES = (
 )
 
 
-class NativeBuildError(RuntimeError):
-    """The native FMU could not be built; the message says which step failed and why."""
-
-
 def c_source_dir():
     """The C sources: package data of ``rvm1.native_c`` (``fmu_src/c`` in the source tree).
 
@@ -112,16 +100,6 @@ def c_source_dir():
     importlib.resources.abc.Traversable
     """
     return resources.files("rvm1.native_c")
-
-
-def fmi_header_dir() -> Path:
-    """Folder holding the official FMI 2.0 and 3.0 headers (shipped with fmpy)."""
-    import fmpy
-    path = Path(fmpy.__file__).resolve().parent / "c-code"
-    missing = [h for h in ("fmi2Functions.h", "fmi3Functions.h") if not (path / h).is_file()]
-    if missing:
-        raise NativeBuildError(f"FMI headers {', '.join(missing)} not found in {path}")
-    return path
 
 
 def _token(values: dict, variables=VARIABLES, extra: str = "") -> str:
@@ -323,87 +301,6 @@ def _build_description(model_identifier: str, sources=C_SOURCES[3]) -> bytes:
     ET.SubElement(config, "Library", name="m")
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-
-
-def compile_binary(compiler: str, sources: Path, files, binary: Path, what: str) -> Path:
-    """Compile ``files`` of the folder ``sources`` into the shared library ``binary``.
-
-    A library compiled before from the same compiler, flags, sources and FMI headers is
-    reused (:mod:`rvm1.build_cache`); so is each object file whose source and the headers
-    it includes are unchanged (:func:`_object`): of a component FMU's eleven files, the
-    dynamics, controllers and loop step do not depend on the run, and only the files that
-    include its generated tables compile again. The objects of a miss compile side by
-    side, then link.
-
-    Raises
-    ------
-    NativeBuildError
-        Naming ``what`` and quoting the compiler's command and messages.
-    """
-    identity = compiler_identity(compiler)
-
-    def linked() -> bytes:
-        with ThreadPoolExecutor(max_workers=max(1, min(len(files), os.cpu_count() or 1))) as pool:
-            objects = list(pool.map(lambda f: _object(compiler, identity, sources, f, what),
-                                    files))
-        with tempfile.TemporaryDirectory(prefix="rvm1_link_") as tmp:
-            paths = []
-            for f, data in zip(files, objects):
-                paths.append(Path(tmp) / f"{Path(f).stem}.o")
-                paths[-1].write_bytes(data)
-            _run([compiler, *LINK_FLAGS, *map(str, paths), "-o", str(binary), "-lm"],
-                 f"linking {what}")
-        return binary.read_bytes()
-
-    inputs = sorted(sources.iterdir()) + sorted(fmi_header_dir().glob("*.h"))
-    name = key(identity, *CFLAGS, *files, *(part for f in inputs for part in (f.name, f))) + ".so"
-    binary.write_bytes(cached(name, linked))
-    return binary
-
-
-#: Flags of the objects and of the link step: CFLAGS split where ``-shared`` belongs.
-OBJECT_FLAGS = tuple(f for f in CFLAGS if f != "-shared")
-LINK_FLAGS = ("-shared", "-fPIC")
-_INCLUDE = re.compile(rb'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"', re.M)
-
-
-def _includes(path: Path, folders) -> list:
-    """The local headers ``path`` includes, directly or not, found in ``folders`` in order
-    (as ``-I`` finds them), each once. Every ``#include "..."`` counts, conditional or
-    not: a header too many only makes a cache key stricter."""
-    found, todo = {}, [path]
-    while todo:
-        for name in _INCLUDE.findall(todo.pop().read_bytes()):
-            name = name.decode()
-            header = next((d / name for d in folders if (d / name).is_file()), None)
-            if header is not None and header not in found:
-                found[header] = None
-                todo.append(header)
-    return list(found)
-
-
-def _object(compiler: str, identity: str, sources: Path, file: str, what: str) -> bytes:
-    """The object file of ``sources/file``, compiled once per compiler, flags, its source and
-    the headers it includes (:func:`_includes`). Compiled in ``sources`` by its bare name,
-    so an object's bytes do not depend on where a build puts its sources."""
-    folders = (sources, fmi_header_dir())
-    headers = _includes(sources / file, folders)
-    name = key(identity, *OBJECT_FLAGS, file, sources / file,
-               *(part for h in headers for part in (h.name, h))) + ".o"
-
-    def compiled() -> bytes:
-        with tempfile.TemporaryDirectory(prefix="rvm1_obj_") as tmp:
-            target = Path(tmp) / "out.o"
-            _run([compiler, *OBJECT_FLAGS, f"-I{sources}", f"-I{folders[1]}", "-c", file,
-                  "-o", str(target)], f"compiling {what}", cwd=sources)
-            return target.read_bytes()
-    return cached(name, compiled)
-
-
-def _run(cmd, doing: str, cwd=None) -> None:
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
-    if proc.returncode != 0:
-        raise NativeBuildError(f"{doing} failed ({' '.join(cmd)}):\n{proc.stdout}{proc.stderr}")
 
 
 def reference_run(robot, duration: float = REFERENCE_DURATION, every: int = 10):
