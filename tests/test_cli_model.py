@@ -54,3 +54,10 @@ def test_bad_parameter_file_is_a_usage_error_reported_without_a_traceback(tmp_pa
     assert main(["fk", "--params", str(tmp_path / "none.toml"), "--q", "0", "0", "0", "0", "0"]) == 2
     err = capsys.readouterr().err
     assert "no such parameter file" in err and "Traceback" not in err
+
+
+def test_a_bad_velocity_or_acceleration_is_refused_in_its_own_unit(capsys):
+    for option, unit in (("--q", "(degrees)"), ("--qd", "(deg/s)"), ("--qdd", "(deg/s²)")):
+        assert main(["dynamics", option, "nan", "0", "0", "0", "0"]) == 2
+        err = capsys.readouterr().err
+        assert f"{option} expects finite numbers {unit}, got nan" in err, err

@@ -215,8 +215,9 @@ def _cmd_excite(args) -> int:
     if args.maxiter < 1:
         raise UsageError(f"--maxiter: expected a whole number >= 1, got {args.maxiter}")
     robot = load_robot(args.params)
-    limits = Limits(*(deg_vector(getattr(args, name), name.replace("_", "-"))
-                      for name in ("centre_deg", "range_deg", "qd_max_deg", "qdd_max_deg")))
+    limits = Limits(*(deg_vector(getattr(args, name), name.replace("_", "-"), unit)
+                      for name, unit in (("centre_deg", "degrees"), ("range_deg", "degrees"),
+                                         ("qd_max_deg", "deg/s"), ("qdd_max_deg", "deg/s²"))))
     for name, option in (("half_range", "range-deg"), ("qd_max", "qd-max-deg"),
                          ("qdd_max", "qdd-max-deg")):
         if not np.all(getattr(limits, name) > 0):

@@ -63,8 +63,8 @@ def _cmd_dynamics(args):
     from . import dynamics as dyn
     robot = load_robot(args.params)
     q = deg_vector(args.q, "q")
-    qd = deg_vector(args.qd, "qd")
-    qdd = deg_vector(args.qdd, "qdd")
+    qd = deg_vector(args.qd, "qd", "deg/s")
+    qdd = deg_vector(args.qdd, "qdd", "deg/s²")
     out = {"params": robot.name, "q_deg": list(np.degrees(q)),
            "M_kg_m2": dyn.mass_matrix(robot, q).tolist(),
            "C_kg_m2_per_s": dyn.coriolis_matrix(robot, q, qd).tolist(),

@@ -69,12 +69,13 @@ def finite(values, name, unit):
     return arr
 
 
-def deg_vector(values, name):
-    """Five joint values given in degrees at the command line (``--name``), in radians."""
+def deg_vector(values, name, unit="degrees"):
+    """Five joint values given in degrees at the command line (``--name``), in radians
+    (``unit``: how the messages name what was expected, e.g. ``"deg/s"`` for velocities)."""
     import numpy as np
     if len(values) != 5:
-        raise UsageError(f"--{name} expects 5 values (degrees), got {len(values)}")
-    return np.radians(finite(values, name, "degrees"))
+        raise UsageError(f"--{name} expects 5 values ({unit}), got {len(values)}")
+    return np.radians(finite(values, name, unit))
 
 
 def load_robot(params):
