@@ -58,7 +58,9 @@ def _read(out):
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_a_serialized_state_with_a_negative_sample_counter_is_refused(closed_loop, version):
+def test_a_serialized_state_whose_sample_counter_is_not_its_time_is_refused(closed_loop, version):
+    """Negative (it read before the reference table), or past the time the state carries
+    (it was accepted, holding the last reference row while the FMU's time said otherwise)."""
     out = _in_subprocess(closed_loop[version], """
         v3 = md.fmiVersion.startswith("3")
         get = fmu.serializeFMUState if v3 else fmu.serializeFMUstate
@@ -72,7 +74,7 @@ def test_a_serialized_state_with_a_negative_sample_counter_is_refused(closed_loo
         words = [s[: len(s) // 8 * 8].view(np.int64) for s in states]
         counter = np.flatnonzero((words[0] == 0) & (words[1] == 1) & (words[2] == 2))
         assert counter.size >= 1, "no sample counter found in the serialized state"
-        for value in (-1, -10**9):
+        for value in (-1, -10**9, 10**8, 3):
             bad = words[2].copy()
             bad[counter] = value
             set_state(put(bad.view(np.uint8).tobytes()))
@@ -84,8 +86,9 @@ def test_a_serialized_state_with_a_negative_sample_counter_is_refused(closed_loo
                 print("accepted", value)
     """)
     verdicts, log = _read(out)
-    assert verdicts == ["refused", "refused"], out.stdout
+    assert verdicts == ["refused"] * 4, out.stdout
     assert sum("sample counter" in m and "negative" in m for m in log) == 2, out.stdout
+    assert sum("is not the sample of the time t = 0.0002" in m for m in log) == 2, out.stdout
 
 
 @pytest.mark.parametrize("version", [2, 3])

@@ -161,9 +161,8 @@ static int arm_step(void *ctx, const double *tau, double t, double h, char *msg,
 {
     ComponentData *d = ctx;
     int i;
-    (void)t;
     for (i = 0; i < RVM1_NJ; i++) d->pv[CMP_PLANT_TAU[i]] = tau[i];
-    return model_step(&d->plant, d->pv, h, msg, len);
+    return model_step(&d->plant, d->pv, t, h, msg, len);
 }
 
 static Rvm1LoopPlant arm_plant(const ComponentData *d)
@@ -269,12 +268,17 @@ int component_lazy_outputs(const ComponentData *d, double *values, char *msg, si
     return MODEL_OK;
 }
 
-int component_step(ComponentData *d, const double *values, double h, char *msg, size_t len)
+int component_step(ComponentData *d, const double *values, double t, double h, char *msg,
+                   size_t len)
 {
     ComponentData next = *d; /* all or nothing: a failed sample leaves d as it was */
     double m = h / CMP_STEP, u[RVM1_CTRL_NU], tau[RVM1_NJ];
     long s, samples;
     int rc;
+    if (d->k < 0) FAIL("sample counter %ld is negative (an FMU state that is not this FMU's)", d->k);
+    if (!(fabs(t / CMP_STEP - (double)d->k) < 0.5))
+        FAIL("sample counter %ld is not the sample of the time t = %.17g s (sample %.17g): an FMU "
+             "state that is not this FMU's", d->k, t, t / CMP_STEP);
     if (!isfinite(h) || !(h > 0.0) || fabs(m - floor(m + 0.5)) > 1e-6 || m < 0.5)
         FAIL("communication step size %.17g s must be a whole multiple of the sample period %.17g s",
              h, (double)CMP_STEP);

@@ -37,6 +37,9 @@ RVM1_INTERNAL int component_setup(ComponentData *d, const double *values, char *
 RVM1_INTERNAL int component_outputs(const ComponentData *d, double *values, char *msg, size_t len);
 /* The closed loop's qdd, computed only when read (the table's RVM1_LAZY, fmu_core.h). */
 RVM1_INTERNAL int component_lazy_outputs(const ComponentData *d, double *values, char *msg, size_t len);
-RVM1_INTERNAL int component_step(ComponentData *d, const double *values, double h, char *msg, size_t len);
+/* One communication step h [s] from the host's time t [s]: whole samples only, and the
+ * sample counter must be the one of t (a restored FMU state carries both). */
+RVM1_INTERNAL int component_step(ComponentData *d, const double *values, double t, double h, char *msg,
+                                 size_t len);
 
 #endif

@@ -357,7 +357,7 @@ FmuStatus fmu_do_step(FmuInstance *inst, const char *fn, double t, double h)
                 inst->d.time);
         return FMU_ERROR;
     }
-    rc = model_step(&inst->d.model, inst->d.values, h, msg, sizeof msg);
+    rc = model_step(&inst->d.model, inst->d.values, t, h, msg, sizeof msg);
     if (rc == MODEL_DIVERGED) {
         /* FMI semantics of Error: only get, reset, set FMU state, terminate or free now */
         inst->d.mode = ST_ERROR;

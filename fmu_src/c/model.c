@@ -105,10 +105,11 @@ int model_lazy_outputs(const ModelData *m, double *values, char *msg, size_t len
     FAIL("qdd[1]..qdd[%d] (they depend on the inputs) cannot be computed: %s", RVM1_NJ, why);
 }
 
-int model_step(ModelData *m, const double *values, double h, char *msg, size_t len)
+int model_step(ModelData *m, const double *values, double t, double h, char *msg, size_t len)
 {
     double tau[RVM1_NJ], q0[RVM1_NJ], qd0[RVM1_NJ], n, dt;
     long k, steps;
+    (void)t;
     if (!isfinite(h) || !(h > 0.0)) FAIL("communication step size must be a finite number > 0 s, got %.17g", h);
     if (read_inputs(values, tau, msg, len)) return MODEL_BAD_INPUT;
     /* rvm1.integrate.substeps: the 1e-9 slack keeps h == h_max at one substep */

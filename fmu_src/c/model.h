@@ -114,8 +114,10 @@ RVM1_INTERNAL int model_lazy_outputs(const ModelData *m, double *values, char *m
 /* Model exchange: set the continuous states x = (q [rad], qd [rad/s]) (finite). */
 RVM1_INTERNAL void model_set_states(ModelData *m, const double x[RVM1_NX]);
 
-/* Advance the state over one communication step h [s] with the inputs held. */
-RVM1_INTERNAL int model_step(ModelData *m, const double *values, double h, char *msg, size_t len);
+/* Advance the state over one communication step h [s] from the host's time t [s] with the
+ * inputs held (the arm does not depend on t; a closed loop checks its sample counter by it). */
+RVM1_INTERNAL int model_step(ModelData *m, const double *values, double t, double h, char *msg,
+                             size_t len);
 
 /* Model terms of a parameter set, for controllers and the native API (control.h,
  * native_api.c). model_params validates values (indexed by value reference; only the

@@ -55,9 +55,8 @@ static int web_step(void *ctx, const double *tau, double t, double h, char *msg,
 {
     Rvm1WebPlant *P = ctx;
     int i;
-    (void)t;
     for (i = 0; i < RVM1_NJ; i++) P->values[VR_tau[i]] = tau[i];
-    return model_step(&P->m, P->values, h, msg, len);
+    return model_step(&P->m, P->values, t, h, msg, len);
 }
 
 /* The plant of loop L: the model of the parameter values (RVM1_N_VARIABLES entries by
