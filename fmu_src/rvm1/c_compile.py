@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .build_cache import cached, compiler_identity, key
 
-__all__ = ["CFLAGS", "LINK_FLAGS", "NativeBuildError", "OBJECT_FLAGS", "compile_binary",
+__all__ = ["CFLAGS", "LINK_FLAGS", "NativeBuildError", "compile_binary",
            "fmi_header_dir"]
 
 #: Compiler flags of the binary (warnings are errors: the sources must stay clean). -O3:
@@ -43,7 +43,8 @@ def fmi_header_dir() -> Path:
     return path
 
 
-def compile_binary(compiler: str, sources: Path, files, binary: Path, what: str) -> Path:
+def compile_binary(compiler: str, sources: Path, files, binary: Path, what: str,
+                   flags=None) -> Path:
     """Compile ``files`` of the folder ``sources`` into the shared library ``binary``.
 
     A library compiled before from the same compiler, flags, sources and FMI headers is
@@ -53,17 +54,21 @@ def compile_binary(compiler: str, sources: Path, files, binary: Path, what: str)
     include its generated tables compile again. The objects of a miss compile side by
     side, then link.
 
+    ``flags``: the compiler flags, :data:`CFLAGS` by default (``-shared`` goes to the link).
+
     Raises
     ------
     NativeBuildError
         Naming ``what`` and quoting the compiler's command and messages.
     """
     identity = compiler_identity(compiler)
+    flags = CFLAGS if flags is None else tuple(flags)
+    object_flags = tuple(f for f in flags if f != "-shared")
 
     def linked() -> bytes:
         with ThreadPoolExecutor(max_workers=max(1, min(len(files), os.cpu_count() or 1))) as pool:
-            objects = list(pool.map(lambda f: _object(compiler, identity, sources, f, what),
-                                    files))
+            objects = list(pool.map(lambda f: _object(compiler, identity, object_flags, sources,
+                                                      f, what), files))
         with tempfile.TemporaryDirectory(prefix="rvm1_link_") as tmp:
             paths = []
             for f, data in zip(files, objects):
@@ -74,13 +79,12 @@ def compile_binary(compiler: str, sources: Path, files, binary: Path, what: str)
         return binary.read_bytes()
 
     inputs = sorted(sources.iterdir()) + sorted(fmi_header_dir().glob("*.h"))
-    name = key(identity, *CFLAGS, *files, *(part for f in inputs for part in (f.name, f))) + ".so"
+    name = key(identity, *flags, *files, *(part for f in inputs for part in (f.name, f))) + ".so"
     binary.write_bytes(cached(name, linked))
     return binary
 
 
-#: Flags of the objects and of the link step: CFLAGS split where ``-shared`` belongs.
-OBJECT_FLAGS = tuple(f for f in CFLAGS if f != "-shared")
+#: Flags of the link step (the objects take the others).
 LINK_FLAGS = ("-shared", "-fPIC")
 _INCLUDE = re.compile(rb'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"', re.M)
 
@@ -100,19 +104,20 @@ def _includes(path: Path, folders) -> list:
     return list(found)
 
 
-def _object(compiler: str, identity: str, sources: Path, file: str, what: str) -> bytes:
+def _object(compiler: str, identity: str, flags: tuple, sources: Path, file: str,
+            what: str) -> bytes:
     """The object file of ``sources/file``, compiled once per compiler, flags, its source and
     the headers it includes (:func:`_includes`). Compiled in ``sources`` by its bare name,
     so an object's bytes do not depend on where a build puts its sources."""
     folders = (sources, fmi_header_dir())
     headers = _includes(sources / file, folders)
-    name = key(identity, *OBJECT_FLAGS, file, sources / file,
+    name = key(identity, *flags, file, sources / file,
                *(part for h in headers for part in (h.name, h))) + ".o"
 
     def compiled() -> bytes:
         with tempfile.TemporaryDirectory(prefix="rvm1_obj_") as tmp:
             target = Path(tmp) / "out.o"
-            _run([compiler, *OBJECT_FLAGS, f"-I{sources}", f"-I{folders[1]}", "-c", file,
+            _run([compiler, *flags, f"-I{sources}", f"-I{folders[1]}", "-c", file,
                   "-o", str(target)], f"compiling {what}", cwd=sources)
             return target.read_bytes()
     return cached(name, compiled)

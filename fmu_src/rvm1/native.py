@@ -19,7 +19,6 @@ import logging
 import os
 import re
 import shutil
-import subprocess
 import tempfile
 from pathlib import Path
 
@@ -28,7 +27,8 @@ import numpy as np
 from . import dynamics
 from .artifacts import build_dir
 from .fmu_interface import BY_NAME, VARIABLES, start_values
-from .c_compile import CFLAGS
+from .atomic import atomic_write
+from .c_compile import CFLAGS, NativeBuildError, compile_binary
 from .native_build import MODEL_SOURCES, c_source_dir, generate_header
 from .parameters import Robot, load
 
@@ -91,8 +91,9 @@ def build_library(out_dir=None) -> Path:
     """Compile the native library (if not built yet) and return its path.
 
     The header of value references is generated from :data:`VARIABLES`
-    (:func:`write_library_sources`). Written to a temporary
-    file and renamed, so concurrent builds (sweep workers) never see a partial file.
+    (:func:`write_library_sources`); the compile step is every C build's
+    (:func:`rvm1.c_compile.compile_binary`, with :data:`CFLAGS`). Written whole under its
+    name (:mod:`rvm1.atomic`), so concurrent builds (sweep workers) never see a partial file.
 
     Raises
     ------
@@ -109,17 +110,13 @@ def build_library(out_dir=None) -> Path:
     with tempfile.TemporaryDirectory(prefix="rvm1_lib_") as tmp:
         tmp = Path(tmp)
         write_library_sources(tmp)
-        binary = tmp / path.name
-        cmd = [compiler, *CFLAGS, f"-I{tmp}", *(str(tmp / f) for f in LIB_SOURCES),
-               "-o", str(binary), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise NativeError(f"compiling the native library failed ({' '.join(cmd)}):\n"
-                              f"{proc.stdout}{proc.stderr}")
-        fd, partial = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".part")
-        os.close(fd)
-        shutil.copyfile(binary, partial)
-        os.replace(partial, path)
+        try:
+            binary = compile_binary(compiler, tmp, LIB_SOURCES, tmp / path.name,
+                                    "the native library", CFLAGS)
+        except NativeBuildError as exc:
+            raise NativeError(str(exc)) from None
+        with atomic_write(path, "wb") as fh:
+            fh.write(binary.read_bytes())
     return path
 
 

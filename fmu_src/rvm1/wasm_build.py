@@ -8,19 +8,20 @@ imports. The toolchain is the ``ziglang`` package from PyPI, the ``web`` extra
 stays the static one (docs/live_page.md).
 
 Like the native library, the module is built once per version of the sources into the
-build folder (:func:`rvm1.artifacts.build_dir`) and renamed into place.
+build folder (:func:`rvm1.artifacts.build_dir`) and written whole under its name
+(:mod:`rvm1.atomic`).
 """
 
 from __future__ import annotations
 
 import importlib.util
-import os
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 from .artifacts import build_dir
+from .atomic import atomic_write
 from .native import LIB_SOURCES, prototypes, source_digest, write_library_sources
 from .native_build import c_source_dir
 
@@ -88,8 +89,6 @@ def build_wasm(out_dir=None) -> Path:
         if proc.returncode != 0 or not binary.is_file():
             raise WasmBuildError(f"compiling the WebAssembly module failed ({' '.join(cmd)}):\n"
                                  f"{proc.stdout}{proc.stderr}")
-        fd, partial = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".part")
-        os.close(fd)
-        Path(partial).write_bytes(binary.read_bytes())
-        os.replace(partial, path)
+        with atomic_write(path, "wb") as fh:
+            fh.write(binary.read_bytes())
     return path
