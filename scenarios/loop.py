@@ -430,14 +430,17 @@ def _divergence(Y, TAU, q_ref, lo, hi, limit, q_cols=_Q_OUT, qd_cols=_QD_OUT):
 
 
 def _signals(Y, TAU, ref, end):
+    """The run's signals as columns of the recorded arrays (views, not copies: a 15 s run's
+    columns are 50 MB that the copies held a second time); the errors ``e[i]`` computed.
+    Reference columns of a shared reference (:mod:`.references`) are read-only."""
     sig = {}
     for key, arr in (("q_ref", ref.q), ("qd_ref", ref.qd), ("qdd_ref", ref.qdd)):
         for i in range(N):
-            sig[f"{key}[{i + 1}]"] = arr[:end, i].copy()
+            sig[f"{key}[{i + 1}]"] = arr[:end, i]
     for j, name in enumerate(PLANT_OUTPUTS.names):
-        sig[name] = Y[:, j].copy()
+        sig[name] = Y[:, j]
     for i in range(N):
         sig[f"e[{i + 1}]"] = sig[f"q_ref[{i + 1}]"] - sig[f"q[{i + 1}]"]
     for i in range(N):
-        sig[f"tau[{i + 1}]"] = TAU[:, i].copy()
+        sig[f"tau[{i + 1}]"] = TAU[:, i]
     return sig

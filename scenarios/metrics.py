@@ -24,7 +24,7 @@ from .references import Pose
 from .spec import RunSpec
 
 __all__ = ["METRIC_NAMES", "RunResult", "empty_metrics", "tool_reference", "metrics",
-           "metrics_from_arrays"]
+           "metrics_from_arrays", "column_block"]
 
 #: Metrics of a run (``RunResult.metrics`` keys). Joint errors e = q_ref - q [rad], tool
 #: error = |p_ref - p| with p_ref the tool point at q_ref [m], settling time [s] after
@@ -266,18 +266,39 @@ def _shared_tool_reference(robot: Robot, q_ref: np.ndarray, samples: int) -> np.
     return _LAST_TOOL[2]
 
 
+def column_block(arrays) -> np.ndarray:
+    """Arrays of K rows (shape (K,) or (K, m)) side by side, shape (K, total): a read-only
+    view where they are consecutive columns of one array (the recorded signals are, see
+    :func:`rvm1.scenarios.loop.run`), else a stacked copy. The view spares a 15 s run's
+    metrics and C loop copies of 6-18 MB each."""
+    cols = [a if a.ndim == 2 else a[:, None] for a in map(np.asarray, arrays)]
+    first = cols[0]
+    item = first.itemsize
+    offset, same = 0, first.base is not None
+    for a in cols:
+        same = (same and a.base is first.base and a.dtype == first.dtype
+                and a.shape[0] == first.shape[0] and a.strides[0] == first.strides[0]
+                and (a.shape[1] == 1 or a.strides[1] == item)
+                and a.ctypes.data == first.ctypes.data + offset * item)
+        offset += a.shape[1]
+    if not same:
+        return np.column_stack(cols)
+    return np.lib.stride_tricks.as_strided(first, (first.shape[0], offset),
+                                           (first.strides[0], item), writeable=False)
+
+
 def metrics(result: RunResult, robot: Robot, ref, spec: RunSpec) -> dict:
     """The :data:`METRIC_NAMES` of a recorded run; also adds ``p_ref``/``e_p`` signals."""
     sig = result.signals
     E = np.column_stack([sig[f"e[{i + 1}]"] for i in range(N)])
-    P = np.column_stack([sig[f"p[{k + 1}]"] for k in range(3)])
+    P = column_block([sig[f"p[{k + 1}]"] for k in range(3)])
     P_ref = _shared_tool_reference(robot, ref.q, len(result.time))
     for k in range(3):
         sig[f"p_ref[{k + 1}]"] = P_ref[:, k].copy()
         sig[f"e_p[{k + 1}]"] = P_ref[:, k] - P[:, k]
     return metrics_from_arrays(result.time, E, P_ref - P,
-                               np.column_stack([sig[f"tau[{i + 1}]"] for i in range(N)]),
-                               np.column_stack([sig[f"q[{i + 1}]"] for i in range(N)]),
+                               column_block([sig[f"tau[{i + 1}]"] for i in range(N)]),
+                               column_block([sig[f"q[{i + 1}]"] for i in range(N)]),
                                ref.q_final, ref.q_final - ref.q_initial, spec,
                                result.status == "diverged")
 

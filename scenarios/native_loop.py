@@ -25,6 +25,7 @@ from rvm1.controllers.signals import PLANT_OUTPUTS, N
 from rvm1.native import NativeError, NativeModel, library
 
 from .fmi_rows import exchange_struct
+from .metrics import column_block
 from .plants import TAU_NAMES
 
 __all__ = ["BLOCK", "CHUNK", "NativeLoop", "native_twin"]
@@ -82,7 +83,8 @@ class NativeLoop:
         self.host = plant.host
         self.h = float(h)
         self.n = len(ref.q) - 1
-        self._ref = np.ascontiguousarray(np.hstack([ref.q, ref.qd, ref.qdd]), dtype=float)
+        # the shared quintic reference is one such block already (no copy)
+        self._ref = np.ascontiguousarray(column_block([ref.q, ref.qd, ref.qdd]), dtype=float)
         self._loop = ctypes.create_string_buffer(lib.rvm1_loop_size())
         self._msg = ctypes.create_string_buffer(_MSG)
         self._keep = []  # arrays and models the C struct points to

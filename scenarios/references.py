@@ -117,8 +117,14 @@ def _quintic(q_i, q_f, t, start: float, move_time: float) -> Reference:
     if key not in _LAST_QUINTIC:
         s, ds, dds = quintic_scaling(t, start, move_time)
         dq = q_f - q_i
-        arrays = (t.copy(), q_i + s[:, None] * dq, ds[:, None] * dq, dds[:, None] * dq,
-                  q_i.copy(), q_f.copy())
+        # q, qd, qdd side by side in one block: the C loop reads it as it is
+        block = np.empty((len(t), 3 * len(dq)))
+        q, qd, qdd = np.split(block, 3, axis=1)
+        np.add(q_i, s[:, None] * dq, out=q)
+        np.multiply(ds[:, None], dq, out=qd)
+        np.multiply(dds[:, None], dq, out=qdd)
+        arrays = (t.copy(), q, qd, qdd, q_i.copy(), q_f.copy())
+        block.setflags(write=False)
         for a in arrays:
             a.setflags(write=False)
         _LAST_QUINTIC.clear()

@@ -67,3 +67,35 @@ def test_figures_are_selected_by_name_and_an_unknown_name_is_refused(paper, tmp_
     assert sorted(p.name for p in tmp_path.iterdir()) == [FIGURE_NAMES[1]]
     with pytest.raises(ValueError, match="names: no figure.*fig99"):
         write_figures(results, tmp_path, names=("fig99.png",))
+
+
+def test_envelope_keeps_each_pixel_columns_extremes_and_both_ends():
+    import numpy as np
+    from rvm1.scenarios.reports.views import envelope
+    rng = np.random.default_rng(3)
+    y = np.cumsum(rng.normal(size=150_001))
+    y[77_777] = 1e3                                        # a spike a figure must show
+    idx = envelope(y, 770)
+    assert idx[0] == 0 and idx[-1] == y.size - 1 and np.all(np.diff(idx) > 0)
+    assert len(idx) < y.size / 40
+    per = y.size // 770
+    for b in range(0, y.size // per, 37):                  # every 37th column, checked apart
+        run = slice(b * per, (b + 1) * per)
+        kept = idx[(idx >= run.start) & (idx < run.stop)]
+        assert y[kept].min() == y[run].min() and y[kept].max() == y[run].max()
+    assert 77_777 in idx
+    assert envelope(y[:5000], 770) == slice(None)          # few samples a column: all drawn
+
+
+def test_column_block_is_a_view_of_consecutive_columns_and_a_copy_otherwise():
+    import numpy as np
+    from rvm1.scenarios.metrics import column_block
+    Y = np.arange(60.0).reshape(10, 6)
+    view = column_block([Y[:, 1], Y[:, 2], Y[:, 3:5]])
+    assert np.shares_memory(view, Y) and not view.flags.writeable
+    np.testing.assert_array_equal(view, Y[:, 1:5])
+    copy = column_block([Y[:, 1], Y[:, 3]])                # not consecutive
+    assert not np.shares_memory(copy, Y)
+    np.testing.assert_array_equal(copy, Y[:, [1, 3]])
+    apart = column_block([np.arange(3.0), np.arange(3.0)])  # two arrays
+    np.testing.assert_array_equal(apart, [[0, 0], [1, 1], [2, 2]])

@@ -53,6 +53,26 @@ def test_animation_has_one_frame_per_replay_sample_and_the_arm_moves(results_dir
     assert not list(tmp_path.glob("*.part*"))
 
 
+def test_gif_written_frame_by_frame_shows_what_pillows_own_save_shows(results_dir, tmp_path):
+    """The streamed GIF against Pillow's multi-frame save of the same frames and palette."""
+    from PIL import Image
+    from rvm1.scenarios.reports import replay
+    tracks = read_tracks(results_dir)
+    ours = write_animation(tracks, tmp_path / "ours.gif", fps=8, size=200)
+    frames = list(replay._frames(tracks, frame_indices(tracks[0].time, 8), 200))
+    palette = frames[0].quantize(colors=64, dither=0)
+    palette.save(tmp_path / "pillow.gif", save_all=True, loop=0, duration=125, optimize=False,
+                 append_images=[f.quantize(palette=palette, dither=0) for f in frames[1:]])
+    with Image.open(ours) as a, Image.open(tmp_path / "pillow.gif") as b:
+        assert a.n_frames == b.n_frames == len(frames)
+        assert a.info["loop"] == b.info["loop"] == 0
+        assert a.info["duration"] == b.info["duration"]      # 120 ms: GIF counts 1/100 s
+        for k in range(a.n_frames):
+            a.seek(k)
+            b.seek(k)
+            assert np.array_equal(np.asarray(a.convert("RGB")), np.asarray(b.convert("RGB"))), k
+
+
 @pytest.mark.slow
 def test_animate_writes_the_replay_of_a_results_folder(results_dir, tmp_path):
     out = tmp_path / "r.gif"

@@ -61,7 +61,7 @@ def test_npz_is_compressed_and_leaves_out_only_the_errors_it_recomputes(result, 
     path = write_npz(result, tmp_path / "r.npz")
     with zipfile.ZipFile(path) as zf:
         members = {i.filename: i for i in zf.infolist()}
-    stored = {m[:-len(".npy")] for m in members} - {"__units__"}
+    stored = {m[:-len(".npy")] for m in members} - {"__units__", "__format__"}
     errors = {n for n in result.signals if n.startswith(("e[", "e_p["))}
     assert len(errors) == 8
     assert stored == {"time", *result.signals} - errors
@@ -72,6 +72,38 @@ def test_npz_is_compressed_and_leaves_out_only_the_errors_it_recomputes(result, 
         assert np.array_equal(data[f"e[{i}]"], result.signals[f"q_ref[{i}]"] - result.signals[f"q[{i}]"])
     raw = sum(a.nbytes for a in result.signals.values()) + result.time.nbytes
     assert path.stat().st_size < 0.8 * raw
+
+
+def test_npz_keeps_every_float64_bit_pattern_nan_infinities_and_signed_zeros(tmp_path):
+    import types
+    rng = np.random.default_rng(7)
+    odd = np.array([np.nan, -np.nan, np.inf, -np.inf, 0.0, -0.0, 5e-324, -5e-324,
+                    np.finfo(float).max, -np.finfo(float).max, 1.0, np.nextafter(1.0, 2.0)])
+    noise = rng.integers(0, 2**64, size=1000, dtype=np.uint64).view(np.float64)  # any bits
+    signals = {"q[1]": np.concatenate([odd, noise, odd[::-1]]),
+               "tau[1]": np.cumsum(rng.normal(size=odd.size * 2 + 1000))}
+    t = np.arange(signals["q[1]"].size) * 1e-4
+    data = read_npz(write_npz(types.SimpleNamespace(time=t, signals=signals), tmp_path / "r.npz"))
+    for name, values in {"time": t, **signals}.items():
+        assert data[name].dtype == np.float64
+        assert np.array_equal(data[name].view(np.uint64), values.view(np.uint64)), name
+
+
+def test_npz_written_before_the_byte_planes_still_reads(result, tmp_path):
+    """An .npz of plain float64 members (rvm1 before the planes, no ``__format__``)."""
+    import zipfile
+    path = tmp_path / "old.npz"
+    kept = {"time": result.time, **{n: v for n, v in result.signals.items()
+                                     if not n.startswith(("e[", "e_p["))}}
+    units = np.array([f"{n}={signal_unit(n)}" for n in ["time", *result.signals]])
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, array in {"__units__": units, **kept}.items():
+            with zf.open(name + ".npy", "w") as member:
+                np.lib.format.write_array(member, np.ascontiguousarray(array))
+    data = read_npz(path)
+    assert list(data) == ["time", *result.signals]
+    for name, values in result.signals.items():
+        np.testing.assert_array_equal(data[name], values, err_msg=name)
 
 
 def test_npz_of_signals_without_errors_reads_back_as_written(tmp_path):

@@ -22,6 +22,7 @@ from rvm1.kinematics import frames
 from rvm1.parameters import N_JOINTS, ParameterError, Robot, load
 from rvm1.robot_description import WAIST_COLUMN
 
+from ..metrics import column_block
 from .views import COLOURS, run_colour
 from .results import read_csv
 
@@ -73,8 +74,9 @@ class Track:
         return self.columns("q_ref")
 
     def columns(self, key: str, n: int = N) -> np.ndarray:
-        """Columns ``key[1..n]`` side by side, shape (K, n)."""
-        return np.column_stack([self.table[f"{key}[{i + 1}]"] for i in range(n)])
+        """Columns ``key[1..n]`` side by side, shape (K, n) (a read-only view where they
+        are the recorded arrays' columns, :func:`~rvm1.scenarios.metrics.column_block`)."""
+        return column_block([self.table[f"{key}[{i + 1}]"] for i in range(n)])
 
 
 _REQUIRED = ("time",) + tuple(f"{k}[{i + 1}]" for k in ("q", "q_ref", "e") for i in range(N))
@@ -293,6 +295,33 @@ def _frames(tracks, idx, size: int):
         yield image.reduce(_SUPERSAMPLE)
 
 
+def _write_gif(frames, path, duration: int) -> None:
+    """A looping GIF of the RGB ``frames`` (an iterator), ``duration`` [ms] each, written
+    frame by frame as they are drawn.
+
+    One adaptive palette for every frame (the first frame's 64 colours: the scene's few,
+    no dithering); each later frame only the box where it differs from the one before (a
+    1-pixel box where none does, so that every frame stays). Pillow's own multi-frame save
+    holds every frame until it writes: 120 MB for a 15 s run's 376 frames.
+    """
+    from PIL import GifImagePlugin, ImageChops
+
+    palette = next(frames).quantize(colors=64, dither=0)
+    info = {"loop": 0, "duration": duration}
+    header, _ = GifImagePlugin.getheader(palette, info=info)
+    with open(path, "wb") as fh:
+        fh.write(b"".join(header))
+        fh.write(b"".join(GifImagePlugin.getdata(palette, duration=duration)))
+        previous = palette
+        for frame in frames:
+            image = frame.quantize(palette=palette, dither=0)
+            box = ImageChops.difference(image, previous).getbbox() or (0, 0, 1, 1)
+            fh.write(b"".join(GifImagePlugin.getdata(image.crop(box), offset=box[:2],
+                                                     duration=duration)))
+            previous = image
+        fh.write(b";")                                  # the GIF trailer
+
+
 def write_animation(tracks, path, fps: float = 25.0, size: int = 400) -> Path:
     """Write the replay of ``tracks`` (runs overlaid, reference of the first as a ghost).
 
@@ -327,11 +356,7 @@ def write_animation(tracks, path, fps: float = 25.0, size: int = 400) -> Path:
     tmp = path.with_name(path.name + ".part" + suffix)
     try:
         if suffix == ".gif":
-            # one adaptive palette for every frame: the scene's few colours, no dithering
-            palette = next(frames).quantize(colors=64, dither=0)
-            rest = [f.quantize(palette=palette, dither=0) for f in frames]
-            palette.save(tmp, save_all=True, append_images=rest, loop=0,
-                         duration=round(1000 / fps), optimize=False)
+            _write_gif(frames, tmp, round(1000 / fps))
         else:
             cmd = [ffmpeg, "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
                    "-s", f"{size}x{size}", "-r", f"{fps:g}", "-i", "-", "-pix_fmt", "yuv420p",

@@ -2,8 +2,9 @@
 
 Files written into ``out``:
 
-* ``<run>.npz`` - every signal of :class:`RunResult` at every sample (full rate), plus
-  ``time``, compressed, the errors recomputed on reading; read it back with :func:`read_npz`;
+* ``<run>.npz`` - every signal of :class:`RunResult` at every sample (full rate, float64
+  bit for bit), plus ``time``, compressed (byte planes of sample differences, deflate),
+  the errors recomputed on reading; read it back with :func:`read_npz`;
 * ``<run>.csv`` - the same columns for people, decimated: every ``record_every``-th sample
   and the last one; the header gives each column's SI unit as FMI spells it, ``q[1] [rad]``,
   ``tau[1] [N.m]`` (:mod:`rvm1.units`); :func:`read_csv` returns the columns by name
@@ -31,7 +32,8 @@ from rvm1.number_text import shown
 from rvm1.parameters import JOINT_LABELS, N_JOINTS
 from rvm1.units import signal_unit
 
-from .views import run_colour
+from .planes import PLANES_FORMAT, from_planes, planes
+from .views import envelope, run_colour
 from ..durable import atomic_write
 from ..metrics import METRIC_NAMES, RunResult
 
@@ -115,28 +117,34 @@ def _derived(name: str):
 
 
 def write_npz(result: RunResult, path) -> Path:
-    """Every signal of one run at every sample as a deflate-compressed ``.npz``.
+    """Every signal of one run at every sample, float64 exactly as recorded, as a
+    compressed ``.npz`` (read it with :func:`read_npz`).
 
-    Keys: ``time`` and the signal names (``q[1]``, ``tau[3]``, ...), each shape (K,),
-    float64 as recorded, except the errors ``e[i]`` and ``e_p[k]``, which :func:`read_npz`
-    recomputes bit for bit from the signals kept; ``__units__`` holds ``"name=unit"``
-    strings, one per signal and in the run's order, the recomputed ones included.
-    Deflate at level 1: a fifth of the bytes of a run's samples for little CPU (higher
-    levels take 1.5-3x the time and save under 1 %).
+    Members: ``time`` and the signal names (``q[1]``, ``tau[3]``, ...), each the byte
+    planes of a float64 signal of shape (K,) (:func:`~.planes.planes`: uint8, shape
+    (8, K); the member ``__format__`` says so), deflate level 1; the errors ``e[i]`` and ``e_p[k]``
+    are left out, :func:`read_npz` recomputes them bit for bit from the signals kept;
+    ``__units__`` holds ``"name=unit"`` strings, one per signal and in the run's order,
+    the recomputed ones included. A 15 s run's samples (cad set, 0.1 ms): 12.5 MB where
+    deflate of the raw float64 gave 21.1 MB, in 0.7x its CPU time (higher deflate levels
+    take 1.5-3x the time and save under 3 %; lzma saves less and takes 10x the time).
+    ``np.load`` alone sees the planes, not the values.
     """
     import zipfile
 
     path = Path(path)
     arrays = {"time": result.time, **result.signals}
     units = np.array([f"{n}={signal_unit(n)}" for n in arrays])
-    kept = {"__units__": units}
-    kept.update((n, a) for n, a in arrays.items()
-                if not (_derived(n) and all(k in arrays for k in _derived(n))))
     with atomic_write(path, "wb") as fh:
         with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
-            for name, array in kept.items():
-                with zf.open(name + ".npy", "w", force_zip64=True) as member:
-                    np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
+            def member(name, array):
+                with zf.open(name + ".npy", "w", force_zip64=True) as out:
+                    np.lib.format.write_array(out, array, allow_pickle=False)
+            member("__format__", np.array(PLANES_FORMAT))
+            member("__units__", units)
+            for name, values in arrays.items():
+                if not (_derived(name) and all(k in arrays for k in _derived(name))):
+                    member(name, planes(values))
     return path
 
 
@@ -150,7 +158,8 @@ def read_npz(path, with_units: bool = False):
     Parameters
     ----------
     path : str or Path
-        A ``<run>.npz`` written by :func:`write_npz` (``rvm1 run`` writes one per run).
+        A ``<run>.npz`` written by :func:`write_npz` (``rvm1 run`` writes one per run), or
+        by an earlier rvm1 (plain float64 members).
     with_units : bool
         Also return ``{signal: unit}``.
 
@@ -159,7 +168,9 @@ def read_npz(path, with_units: bool = False):
     dict, or (dict, dict) with ``with_units``
     """
     with np.load(path, allow_pickle=False) as z:
-        data = {k: z[k] for k in z.files if k != "__units__"}
+        as_planes = "__format__" in z.files and str(z["__format__"]) == PLANES_FORMAT
+        data = {k: from_planes(z[k]) if as_planes else z[k] for k in z.files
+                if k not in ("__units__", "__format__")}
         units = dict(u.split("=", 1) for u in z["__units__"]) if "__units__" in z.files else {}
     for name in units:
         pair = _derived(name)
@@ -241,6 +252,9 @@ def _markdown(title, rows, source):
 
 
 _DPI = 110
+_WIDTH, _LEFT, _RIGHT = 8.0, 0.11, 0.98      # figure width [in], axes' edges [fraction]
+#: Pixel columns of the figures' axes: what :func:`~.views.envelope` draws a line on.
+_AXIS_COLUMNS = round(_WIDTH * _DPI * (_RIGHT - _LEFT))
 
 #: The figure files of a results folder, in the order :func:`write_figures` writes them.
 FIGURE_NAMES = ("fig10_joint_angles.png", "fig12_joint_errors_all.png",
@@ -281,6 +295,12 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
     figures = {}     # axes count -> (figure, axes): matplotlib's axes and ticks cost more
                      # to make than to draw, so figures of the same layout share them
 
+    def drawn(r, signal, scale):
+        """Times and scaled values of the samples that draw ``signal`` (:func:`envelope`)."""
+        values = r.signals[signal]
+        idx = envelope(values, _AXIS_COLUMNS)
+        return r.time[idx], values[idx] * scale
+
     def stacked(name, title, key, indices, scale, ylabel, reference=None):
         """One axis per signal index, every run overlaid (the paper's figure layout)."""
         if name not in names:
@@ -290,10 +310,10 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
             # Fixed margins in inches instead of tight_layout: the layout pass measured
             # every text box and took half the figures' time; these labels fit the margins.
             height = 2.2 * n + 1
-            fig = Figure(figsize=(8, height), dpi=_DPI)
+            fig = Figure(figsize=(_WIDTH, height), dpi=_DPI)
             FigureCanvasAgg(fig)
             figures[n] = fig, fig.subplots(
-                n, 1, sharex=True, gridspec_kw=dict(left=0.11, right=0.98, top=1 - 0.4 / height,
+                n, 1, sharex=True, gridspec_kw=dict(left=_LEFT, right=_RIGHT, top=1 - 0.4 / height,
                                                     bottom=0.55 / height, hspace=0.12))
             for ax in figures[n][1]:
                 # fixed label places (clear of 7-character tick labels), which also lines
@@ -307,11 +327,11 @@ def write_figures(results, out, paper: bool = False, names=FIGURE_NAMES) -> list
             for line in list(ax.lines):
                 line.remove()
             if reference:
-                ax.plot(done[0].time, done[0].signals[f"{reference}[{i + 1}]"] * scale, "k--",
-                        lw=1, label="reference")
+                ax.plot(*drawn(done[0], f"{reference}[{i + 1}]", scale), "k--", lw=1,
+                        label="reference")
             for k, r in enumerate(done):      # the runs' colours of the page and the replay
-                ax.plot(r.time, r.signals[f"{key}[{i + 1}]"] * scale, lw=1.2,
-                        color=run_colour(k), label=plain_label(r.name))
+                ax.plot(*drawn(r, f"{key}[{i + 1}]", scale), lw=1.2, color=run_colour(k),
+                        label=plain_label(r.name))
             ax.relim()
             ax.autoscale_view()
             ax.set_ylabel(ylabel(i))

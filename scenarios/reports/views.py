@@ -1,10 +1,12 @@
 """What the views of a results folder share: the runs' colours (a run has the same colour in
 the figures, the replay and the browser report), the views' file names and the browser
-report's static files."""
+report's static files, and which samples a drawn line needs."""
 
 from importlib import resources
 
-__all__ = ["ANIMATION_NAME", "PAGE_NAME", "COLOURS", "asset", "run_colour"]
+import numpy as np
+
+__all__ = ["ANIMATION_NAME", "PAGE_NAME", "COLOURS", "asset", "run_colour", "envelope"]
 
 #: The replay (rvm1.scenarios.reports.replay) and the browser report (rvm1.scenarios.reports.page).
 ANIMATION_NAME = "replay.gif"
@@ -35,3 +37,36 @@ def asset(name: str) -> str:
     """Text of a static file of the browser report (package data beside this module:
     ``page.css``, ``loader.js``, ``live.js``)."""
     return (resources.files(__package__) / name).read_text(encoding="utf-8")
+
+
+def envelope(values, columns: int) -> np.ndarray | slice:
+    """Samples of a line over evenly spaced times that draw it as all of them do on an axis
+    ``columns`` pixels wide: in each of ``columns`` runs of consecutive samples, the first,
+    the lowest, the highest and the last, in time order (every sample where there are fewer
+    than 8 a column: ``slice(None)``).
+
+    A pixel column shows a run of samples as the span from its lowest to its highest; the
+    first and last join it to its neighbours. A 15 s run has 150 001 samples for an axis
+    of about 770 pixels: drawing 3 000 of them gives the same figure for a twentieth of
+    matplotlib's time and memory per line.
+
+    Parameters
+    ----------
+    values : ndarray, shape (K,)
+    columns : int
+        Pixel columns of the axis the line spans.
+
+    Returns
+    -------
+    ndarray of int (sorted sample indices) or slice
+    """
+    values = np.asarray(values)
+    per = len(values) // max(1, columns)
+    if per < 8:
+        return slice(None)
+    bins = len(values) // per
+    body = values[:bins * per].reshape(bins, per)
+    start = np.arange(bins) * per
+    rest = np.arange(bins * per, len(values))
+    return np.unique(np.concatenate([start, start + body.argmin(axis=1),
+                                     start + body.argmax(axis=1), start + per - 1, rest]))
