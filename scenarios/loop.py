@@ -326,7 +326,8 @@ def _loop(spec, plant, sampled, t, ref, result, progress, t_start):
         # recorded so far with the run, then let run() (or the caller) report the failure
         bar.close()
         result.time = t[:recorded].copy()
-        result.signals = _signals(table.plant_outputs(recorded), TAU[:recorded], ref, recorded)
+        result.signals = _signals(table.plant_outputs(recorded), TAU[:recorded].copy(), ref,
+                                  recorded)
         raise
     if stop is None:
         stop = _divergence(W, TAU, ref.q, (n // block) * block, min(k + 1, n + 1), limit,
@@ -363,7 +364,8 @@ def _native(spec, plant, sampled, t, ref, result, progress, t_start):
             recorded = stop[0]
             bar.close()
             result.time = t[:recorded].copy()
-            result.signals = _signals(native.Y[:recorded], native.TAU[:recorded], ref, recorded)
+            result.signals = _signals(native.Y[:recorded].copy(), native.TAU[:recorded].copy(),
+                                      ref, recorded)
             raise error
         if code == 2:
             failure = f" (then the FMU failed: {error})"
@@ -385,6 +387,8 @@ def _finish(result, t, Y, TAU, ref, stop, spec, failure):
     end = len(t)
     if stop is not None:
         end = stop[0]
+        # the samples kept, not the whole run's arrays they would be views of
+        Y, TAU = Y[:end].copy(), TAU[:end].copy()
         result.status = "diverged"
         result.message = _divergence_message(stop, t, spec.step, spec.divergence_limit,
                                              result.sampled_loop) + failure
@@ -432,11 +436,13 @@ def _divergence(Y, TAU, q_ref, lo, hi, limit, q_cols=_Q_OUT, qd_cols=_QD_OUT):
 def _signals(Y, TAU, ref, end):
     """The run's signals as columns of the recorded arrays (views, not copies: a 15 s run's
     columns are 50 MB that the copies held a second time); the errors ``e[i]`` computed.
-    Reference columns of a shared reference (:mod:`.references`) are read-only."""
+    Reference columns of a shared reference (:mod:`.references`) are read-only; a run
+    that stopped early keeps copies of its samples (the caller copies ``Y`` and ``TAU``)."""
     sig = {}
     for key, arr in (("q_ref", ref.q), ("qd_ref", ref.qd), ("qdd_ref", ref.qdd)):
+        part = arr[:end] if end == len(arr) else arr[:end].copy()   # a run cut short: copies
         for i in range(N):
-            sig[f"{key}[{i + 1}]"] = arr[:end, i]
+            sig[f"{key}[{i + 1}]"] = part[:, i]
     for j, name in enumerate(PLANT_OUTPUTS.names):
         sig[name] = Y[:, j]
     for i in range(N):
