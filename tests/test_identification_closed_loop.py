@@ -1,17 +1,17 @@
 """Closed-loop recordings: the torque is computed from noisy measured angles, so least
 squares is biased; instrumental variables (the tracked reference as instruments) are not.
 
-The recording is simulated here independently of the identification code: the cad arm
-with friction (the truth, rvm1.dynamics forward dynamics, RK4 at 1 kHz) under a 100 Hz
-computed-torque controller built on the solid set, fed angles with 0.5 mrad noise,
-torque held between samples."""
+The recording is simulated independently of the identification code
+(tests/closed_loop_recording.py): the cad arm with friction (the truth, rvm1.dynamics
+forward dynamics, RK4 at 1 kHz) under a 100 Hz computed-torque controller built on the
+solid set, fed angles with 0.5 mrad noise, torque held between samples."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rvm1 import dynamics as dyn
+from closed_loop_recording import record
 from rvm1.excitation import FourierTrajectory
 from rvm1.identification import identify
 from rvm1.identification_data import DataError, JointData
@@ -27,37 +27,8 @@ TRUTH = dict(viscous=np.array([0.3, 0.2, 0.1, 0.05, 0.02]),
 @pytest.fixture(scope="module")
 def closed_loop():
     traj = FourierTrajectory.from_table(load_scenario(EXCITE).runs[0].fourier)
-    truth, model = load("cad").replace(**TRUTH), load("solid")
-    rng = np.random.default_rng(7)
-    Ts, h, sigma_q, Kp, Kd = 0.01, 0.001, 5e-4, 400.0, 40.0
-    q, qd = traj.evaluate([0.0])[0][0], np.zeros(5)
-    out = {k: [] for k in ("t", "q", "tau", "qr", "qdr", "qddr")}
-    qm_prev = None
-
-    def f(x, tau):
-        return np.concatenate([x[5:], dyn.forward_dynamics(truth, x[:5], x[5:], tau)])
-
-    for k in range(int(round(2 * traj.period / Ts))):
-        t = k * Ts
-        qr, qdr, qddr = (a[0] for a in traj.evaluate([t]))
-        qm = q + rng.normal(0, sigma_q, 5)
-        qdm = np.zeros(5) if qm_prev is None else (qm - qm_prev) / Ts
-        qm_prev = qm
-        v = qddr + Kp * (qr - qm) + Kd * (qdr - qdm)
-        tau = dyn.mass_matrix(model, qm) @ v + dyn.inverse_dynamics(model, qm, qdm, np.zeros(5))
-        for key, val in zip(out, (t, qm, tau, qr, qdr, qddr)):
-            out[key].append(val)
-        x = np.concatenate([q, qd])
-        for _ in range(int(round(Ts / h))):
-            k1 = f(x, tau)
-            k2 = f(x + h / 2 * k1, tau)
-            k3 = f(x + h / 2 * k2, tau)
-            k4 = f(x + h * k3, tau)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        q, qd = x[:5], x[5:]
-    a = {k: np.array(v) for k, v in out.items()}
-    return truth, JointData(a["t"], a["q"], a["tau"], None, "loop.csv",
-                            (a["qr"], a["qdr"], a["qddr"]))
+    truth = load("cad").replace(**TRUTH)
+    return truth, record(truth, load("solid"), traj, Ts=0.01, h=0.001, sigma_q=5e-4, seed=7)
 
 
 @pytest.mark.slow

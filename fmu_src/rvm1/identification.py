@@ -149,7 +149,10 @@ class Identification:
     solve: SolveResult
     settings: dict = field(default_factory=dict)
     #: ``{"training": {"identified": (5,), "prior": (5,)}, "held-out": {...}, "samples":
-    #: {...}}``: relative RMS torque errors per joint (:func:`identify`).
+    #: {...}}``: relative RMS torque errors per joint (:func:`identify`); ``"overall":
+    #: {"training": {"identified": float, "prior": float}, "held-out": {...}}`` the same
+    #: over all joints together (:func:`_overall_errors`); ``"floor"`` the least overall
+    #: held-out error any base-parameter vector reaches (:func:`_floor`).
     validation: dict = field(default_factory=dict)
     #: The prior set (with the Coulomb velocity used).
     prior: Robot | None = None
@@ -300,11 +303,14 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
                     f"prior set {prior.name}")
     sets = {"identified": np.concatenate([base.K @ pi, term_values]),
             "prior": np.concatenate([pi_prior, np.zeros(len(terms))])}
-    validation = {"training": _fit_errors(Wt, taut, sets)}
+    validation = {"training": _fit_errors(Wt, taut, sets),
+                  "overall": {"training": _overall_errors(Wt, taut, sets)}}
     n_test = 0
     if test is not None:
         We, taue, _, _ = part(test)
         validation["held-out"] = _fit_errors(We, taue, sets)
+        validation["overall"]["held-out"] = _overall_errors(We, taue, sets)
+        validation["floor"] = _floor(We, taue)
         n_test = len(taue)
     validation["samples"] = {"training": len(taut), "held-out": n_test, "filtered": len(f.t)}
     return Identification(base, ols, wls, cond, pi, cov, share, robot, len(data.t), solve_result,
@@ -358,6 +364,28 @@ def _fit_errors(W, tau, sets: dict) -> dict:
     rms = np.sqrt(np.mean(tau ** 2, axis=0))
     return {label: np.sqrt(np.mean((W @ pb - tau) ** 2, axis=0)) / np.where(rms > 0, rms, 1.0)
             for label, pb in sets.items()}
+
+
+def _overall_errors(W, tau, sets: dict) -> dict:
+    """Relative RMS torque error over all joints: the RMS over joints and samples of
+    predicted minus measured torques over the RMS of the measured ones (both
+    parallel-filtered), one figure per set; the gravity-loaded joints dominate it.
+
+    W (K, 5, r), tau (K, 5); sets ``{label: pi_base}``."""
+    scale = np.sqrt(np.mean(tau ** 2))
+    return {label: float(np.sqrt(np.mean((W @ pb - tau) ** 2)) / (scale if scale > 0 else 1.0))
+            for label, pb in sets.items()}
+
+
+def _floor(W, tau) -> float:
+    """The least overall relative error (:func:`_overall_errors`) that *any* base-parameter
+    vector reaches on these samples: their own least-squares fit. No set of the model,
+    the truth included, predicts them better; what remains is the noise of the torques
+    and what the angles' noise does to the regressor."""
+    A, y = W.reshape(-1, W.shape[2]), tau.reshape(-1)
+    pb = np.linalg.lstsq(A, y, rcond=None)[0]
+    scale = np.sqrt(np.mean(y ** 2))
+    return float(np.sqrt(np.mean((A @ pb - y) ** 2)) / (scale if scale > 0 else 1.0))
 
 
 def predict(robot: Robot, f: Filtered) -> np.ndarray:

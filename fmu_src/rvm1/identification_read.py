@@ -33,7 +33,7 @@ from .identification_data import SAMPLING_TOL, DataError, JointData, check
 from .identification_data import resample as resample_data
 from .parameters import N_JOINTS
 
-__all__ = ["read_data", "MAX_CSV_BYTES", "MAX_NPZ_BYTES", "MAX_SAMPLES"]
+__all__ = ["read_data", "run_step", "MAX_CSV_BYTES", "MAX_NPZ_BYTES", "MAX_SAMPLES"]
 
 N = N_JOINTS
 #: Largest CSV read (its text parse needs several times its size in memory) [bytes].
@@ -282,3 +282,41 @@ def _drop_short_last_row(data: JointData) -> JointData:
     return JointData(data.t[cut], data.q[cut], data.tau[cut],
                      None if data.qd is None else data.qd[cut], data.source, ref,
                      data.columns + "; last row dropped (shorter interval)")
+
+
+def run_step(path):
+    """The simulation step of an ``rvm1 run`` recording, which is how long its torques
+    were held (the controller's command is held over each step), or None.
+
+    The file is one of ``rvm1 run``'s when the ``summary.json`` beside it names it as a
+    run's ``csv`` or ``npz``; that run's full-rate ``.npz`` holds one sample per step, so
+    the step is the interval of its ``time``. Nothing is guessed: a file the
+    summary does not name, a missing or unreadable summary or ``.npz`` gives None.
+
+    Returns
+    -------
+    (float, str) or None
+        The step [s] and where it was read, for the user.
+    """
+    from .scenarios.reports.replay import ReplayError, read_summary
+    path = Path(path)
+    try:
+        rows = read_summary(path.parent)["runs"]
+    except ReplayError:
+        return None
+    row = next((r for r in rows if path.name in (r.get("csv"), r.get("npz"))), None)
+    if row is None or not isinstance(row.get("npz"), str):
+        return None
+    npz = path.parent / row["npz"]
+    try:
+        with np.load(npz, allow_pickle=False) as z:
+            t = np.asarray(z["time"], float)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return None
+    if t.ndim != 1 or len(t) < 2 or not np.all(np.isfinite(t)):
+        return None
+    step = float((t[-1] - t[0]) / (len(t) - 1))     # uniform: the mean interval, to rounding
+    if not step > 0:
+        return None
+    return step, (f"the step of run {row['name']!r}, the sample interval of {npz} "
+                  f"(named in {path.parent / 'summary.json'})")

@@ -131,12 +131,15 @@ MAX_HARMONICS = 20
 MAX_PERIODS = 1000
 
 
-def identification_report(result, data) -> str:
+def identification_report(result, data, max_error: float | None = None,
+                          hold_from: str = "") -> str:
     """``summary.md``-style report of an identification: data, fit, optimiser, plausibility.
 
-    Fit: relative RMS torque error per joint on the training part and on the held-out end
-    of the recording, for the identified and the prior set. Plausibility: each written
-    value against the prior's, and whether the torques determine it.
+    Fit: relative RMS torque error per joint and over all joints on the training part and
+    on the held-out end of the recording, for the identified and the prior set, and the
+    held-out data's floor; against ``max_error`` (a share) if given. Plausibility: each
+    written value against the prior's, and whether the torques determine it.
+    ``hold_from`` says where the torque hold was taken from (:func:`rvm1.identification_read.run_step`).
     """
     from .identification import value_uncertainty
 
@@ -146,7 +149,7 @@ def identification_report(result, data) -> str:
              f"- columns: {data.columns or 't, q, tau' + (', qd' if data.qd is not None else '')}",
              f"- motion bandwidth {st['bandwidth']:.4g} Hz; derivatives: Savitzky-Golay window "
              f"{st['window']:.4g} s ({st['window_from']}), degree {st['polyorder']}"
-             + (f", torque held {_hold_text(st['torque_hold'], data.dt)}"
+             + (f", torque held {_hold_text(st['torque_hold'], data.dt)}{hold_from}"
                 if st["torque_hold"] else ""),
              f"- parallel filter (regressor and torques): Butterworth cut-off {st['cutoff']:.4g} Hz "
              f"({st['cutoff_from']}), zero phase; decimated by {st['decimation']}",
@@ -166,6 +169,19 @@ def identification_report(result, data) -> str:
             if part in v:
                 lines.append(f"| {part} | {label if label == 'identified' else st['prior']} | "
                              + " | ".join(f"{100 * e:.3g} %" for e in v[part][label]) + " |")
+    lines += ["", "## Torque fit over all joints (one figure per part)", "",
+              "RMS over joints and samples of the torque error over the RMS of the measured "
+              "torques (parallel-filtered); the gravity-loaded joints dominate it. The floor "
+              "is the held-out part's own least-squares fit: no parameter set of the model, "
+              "the truth included, predicts these samples better (docs/identification.md, "
+              "\"What the held-out figure can reach\").", "",
+              f"| part | identified | {st['prior']} | floor |", "|---|---|---|---|"]
+    for part, o in v["overall"].items():
+        floor = f"{100 * v['floor']:.3g} %" if part == "held-out" else ""
+        lines.append(f"| {part} | {100 * o['identified']:.3g} % | {100 * o['prior']:.3g} % | "
+                     f"{floor} |")
+    if max_error is not None and "held-out" in v["overall"]:
+        lines += ["", f"Target (--max-error): {verdict(v, max_error)}"]
     lines += ["", "## Consistent fit (semidefinite program)", "",
               f"- status: {sol.status}",
               f"- objective {sol.objective:.10g}, certified duality gap {sol.gap:.3g}, "
@@ -191,6 +207,23 @@ def identification_report(result, data) -> str:
             lines.append(f"| {link.name}.{key} | {old:.6g} | {new:.6g} | {change} | {s} | {by} |")
     lines.append("")
     return "\n".join(lines)
+
+
+def verdict(validation, max_error) -> str:
+    """Whether the identified set's overall held-out error meets ``max_error`` (a share),
+    and if not whether the data allow it at all (their floor, :func:`rvm1.identification._floor`)."""
+    err, floor = validation["overall"]["held-out"]["identified"], validation["floor"]
+    head = (f"held-out torque error over all joints {100 * err:.3g} % against the target "
+            f"{100 * max_error:.3g} %")
+    if err <= max_error:
+        return head + ": met"
+    if floor > max_error:
+        return (head + f": not met, and out of reach of these data: no parameter set of the "
+                f"model predicts these held-out torques better than {100 * floor:.3g} % (the "
+                "noise of the torques and what the angles' noise does to their derivatives); "
+                "record velocities, less noise, or a longer or slower excitation")
+    return (head + f": not met, though the data allow {100 * floor:.3g} %: the fit falls short "
+            "(try --window, --cutoff, or --closed-loop for a controller's torques)")
 
 
 def _hold_text(hold, dt) -> str:
@@ -247,7 +280,7 @@ def _cmd_identify(args) -> int:
     from .verbs import UsageError, check_out_file
     from .identification import identify
     from .identification_data import DataError
-    from .identification_read import read_data
+    from .identification_read import read_data, run_step
     from .parameters import ParameterError, load, loads
 
     import math
@@ -264,9 +297,12 @@ def _cmd_identify(args) -> int:
                 raise UsageError(f"{option}: expected auto or {unit}, got {auto[option]!r}")
     window = auto["--window"]
     hold = args.torque_held
-    if hold is not True and hold is not False and not (math.isfinite(hold) and hold > 0):
-        raise UsageError(f"--torque-held: expected a hold time > 0 [s] or nothing (one sample "
-                         f"interval), got {hold!r}")
+    if hold is not True and hold is not None and not (math.isfinite(hold) and hold >= 0):
+        raise UsageError(f"--torque-held: expected a hold time >= 0 [s] (0: measured, not "
+                         f"held) or nothing (one sample interval), got {hold!r}")
+    if args.max_error is not None and not (math.isfinite(args.max_error) and args.max_error > 0):
+        raise UsageError(f"--max-error: expected a percentage > 0, got {args.max_error!r}")
+    max_error = None if args.max_error is None else args.max_error / 100
     for option, value, ok, want in (
             ("--polyorder", args.polyorder, lambda v: 1 <= v <= 10, "a whole number from 1 to 10"),
             ("--max-condition", args.max_condition, lambda v: v >= 1, "a number >= 1"),
@@ -295,6 +331,13 @@ def _cmd_identify(args) -> int:
         data = read_data(args.data, resample=args.resample)
         print(f"{args.data}: {len(data.t)} samples at {1 / data.dt:.6g} Hz; columns "
               f"{data.columns}", file=sys.stderr)
+        hold_from = ""
+        if hold is None:            # not given: the run's own step, if rvm1 ran it
+            found = run_step(args.data)
+            hold, hold_from = (0.0, "") if found is None else (found[0], f" ({found[1]})")
+            if found is not None:
+                print(f"torque held {hold:.6g} s: {found[1]} (--torque-held overrides)",
+                      file=sys.stderr)
         if args.payload:
             return _identify_payload(args, data, prior, window, hold, auto["--cutoff"])
         result = identify(data, prior, window=window, polyorder=args.polyorder,
@@ -307,11 +350,26 @@ def _cmd_identify(args) -> int:
         load_check = loads(text, str(args.out))      # the file must load as it will be read
     except (DataError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
-    _write(args.out, text, identification_report(result, data),
-           result.validation.get("held-out"), "prior", result.settings["prior"])
+    v = result.validation
+    report = identification_report(result, data, max_error, hold_from)
+    if "held-out" in v["overall"]:
+        o = v["overall"]["held-out"]
+        print(f"held-out torque error over all joints {100 * o['identified']:.3g} % "
+              f"({result.settings['prior']}: {100 * o['prior']:.3g} %; the data's floor, no "
+              f"set does better: {100 * v['floor']:.3g} %)", file=sys.stderr)
+    if max_error is not None and "held-out" in v["overall"] \
+            and v["overall"]["held-out"]["identified"] > max_error:
+        report_path = Path(args.out).with_suffix(".report.md")
+        write_text_atomic(report_path, report)
+        print(f"rvm1 identify: {verdict(v, max_error)}; {args.out} not written (report "
+              f"{report_path})", file=sys.stderr)
+        return 1
+    _write(args.out, text, report, v.get("held-out"), "prior", result.settings["prior"])
     print(f"wrote {args.out} ({load_check.name}): condition number "
           f"{result.condition_number:.4g}, {result.base.n_base} base parameters, torque "
-          "residual RMS " + ", ".join(f"{x:.3g}" for x in result.estimate.residual_rms) + " N·m")
+          "residual RMS " + ", ".join(f"{x:.3g}" for x in result.estimate.residual_rms) + " N·m"
+          + (f"; {verdict(v, max_error)}" if max_error is not None and "held-out" in v["overall"]
+             else ""))
     return 0
 
 
@@ -380,11 +438,15 @@ def register(sub):
                    help="cut-off of the parallel filter on regressor and torques [Hz], or "
                         "auto: 2x the motion's bandwidth (default)")
     p.add_argument("--polyorder", type=int, default=4, help="Savitzky-Golay degree")
-    p.add_argument("--torque-held", nargs="?", type=float, const=True, default=False,
+    p.add_argument("--torque-held", nargs="?", type=float, const=True, default=None,
                    metavar="SECONDS",
                    help="tau is a command held for SECONDS from each sample (zero-order hold; "
-                        "default one sample interval); rvm1's own runs hold it for the "
-                        "simulation step")
+                        "without SECONDS one sample interval; 0: measured, not held). Not "
+                        "given: the run's step for a file of rvm1 run (its results folder "
+                        "says it), else not held")
+    p.add_argument("--max-error", type=float, metavar="PERCENT",
+                   help="refuse to write a set whose held-out torque error over all joints "
+                        "exceeds PERCENT, saying whether the data's own floor already does")
     p.add_argument("--max-condition", type=float, default=1e3,
                    help="refuse data whose base regressor is worse conditioned")
     p.add_argument("--prior-weight", type=float, default=1e-3, help="weight of the prior term")
