@@ -31,7 +31,7 @@ out of reach of the data (their floor above it), which is what `rvm1 identify
 --max-error` says.
 
 Usage: python benchmarks/identify_accuracy.py [--sigma-q 0 1e-3] [--quantum 1e-4]
-       [--sigma-tau 0.01] [--closed-factor 5] [--seed 1] [--skip-closed]
+       [--sigma-tau 0.01] [--closed-factor 5] [--seed 1] [--window S] [--skip-closed]
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ from machine import describe  # noqa: E402
 from rvm1.excitation import FourierTrajectory  # noqa: E402
 from rvm1.identification import HOLDOUT, identify, predict  # noqa: E402
 from rvm1.identification_data import Filtered, JointData  # noqa: E402
-from rvm1.identify_cli import verdict  # noqa: E402
+from rvm1.identification_report import verdict  # noqa: E402
 from rvm1.parameters import load, to_toml  # noqa: E402
 from rvm1.scenarios import run  # noqa: E402
 from rvm1.scenarios.config import load_scenario  # noqa: E402
@@ -116,7 +116,9 @@ def case(label, data, truth, target, motion, **options) -> None:
     for name in ("identified", "truth", "cad"):
         print(f"  {name:10s} {100 * measured[name]:17.3g}% {100 * free[name][0]:19.3g}%   "
               + " ".join(f"{100 * e:.3g}%" for e in free[name][1:]))
-    print(f"  data's floor (measured, no set does better): {100 * v['floor']:.3g} %")
+    noise = "not estimated" if v["noise floor"] is None else f"{100 * v['noise floor']:.3g} %"
+    print(f"  measured: noise floor (estimated from the data's noise) {noise}; lower bound "
+          f"(no set does better) {100 * v['lower bound']:.3g} %")
     print(f"  measured:   {verdict(v, target)}")
     ok = free["identified"][0] <= target
     print(f"  noise-free: {100 * free['identified'][0]:.3g} % against {100 * target:.3g} %: "
@@ -145,7 +147,7 @@ def angles_only(args, truth, rng, tmp) -> None:
         data = JointData(t, qm, taum, None, "angles-only")
         case(f"(a) angles only, 1 kHz, q + N(0, {sigma_q:g} rad) quantised to {args.quantum:g} "
              f"rad, tau + N(0, {args.sigma_tau:g} N·m)", data, truth, TARGET_ANGLES, motion,
-             torque_hold=spec.step)
+             torque_hold=spec.step, window=args.window)
 
 
 def closed_loop(args, truth) -> None:
@@ -171,6 +173,8 @@ def main(argv=None) -> int:
                     help="closed loop: angle noise this x the quantum, torque noise this x")
     ap.add_argument("--perturb", type=float, default=0.2, help="relative perturbation of cad")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--window", type=float,
+                    help="a fixed derivative window [s] (`--window`; default auto) for (a)")
     ap.add_argument("--skip-closed", action="store_true")
     args = ap.parse_args(argv)
     print(describe())

@@ -13,7 +13,7 @@ from rvm1.excitation import FourierTrajectory
 from rvm1.identification import identify
 from rvm1.identification_data import JointData
 from rvm1.identification_read import run_step
-from rvm1.identify_cli import verdict
+from rvm1.identification_report import verdict
 from rvm1.parameters import load
 from rvm1.scenarios.config import load_scenario
 
@@ -43,16 +43,23 @@ def test_overall_figure_and_floor(noisy):
         assert per_joint[label].min() <= overall[label] <= per_joint[label].max()
     # no set beats the held-out data's own fit: not the truth (the prior here), nor the
     # identified set; with 1 mrad of angle noise that floor is far above a clean fit's
-    assert v["floor"] <= overall["prior"] and v["floor"] <= overall["identified"]
-    assert v["floor"] > 1e-3
+    assert v["lower bound"] <= overall["prior"] and v["lower bound"] <= overall["identified"]
+    assert v["lower bound"] > 5e-4
+    # the noise floor estimate: what the truth scores, within the spread of noise draws
+    assert 0.5 < v["noise floor"] / overall["prior"] < 2.0
 
 
 def test_verdict_names_what_stands_in_the_way():
-    def v(err, floor):
-        return {"overall": {"held-out": {"identified": err}}, "floor": floor}
-    assert verdict(v(5e-4, 4e-4), 1e-3).endswith(": met")
-    assert "out of reach of these data" in verdict(v(3e-3, 2e-3), 1e-3)
-    assert "the fit falls short" in verdict(v(3e-3, 5e-4), 1e-3)
+    def v(err, noise, bound):
+        return {"overall": {"held-out": {"identified": err}}, "noise floor": noise,
+                "lower bound": bound}
+    assert verdict(v(5e-4, 4e-4, 3e-4), 1e-3).endswith(": met")
+    assert "and out of reach of these data: no parameter set of the model predicts these " \
+        "held-out torques better than 0.2 %" in verdict(v(3e-3, 2e-3, 2e-3), 1e-3)
+    assert "likely out of reach of data this noisy: an exact set would score about 0.2 %" \
+        in verdict(v(3e-3, 2e-3, 5e-4), 1e-3)
+    assert "the fit may fall short" in verdict(v(3e-3, 5e-4, 4e-4), 1e-3)
+    assert "the fit may fall short" in verdict(v(3e-3, None, 4e-4), 1e-3)     # closed loop
 
 
 @pytest.mark.slow
@@ -61,7 +68,7 @@ def test_max_error_refuses_a_set_the_data_cannot_support(tmp_path, noisy, capsys
     np.savetxt(path, np.column_stack([noisy.t, noisy.q, noisy.tau]), delimiter=",",
                header=",".join(HEADER), comments="")
     out = tmp_path / "arm.toml"
-    assert main(["identify", str(path), "--out", str(out), "--max-error", "0.1"]) == 1
+    assert main(["identify", str(path), "--out", str(out), "--max-error", "0.05"]) == 1
     err = capsys.readouterr().err
     assert "not met, and out of reach of these data" in err and "arm.toml not written" in err
     assert not out.exists()
@@ -69,7 +76,7 @@ def test_max_error_refuses_a_set_the_data_cannot_support(tmp_path, noisy, capsys
     # the same data without a target: written, the figures and the floor printed
     assert main(["identify", str(path), "--out", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "held-out torque error over all joints" in err and "the data's floor" in err
+    assert "held-out torque error over all joints" in err and "an exact set on data" in err
     assert out.exists() and "torque held" not in err      # a plain CSV: no run folder
 
 

@@ -34,6 +34,8 @@ from .base_parameters import BaseParameters, base_parameters
 from .identification_consistent import SolveResult, solve
 from .identification_estimators import BaseEstimate, estimate_base, estimate_base_iv
 from .identification_terms import Terms, check_identifiable
+from .identification_floor import lower_bound, noise_floor, overall_errors
+from .identification_window import choose_window
 from .identification_data import (PARALLEL_FACTOR, DataError, Filtered, JointData, auto_window,
                                   filtered, parallel, spectrum)
 from .parameters import LINK_NAMES, N_JOINTS, Robot
@@ -151,8 +153,9 @@ class Identification:
     #: ``{"training": {"identified": (5,), "prior": (5,)}, "held-out": {...}, "samples":
     #: {...}}``: relative RMS torque errors per joint (:func:`identify`); ``"overall":
     #: {"training": {"identified": float, "prior": float}, "held-out": {...}}`` the same
-    #: over all joints together (:func:`_overall_errors`); ``"floor"`` the least overall
-    #: held-out error any base-parameter vector reaches (:func:`_floor`).
+    #: over all joints together, ``"lower bound"`` the least overall held-out error any
+    #: base-parameter vector reaches, ``"noise floor"`` about the one an exact set would
+    #: score on data this noisy (None for closed loop); :mod:`rvm1.identification_floor`.
     validation: dict = field(default_factory=dict)
     #: The prior set (with the Coulomb velocity used).
     prior: Robot | None = None
@@ -237,12 +240,25 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
     v_c = prior.coulomb_velocity if coulomb_velocity is None else coulomb_velocity
     template = prior if coulomb_velocity is None else prior.replace(coulomb_velocity=v_c)
     spec = spectrum(data)
-    window_from = "given"
-    if window is None:
-        window, window_from = auto_window(data, polyorder, spec), "from the spectrum"
     cutoff_from = "given"
     if cutoff is None:
         cutoff, cutoff_from = PARALLEL_FACTOR * spec.bandwidth, "from the bandwidth"
+    def columns(g):
+        """The regressor's columns of filtered samples: base parameters, then terms."""
+        return np.concatenate([_base_regressor(template, base, g), terms.columns(g.qdd)],
+                              axis=2)
+
+    window_from = "given"
+    if window is None:
+        # closed loop: the cross-validation's least squares is biased (it chose windows
+        # that doubled the IV estimate's bias, in sd), so the spectrum's window stays
+        first = auto_window(data, polyorder, spec)
+        window, scores = (first, {}) if closed_loop else choose_window(
+            data, columns, first, polyorder, torque_hold, cutoff, 1 - holdout)
+        window_from = "from the spectrum" if not scores else (
+            f"cross-validated on the training part: {window / first:.3g}x the spectrum's "
+            f"{first:.4g} s, error {100 * scores[window]:.3g} % against "
+            f"{100 * scores.get(first, np.nan):.3g} %")
     f = filtered(data, window, polyorder, torque_hold)
     Wf = _base_regressor(template, base, f)
     pi_prior = base.K @ parameters_from_robot(template)
@@ -304,13 +320,15 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
     sets = {"identified": np.concatenate([base.K @ pi, term_values]),
             "prior": np.concatenate([pi_prior, np.zeros(len(terms))])}
     validation = {"training": _fit_errors(Wt, taut, sets),
-                  "overall": {"training": _overall_errors(Wt, taut, sets)}}
+                  "overall": {"training": overall_errors(Wt, taut, sets)}}
     n_test = 0
     if test is not None:
         We, taue, _, _ = part(test)
         validation["held-out"] = _fit_errors(We, taue, sets)
-        validation["overall"]["held-out"] = _overall_errors(We, taue, sets)
-        validation["floor"] = _floor(We, taue)
+        validation["overall"]["held-out"] = overall_errors(We, taue, sets)
+        validation["lower bound"] = lower_bound(We, taue)
+        validation["noise floor"] = None if closed_loop else noise_floor(
+            data, f, columns, sets["identified"], window, polyorder, cutoff, f.t[test.start])
         n_test = len(taue)
     validation["samples"] = {"training": len(taut), "held-out": n_test, "filtered": len(f.t)}
     return Identification(base, ols, wls, cond, pi, cov, share, robot, len(data.t), solve_result,
@@ -364,28 +382,6 @@ def _fit_errors(W, tau, sets: dict) -> dict:
     rms = np.sqrt(np.mean(tau ** 2, axis=0))
     return {label: np.sqrt(np.mean((W @ pb - tau) ** 2, axis=0)) / np.where(rms > 0, rms, 1.0)
             for label, pb in sets.items()}
-
-
-def _overall_errors(W, tau, sets: dict) -> dict:
-    """Relative RMS torque error over all joints: the RMS over joints and samples of
-    predicted minus measured torques over the RMS of the measured ones (both
-    parallel-filtered), one figure per set; the gravity-loaded joints dominate it.
-
-    W (K, 5, r), tau (K, 5); sets ``{label: pi_base}``."""
-    scale = np.sqrt(np.mean(tau ** 2))
-    return {label: float(np.sqrt(np.mean((W @ pb - tau) ** 2)) / (scale if scale > 0 else 1.0))
-            for label, pb in sets.items()}
-
-
-def _floor(W, tau) -> float:
-    """The least overall relative error (:func:`_overall_errors`) that *any* base-parameter
-    vector reaches on these samples: their own least-squares fit. No set of the model,
-    the truth included, predicts them better; what remains is the noise of the torques
-    and what the angles' noise does to the regressor."""
-    A, y = W.reshape(-1, W.shape[2]), tau.reshape(-1)
-    pb = np.linalg.lstsq(A, y, rcond=None)[0]
-    scale = np.sqrt(np.mean(y ** 2))
-    return float(np.sqrt(np.mean((A @ pb - y) ** 2)) / (scale if scale > 0 else 1.0))
 
 
 def predict(robot: Robot, f: Filtered) -> np.ndarray:

@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 
 from .number_text import exact
 from .atomic import write_text_atomic
-from .parameters import N_JOINTS
+from .identification_report import identification_report, term_lines, verdict
 
 __all__ = ["register", "excite_scenario_text", "identified_toml"]
 
@@ -108,19 +108,8 @@ def identified_toml(result) -> str:
     for k, formula in enumerate(result.base.formulas()):
         unit = PARAMETER_UNITS[PARAMETER_NAMES.index(result.base.names[k])]
         lines.append(f"#   {formula}  =  {w.value[k]:.6g} ± {w.sd[k]:.2g} {unit}")
-    lines += _term_lines(result, "#   ")
+    lines += term_lines(result, "#   ")
     return text + "\n".join(lines) + "\n"
-
-
-def _term_lines(result, indent) -> list:
-    """The optional model terms (rotor inertia, offsets) with their uncertainty."""
-    t = result.terms
-    if not len(t):
-        return []
-    return ([f"{indent[:-2]}model terms beside the set (the parameter format and the plant "
-             "carry none of them; given the set above, ± 1 sigma):"]
-            + [f"{indent}{name} ({text}) = {v:.6g} ± {sd:.2g} {unit}" for name, text, v, sd, unit
-               in zip(t.names, t.descriptions, result.term_values, result.term_sd, t.units)])
 
 
 #: Most harmonics ``rvm1 excite`` optimises: the optimiser's grid (120 samples a period)
@@ -129,106 +118,6 @@ def _term_lines(result, indent) -> list:
 MAX_HARMONICS = 20
 #: Most periods written into the scenario.
 MAX_PERIODS = 1000
-
-
-def identification_report(result, data, max_error: float | None = None,
-                          hold_from: str = "") -> str:
-    """``summary.md``-style report of an identification: data, fit, optimiser, plausibility.
-
-    Fit: relative RMS torque error per joint and over all joints on the training part and
-    on the held-out end of the recording, for the identified and the prior set, and the
-    held-out data's floor; against ``max_error`` (a share) if given. Plausibility: each
-    written value against the prior's, and whether the torques determine it.
-    ``hold_from`` says where the torque hold was taken from (:func:`rvm1.identification_read.run_step`).
-    """
-    from .identification import value_uncertainty
-
-    v, sol, st = result.validation, result.solve, result.settings
-    lines = [f"# Identification of {result.robot.name}", "",
-             f"- recording: {data.source}, {len(data.t)} samples at {1 / data.dt:.6g} Hz",
-             f"- columns: {data.columns or 't, q, tau' + (', qd' if data.qd is not None else '')}",
-             f"- motion bandwidth {st['bandwidth']:.4g} Hz; derivatives: Savitzky-Golay window "
-             f"{st['window']:.4g} s ({st['window_from']}), degree {st['polyorder']}"
-             + (f", torque held {_hold_text(st['torque_hold'], data.dt)}{hold_from}"
-                if st["torque_hold"] else ""),
-             f"- parallel filter (regressor and torques): Butterworth cut-off {st['cutoff']:.4g} Hz "
-             f"({st['cutoff_from']}), zero phase; decimated by {st['decimation']}",
-             f"- samples after the derivative filter: {v['samples']['filtered']}; after "
-             f"decimation training "
-             f"{v['samples']['training']}, held out (the end of the recording) "
-             f"{v['samples']['held-out']}",
-             f"- condition number of the base regressor: {result.condition_number:.4g}",
-             f"- base parameters by {result.estimate.method.upper()}"
-             + (" (closed loop: instruments from the tracked reference)" if result.iv else ""),
-             *_term_lines(result, "  - "),
-             "", "## Torque fit (relative RMS error per joint, parallel-filtered torques)", "",
-             "| part | set | " + " | ".join(f"joint {j + 1}" for j in range(N_JOINTS)) + " |",
-             "|---|---|" + "---|" * 5]
-    for part in ("training", "held-out"):
-        for label in ("identified", "prior"):
-            if part in v:
-                lines.append(f"| {part} | {label if label == 'identified' else st['prior']} | "
-                             + " | ".join(f"{100 * e:.3g} %" for e in v[part][label]) + " |")
-    lines += ["", "## Torque fit over all joints (one figure per part)", "",
-              "RMS over joints and samples of the torque error over the RMS of the measured "
-              "torques (parallel-filtered); the gravity-loaded joints dominate it. The floor "
-              "is the held-out part's own least-squares fit: no parameter set of the model, "
-              "the truth included, predicts these samples better (docs/identification.md, "
-              "\"What the held-out figure can reach\").", "",
-              f"| part | identified | {st['prior']} | floor |", "|---|---|---|---|"]
-    for part, o in v["overall"].items():
-        floor = f"{100 * v['floor']:.3g} %" if part == "held-out" else ""
-        lines.append(f"| {part} | {100 * o['identified']:.3g} % | {100 * o['prior']:.3g} % | "
-                     f"{floor} |")
-    if max_error is not None and "held-out" in v["overall"]:
-        lines += ["", f"Target (--max-error): {verdict(v, max_error)}"]
-    lines += ["", "## Consistent fit (semidefinite program)", "",
-              f"- status: {sol.status}",
-              f"- objective {sol.objective:.10g}, certified duality gap {sol.gap:.3g}, "
-              f"{sol.newton_steps} Newton steps",
-              "- margin per link (smallest eigenvalue of J relative to the prior's J; the "
-              "floor is 0.001): " + ", ".join(f"{m:.3g}" for m in sol.margin),
-              "", f"## Values against the prior {st['prior']}", "",
-              "| value | prior | identified | change | sd | set by |", "|---|---|---|---|---|---|"]
-    sd, from_prior = value_uncertainty(result)
-    prior_links = {l.name: l for l in result.prior.links}
-    for link in result.robot.links:
-        p = prior_links[link.name]
-        rows = [("mass", p.mass, link.mass)] + [
-            (f"com.{a}", p.com[k], link.com[k]) for k, a in enumerate("xyz")] + [
-            (f"inertia.{a}{a}", p.inertia[k, k], link.inertia[k, k]) for k, a in enumerate("xyz")]
-        for key, old, new in rows:
-            full = f"links.{link.name}.{key.split('.')[0] if key.startswith('com') else key}"
-            change = (f"{100 * (new - old) / abs(old):+.3g} %" if abs(old) > 1e-12
-                      else f"{new - old:+.3g}")
-            s = sd.get(full, "")
-            s = s if isinstance(s, str) else f"{s:.3g}"
-            by = "prior" if from_prior.get(full) else "torques"
-            lines.append(f"| {link.name}.{key} | {old:.6g} | {new:.6g} | {change} | {s} | {by} |")
-    lines.append("")
-    return "\n".join(lines)
-
-
-def verdict(validation, max_error) -> str:
-    """Whether the identified set's overall held-out error meets ``max_error`` (a share),
-    and if not whether the data allow it at all (their floor, :func:`rvm1.identification._floor`)."""
-    err, floor = validation["overall"]["held-out"]["identified"], validation["floor"]
-    head = (f"held-out torque error over all joints {100 * err:.3g} % against the target "
-            f"{100 * max_error:.3g} %")
-    if err <= max_error:
-        return head + ": met"
-    if floor > max_error:
-        return (head + f": not met, and out of reach of these data: no parameter set of the "
-                f"model predicts these held-out torques better than {100 * floor:.3g} % (the "
-                "noise of the torques and what the angles' noise does to their derivatives); "
-                "record velocities, less noise, or a longer or slower excitation")
-    return (head + f": not met, though the data allow {100 * floor:.3g} %: the fit falls short "
-            "(try --window, --cutoff, or --closed-loop for a controller's torques)")
-
-
-def _hold_text(hold, dt) -> str:
-    """How long the torques were held, for the report."""
-    return f"one sample ({dt:.4g} s)" if hold is True else f"{float(hold):.4g} s"
 
 
 def _cmd_excite(args) -> int:
@@ -354,9 +243,11 @@ def _cmd_identify(args) -> int:
     report = identification_report(result, data, max_error, hold_from)
     if "held-out" in v["overall"]:
         o = v["overall"]["held-out"]
+        noise = "" if v["noise floor"] is None else \
+            f"; an exact set on data this noisy: about {100 * v['noise floor']:.3g} %"
         print(f"held-out torque error over all joints {100 * o['identified']:.3g} % "
-              f"({result.settings['prior']}: {100 * o['prior']:.3g} %; the data's floor, no "
-              f"set does better: {100 * v['floor']:.3g} %)", file=sys.stderr)
+              f"({result.settings['prior']}: {100 * o['prior']:.3g} %{noise}; no set does "
+              f"better than {100 * v['lower bound']:.3g} %)", file=sys.stderr)
     if max_error is not None and "held-out" in v["overall"] \
             and v["overall"]["held-out"]["identified"] > max_error:
         report_path = Path(args.out).with_suffix(".report.md")
