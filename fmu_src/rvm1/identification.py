@@ -243,27 +243,33 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
     cutoff_from = "given"
     if cutoff is None:
         cutoff, cutoff_from = PARALLEL_FACTOR * spec.bandwidth, "from the bandwidth"
+
     def columns(g):
         """The regressor's columns of filtered samples: base parameters, then terms."""
         return np.concatenate([_base_regressor(template, base, g), terms.columns(g.qdd)],
                               axis=2)
 
-    window_from = "given"
-    if window is None:
-        # closed loop: the cross-validation's least squares is biased (it chose windows
-        # that doubled the IV estimate's bias, in sd), so the spectrum's window stays
-        first = auto_window(data, polyorder, spec)
-        window, scores = (first, {}) if closed_loop else choose_window(
-            data, columns, first, polyorder, torque_hold, cutoff, 1 - holdout)
-        window_from = "from the spectrum" if not scores else (
-            f"cross-validated on the training part: {window / first:.3g}x the spectrum's "
-            f"{first:.4g} s, error {100 * scores[window]:.3g} % against "
-            f"{100 * scores.get(first, np.nan):.3g} %")
+    window_from, auto = "given", window is None
+    if auto:
+        window, window_from = auto_window(data, polyorder, spec), "from the spectrum"
     f = filtered(data, window, polyorder, torque_hold)
     Wf = _base_regressor(template, base, f)
     pi_prior = base.K @ parameters_from_robot(template)
-    if checks:
+    if checks:          # units, signs, scale: before any fit, on the spectrum's window
         check_recording(data, f, Wf @ pi_prior, prior.name)
+    if auto and not closed_loop:
+        # closed loop: the cross-validation's least squares is biased (it chose windows
+        # that doubled the IV estimate's bias, in sd), so the spectrum's window stays
+        first = window
+        window, scores = choose_window(data, columns, first, polyorder, torque_hold, cutoff,
+                                       1 - holdout)
+        if scores:
+            window_from = (f"cross-validated on the training part: {window / first:.3g}x "
+                           f"the spectrum's {first:.4g} s, error {100 * scores[window]:.3g} "
+                           f"% against {100 * scores.get(first, np.nan):.3g} %")
+        if window != first:
+            f = filtered(data, window, polyorder, torque_hold)
+            Wf = _base_regressor(template, base, f)
     Wf = np.concatenate([Wf, terms.columns(f.qdd)], axis=2)
     Zf = None
     if closed_loop:
