@@ -13,6 +13,9 @@ identified set's held-out figure on it is the floor: what a set that were exactl
 would score on data this noisy. Not for closed-loop recordings: there the torques were
 computed from the noisy angles, their high-frequency content is the controller's answer
 to that noise, not an independent noise (the estimate came out 5x the truth's figure).
+On clean data the 4th differences measure the motion itself (dt⁴ times its 4th
+derivative), so the estimate is then a small figure above the truth's (1.7e-5 % against
+the README recording's 5e-6 %), harmless against any target.
 """
 
 from __future__ import annotations
