@@ -34,6 +34,8 @@ from .base_parameters import BaseParameters, base_parameters
 from .identification_consistent import SolveResult, solve
 from .identification_estimators import BaseEstimate, estimate_base, estimate_base_iv
 from .identification_terms import Terms, check_identifiable
+from .identification_floor import lower_bound, noise_floor, overall_errors
+from .identification_window import choose_window
 from .identification_data import (PARALLEL_FACTOR, DataError, Filtered, JointData, auto_window,
                                   filtered, parallel, spectrum)
 from .parameters import LINK_NAMES, N_JOINTS, Robot
@@ -149,7 +151,11 @@ class Identification:
     solve: SolveResult
     settings: dict = field(default_factory=dict)
     #: ``{"training": {"identified": (5,), "prior": (5,)}, "held-out": {...}, "samples":
-    #: {...}}``: relative RMS torque errors per joint (:func:`identify`).
+    #: {...}}``: relative RMS torque errors per joint (:func:`identify`); ``"overall":
+    #: {"training": {"identified": float, "prior": float}, "held-out": {...}}`` the same
+    #: over all joints together, ``"lower bound"`` the least overall held-out error any
+    #: base-parameter vector reaches, ``"noise floor"`` about the one an exact set would
+    #: score on data this noisy (None for closed loop); :mod:`rvm1.identification_floor`.
     validation: dict = field(default_factory=dict)
     #: The prior set (with the Coulomb velocity used).
     prior: Robot | None = None
@@ -234,17 +240,36 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
     v_c = prior.coulomb_velocity if coulomb_velocity is None else coulomb_velocity
     template = prior if coulomb_velocity is None else prior.replace(coulomb_velocity=v_c)
     spec = spectrum(data)
-    window_from = "given"
-    if window is None:
-        window, window_from = auto_window(data, polyorder, spec), "from the spectrum"
     cutoff_from = "given"
     if cutoff is None:
         cutoff, cutoff_from = PARALLEL_FACTOR * spec.bandwidth, "from the bandwidth"
+
+    def columns(g):
+        """The regressor's columns of filtered samples: base parameters, then terms."""
+        return np.concatenate([_base_regressor(template, base, g), terms.columns(g.qdd)],
+                              axis=2)
+
+    window_from, auto = "given", window is None
+    if auto:
+        window, window_from = auto_window(data, polyorder, spec), "from the spectrum"
     f = filtered(data, window, polyorder, torque_hold)
     Wf = _base_regressor(template, base, f)
     pi_prior = base.K @ parameters_from_robot(template)
-    if checks:
+    if checks:          # units, signs, scale: before any fit, on the spectrum's window
         check_recording(data, f, Wf @ pi_prior, prior.name)
+    if auto and not closed_loop:
+        # closed loop: the cross-validation's least squares is biased (it chose windows
+        # that doubled the IV estimate's bias, in sd), so the spectrum's window stays
+        first = window
+        window, scores = choose_window(data, columns, first, polyorder, torque_hold, cutoff,
+                                       1 - holdout)
+        if scores:
+            window_from = (f"cross-validated on the training part: {window / first:.3g}x "
+                           f"the spectrum's {first:.4g} s, error {100 * scores[window]:.3g} "
+                           f"% against {100 * scores.get(first, np.nan):.3g} %")
+        if window != first:
+            f = filtered(data, window, polyorder, torque_hold)
+            Wf = _base_regressor(template, base, f)
     Wf = np.concatenate([Wf, terms.columns(f.qdd)], axis=2)
     Zf = None
     if closed_loop:
@@ -300,11 +325,16 @@ def identify(data: JointData, prior: Robot, *, window: float | None = None, poly
                     f"prior set {prior.name}")
     sets = {"identified": np.concatenate([base.K @ pi, term_values]),
             "prior": np.concatenate([pi_prior, np.zeros(len(terms))])}
-    validation = {"training": _fit_errors(Wt, taut, sets)}
+    validation = {"training": _fit_errors(Wt, taut, sets),
+                  "overall": {"training": overall_errors(Wt, taut, sets)}}
     n_test = 0
     if test is not None:
         We, taue, _, _ = part(test)
         validation["held-out"] = _fit_errors(We, taue, sets)
+        validation["overall"]["held-out"] = overall_errors(We, taue, sets)
+        validation["lower bound"] = lower_bound(We, taue)
+        validation["noise floor"] = None if closed_loop else noise_floor(
+            data, f, columns, sets["identified"], window, polyorder, cutoff, f.t[test.start])
         n_test = len(taue)
     validation["samples"] = {"training": len(taut), "held-out": n_test, "filtered": len(f.t)}
     return Identification(base, ols, wls, cond, pi, cov, share, robot, len(data.t), solve_result,

@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 
 from .number_text import exact
 from .atomic import write_text_atomic
-from .parameters import N_JOINTS
+from .identification_report import identification_report, term_lines, verdict
 
 __all__ = ["register", "excite_scenario_text", "identified_toml"]
 
@@ -108,19 +108,8 @@ def identified_toml(result) -> str:
     for k, formula in enumerate(result.base.formulas()):
         unit = PARAMETER_UNITS[PARAMETER_NAMES.index(result.base.names[k])]
         lines.append(f"#   {formula}  =  {w.value[k]:.6g} ± {w.sd[k]:.2g} {unit}")
-    lines += _term_lines(result, "#   ")
+    lines += term_lines(result, "#   ")
     return text + "\n".join(lines) + "\n"
-
-
-def _term_lines(result, indent) -> list:
-    """The optional model terms (rotor inertia, offsets) with their uncertainty."""
-    t = result.terms
-    if not len(t):
-        return []
-    return ([f"{indent[:-2]}model terms beside the set (the parameter format and the plant "
-             "carry none of them; given the set above, ± 1 sigma):"]
-            + [f"{indent}{name} ({text}) = {v:.6g} ± {sd:.2g} {unit}" for name, text, v, sd, unit
-               in zip(t.names, t.descriptions, result.term_values, result.term_sd, t.units)])
 
 
 #: Most harmonics ``rvm1 excite`` optimises: the optimiser's grid (120 samples a period)
@@ -129,73 +118,6 @@ def _term_lines(result, indent) -> list:
 MAX_HARMONICS = 20
 #: Most periods written into the scenario.
 MAX_PERIODS = 1000
-
-
-def identification_report(result, data) -> str:
-    """``summary.md``-style report of an identification: data, fit, optimiser, plausibility.
-
-    Fit: relative RMS torque error per joint on the training part and on the held-out end
-    of the recording, for the identified and the prior set. Plausibility: each written
-    value against the prior's, and whether the torques determine it.
-    """
-    from .identification import value_uncertainty
-
-    v, sol, st = result.validation, result.solve, result.settings
-    lines = [f"# Identification of {result.robot.name}", "",
-             f"- recording: {data.source}, {len(data.t)} samples at {1 / data.dt:.6g} Hz",
-             f"- columns: {data.columns or 't, q, tau' + (', qd' if data.qd is not None else '')}",
-             f"- motion bandwidth {st['bandwidth']:.4g} Hz; derivatives: Savitzky-Golay window "
-             f"{st['window']:.4g} s ({st['window_from']}), degree {st['polyorder']}"
-             + (f", torque held {_hold_text(st['torque_hold'], data.dt)}"
-                if st["torque_hold"] else ""),
-             f"- parallel filter (regressor and torques): Butterworth cut-off {st['cutoff']:.4g} Hz "
-             f"({st['cutoff_from']}), zero phase; decimated by {st['decimation']}",
-             f"- samples after the derivative filter: {v['samples']['filtered']}; after "
-             f"decimation training "
-             f"{v['samples']['training']}, held out (the end of the recording) "
-             f"{v['samples']['held-out']}",
-             f"- condition number of the base regressor: {result.condition_number:.4g}",
-             f"- base parameters by {result.estimate.method.upper()}"
-             + (" (closed loop: instruments from the tracked reference)" if result.iv else ""),
-             *_term_lines(result, "  - "),
-             "", "## Torque fit (relative RMS error per joint, parallel-filtered torques)", "",
-             "| part | set | " + " | ".join(f"joint {j + 1}" for j in range(N_JOINTS)) + " |",
-             "|---|---|" + "---|" * 5]
-    for part in ("training", "held-out"):
-        for label in ("identified", "prior"):
-            if part in v:
-                lines.append(f"| {part} | {label if label == 'identified' else st['prior']} | "
-                             + " | ".join(f"{100 * e:.3g} %" for e in v[part][label]) + " |")
-    lines += ["", "## Consistent fit (semidefinite program)", "",
-              f"- status: {sol.status}",
-              f"- objective {sol.objective:.10g}, certified duality gap {sol.gap:.3g}, "
-              f"{sol.newton_steps} Newton steps",
-              "- margin per link (smallest eigenvalue of J relative to the prior's J; the "
-              "floor is 0.001): " + ", ".join(f"{m:.3g}" for m in sol.margin),
-              "", f"## Values against the prior {st['prior']}", "",
-              "| value | prior | identified | change | sd | set by |", "|---|---|---|---|---|---|"]
-    sd, from_prior = value_uncertainty(result)
-    prior_links = {l.name: l for l in result.prior.links}
-    for link in result.robot.links:
-        p = prior_links[link.name]
-        rows = [("mass", p.mass, link.mass)] + [
-            (f"com.{a}", p.com[k], link.com[k]) for k, a in enumerate("xyz")] + [
-            (f"inertia.{a}{a}", p.inertia[k, k], link.inertia[k, k]) for k, a in enumerate("xyz")]
-        for key, old, new in rows:
-            full = f"links.{link.name}.{key.split('.')[0] if key.startswith('com') else key}"
-            change = (f"{100 * (new - old) / abs(old):+.3g} %" if abs(old) > 1e-12
-                      else f"{new - old:+.3g}")
-            s = sd.get(full, "")
-            s = s if isinstance(s, str) else f"{s:.3g}"
-            by = "prior" if from_prior.get(full) else "torques"
-            lines.append(f"| {link.name}.{key} | {old:.6g} | {new:.6g} | {change} | {s} | {by} |")
-    lines.append("")
-    return "\n".join(lines)
-
-
-def _hold_text(hold, dt) -> str:
-    """How long the torques were held, for the report."""
-    return f"one sample ({dt:.4g} s)" if hold is True else f"{float(hold):.4g} s"
 
 
 def _cmd_excite(args) -> int:
@@ -248,7 +170,7 @@ def _cmd_identify(args) -> int:
     from .verbs import UsageError, check_out_file
     from .identification import identify
     from .identification_data import DataError
-    from .identification_read import read_data
+    from .identification_read import read_data, run_step
     from .parameters import ParameterError, load, loads
 
     import math
@@ -265,9 +187,12 @@ def _cmd_identify(args) -> int:
                 raise UsageError(f"{option}: expected auto or {unit}, got {auto[option]!r}")
     window = auto["--window"]
     hold = args.torque_held
-    if hold is not True and hold is not False and not (math.isfinite(hold) and hold > 0):
-        raise UsageError(f"--torque-held: expected a hold time > 0 [s] or nothing (one sample "
-                         f"interval), got {hold!r}")
+    if hold is not True and hold is not None and not (math.isfinite(hold) and hold >= 0):
+        raise UsageError(f"--torque-held: expected a hold time >= 0 [s] (0: measured, not "
+                         f"held) or nothing (one sample interval), got {hold!r}")
+    if args.max_error is not None and not (math.isfinite(args.max_error) and args.max_error > 0):
+        raise UsageError(f"--max-error: expected a percentage > 0, got {args.max_error!r}")
+    max_error = None if args.max_error is None else args.max_error / 100
     for option, value, ok, want in (
             ("--polyorder", args.polyorder, lambda v: 1 <= v <= 10, "a whole number from 1 to 10"),
             ("--max-condition", args.max_condition, lambda v: v >= 1, "a number >= 1"),
@@ -296,6 +221,13 @@ def _cmd_identify(args) -> int:
         data = read_data(args.data, resample=args.resample)
         print(f"{args.data}: {len(data.t)} samples at {1 / data.dt:.6g} Hz; columns "
               f"{data.columns}", file=sys.stderr)
+        hold_from = ""
+        if hold is None:            # not given: the run's own step, if rvm1 ran it
+            found = run_step(args.data)
+            hold, hold_from = (0.0, "") if found is None else (found[0], f" ({found[1]})")
+            if found is not None:
+                print(f"torque held {hold:.6g} s: {found[1]} (--torque-held overrides)",
+                      file=sys.stderr)
         if args.payload:
             return _identify_payload(args, data, prior, window, hold, auto["--cutoff"])
         result = identify(data, prior, window=window, polyorder=args.polyorder,
@@ -308,11 +240,28 @@ def _cmd_identify(args) -> int:
         load_check = loads(text, str(args.out))      # the file must load as it will be read
     except (DataError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
-    _write(args.out, text, identification_report(result, data),
-           result.validation.get("held-out"), "prior", result.settings["prior"])
+    v = result.validation
+    report = identification_report(result, data, max_error, hold_from)
+    if "held-out" in v["overall"]:
+        o = v["overall"]["held-out"]
+        noise = "" if v["noise floor"] is None else \
+            f"; an exact set on data this noisy: about {100 * v['noise floor']:.3g} %"
+        print(f"held-out torque error over all joints {100 * o['identified']:.3g} % "
+              f"({result.settings['prior']}: {100 * o['prior']:.3g} %{noise}; no set does "
+              f"better than {100 * v['lower bound']:.3g} %)", file=sys.stderr)
+    if max_error is not None and "held-out" in v["overall"] \
+            and v["overall"]["held-out"]["identified"] > max_error:
+        report_path = Path(args.out).with_suffix(".report.md")
+        write_text_atomic(report_path, report)
+        print(f"rvm1 identify: {verdict(v, max_error)}; {args.out} not written (report "
+              f"{report_path})", file=sys.stderr)
+        return 1
+    _write(args.out, text, report, v.get("held-out"), "prior", result.settings["prior"])
     print(f"wrote {args.out} ({load_check.name}): condition number "
           f"{result.condition_number:.4g}, {result.base.n_base} base parameters, torque "
-          "residual RMS " + ", ".join(f"{x:.3g}" for x in result.estimate.residual_rms) + " N·m")
+          "residual RMS " + ", ".join(f"{x:.3g}" for x in result.estimate.residual_rms) + " N·m"
+          + (f"; {verdict(v, max_error)}" if max_error is not None and "held-out" in v["overall"]
+             else ""))
     return 0
 
 
@@ -381,11 +330,15 @@ def register(sub):
                    help="cut-off of the parallel filter on regressor and torques [Hz], or "
                         "auto: 2x the motion's bandwidth (default)")
     p.add_argument("--polyorder", type=int, default=4, help="Savitzky-Golay degree")
-    p.add_argument("--torque-held", nargs="?", type=float, const=True, default=False,
+    p.add_argument("--torque-held", nargs="?", type=float, const=True, default=None,
                    metavar="SECONDS",
                    help="tau is a command held for SECONDS from each sample (zero-order hold; "
-                        "default one sample interval); rvm1's own runs hold it for the "
-                        "simulation step")
+                        "without SECONDS one sample interval; 0: measured, not held). Not "
+                        "given: the run's step for a file of rvm1 run (its results folder "
+                        "says it), else not held")
+    p.add_argument("--max-error", type=float, metavar="PERCENT",
+                   help="refuse to write a set whose held-out torque error over all joints "
+                        "exceeds PERCENT, saying whether the data's own floor already does")
     p.add_argument("--max-condition", type=float, default=1e3,
                    help="refuse data whose base regressor is worse conditioned")
     p.add_argument("--prior-weight", type=float, default=1e-3, help="weight of the prior term")
