@@ -170,3 +170,12 @@ def test_cli_record_every_rejects_zero_with_a_message(capsys):
         rvm1_main(["run", "scenarios/paper.toml", "--record-every", "0"])
     assert exc.value.code == 2
     assert "--record-every" in capsys.readouterr().err
+
+
+def test_npz_read_of_some_signals_equals_those_of_the_whole_read(result, tmp_path):
+    path = write_npz(result, tmp_path / "r.npz")
+    whole = read_npz(path)
+    some = read_npz(path, names=("time", "e[2]", "tau[5]", "not a signal"))
+    assert list(some) == ["time", "e[2]", "tau[5]"]       # the file's order; e[2] recomputed
+    for name, values in some.items():
+        np.testing.assert_array_equal(values, whole[name], err_msg=name)

@@ -308,9 +308,9 @@ def run_step(path):
     if row is None or not isinstance(row.get("npz"), str):
         return None
     npz = path.parent / row["npz"]
+    from .scenarios.reports.results import read_npz
     try:
-        with np.load(npz, allow_pickle=False) as z:
-            t = np.asarray(z["time"], float)
+        t = np.asarray(read_npz(npz, names=("time",))["time"], float)
     except (OSError, ValueError, KeyError, zipfile.BadZipFile):
         return None
     if t.ndim != 1 or len(t) < 2 or not np.all(np.isfinite(t)):

@@ -148,7 +148,7 @@ def write_npz(result: RunResult, path) -> Path:
     return path
 
 
-def read_npz(path, with_units: bool = False):
+def read_npz(path, with_units: bool = False, names=None):
     """A run's full-rate file as ``{signal: ndarray (K,)}`` (``time`` first).
 
     Signals the file leaves out because they are differences of two it keeps (the errors
@@ -162,20 +162,28 @@ def read_npz(path, with_units: bool = False):
         by an earlier rvm1 (plain float64 members).
     with_units : bool
         Also return ``{signal: unit}``.
+    names : iterable of str, optional
+        Only these signals (those the file has), decoding no other.
 
     Returns
     -------
     dict, or (dict, dict) with ``with_units``
     """
     with np.load(path, allow_pickle=False) as z:
-        as_planes = "__format__" in z.files and str(z["__format__"]) == PLANES_FORMAT
-        data = {k: from_planes(z[k]) if as_planes else z[k] for k in z.files
-                if k not in ("__units__", "__format__")}
         units = dict(u.split("=", 1) for u in z["__units__"]) if "__units__" in z.files else {}
+        stored = [k for k in z.files if k not in ("__units__", "__format__")]
+        if names is not None:
+            names = set(names)
+            needed = names | {k for n in names - set(stored) for k in (_derived(n) or ())}
+            stored = [k for k in stored if k in needed]
+        as_planes = "__format__" in z.files and str(z["__format__"]) == PLANES_FORMAT
+        data = {k: from_planes(z[k]) if as_planes else z[k] for k in stored}
     for name in units:
         pair = _derived(name)
         if name not in data and pair and all(k in data for k in pair):
             data[name] = data[pair[0]] - data[pair[1]]
+    if names is not None:
+        data = {n: v for n, v in data.items() if n in names}
     order = [n for n in units if n in data] + [n for n in data if n not in units]
     data = {n: data[n] for n in order}
     return (data, units) if with_units else data
