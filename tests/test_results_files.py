@@ -179,3 +179,14 @@ def test_npz_read_of_some_signals_equals_those_of_the_whole_read(result, tmp_pat
     assert list(some) == ["time", "e[2]", "tau[5]"]       # the file's order; e[2] recomputed
     for name, values in some.items():
         np.testing.assert_array_equal(values, whole[name], err_msg=name)
+
+
+def test_npz_of_an_unknown_format_is_refused_naming_it(result, tmp_path):
+    """A ``__format__`` this rvm1 does not know (a later one) is refused, not read as
+    plain float64 members (which would be wrong numbers)."""
+    path = write_npz(result, tmp_path / "r.npz")
+    members = dict(np.load(path, allow_pickle=False))
+    members["__format__"] = np.array("rvm1 float64 planes/2")
+    np.savez(tmp_path / "later.npz", **members)
+    with pytest.raises(ValueError, match=r"later\.npz: npz format 'rvm1 float64 planes/2'"):
+        read_npz(tmp_path / "later.npz")

@@ -176,7 +176,11 @@ def read_npz(path, with_units: bool = False, names=None):
             names = set(names)
             needed = names | {k for n in names - set(stored) for k in (_derived(n) or ())}
             stored = [k for k in stored if k in needed]
-        as_planes = "__format__" in z.files and str(z["__format__"]) == PLANES_FORMAT
+        stored_format = str(z["__format__"]) if "__format__" in z.files else None
+        if stored_format not in (None, PLANES_FORMAT):
+            raise ValueError(f"{path}: npz format {stored_format!r} is not one this rvm1 reads "
+                             f"(expected {PLANES_FORMAT!r}, or none: plain float64 members)")
+        as_planes = stored_format == PLANES_FORMAT
         data = {k: from_planes(z[k]) if as_planes else z[k] for k in stored}
     for name in units:
         pair = _derived(name)
